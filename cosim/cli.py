@@ -99,6 +99,7 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.machine import VirtualMachine, bus_spec_of
     from cosim.machine_server import MachineServer
     from cosim.observers import BusTrace
@@ -108,7 +109,7 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     overrides = list(args.set)
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
-    scenario = load_scenario(args.scenario, overrides)
+    scenario = effective_scenario(load_scenario(args.scenario, overrides))
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-machine"
     out.mkdir(parents=True, exist_ok=True)
     spec = bus_spec_of(scenario)
@@ -124,7 +125,7 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     except BaseException:
         trace.close()
         raise
-    server = MachineServer(machine)
+    server = MachineServer(machine, realtime=args.realtime)
     try:
         server.start()
         nodes = ", ".join(str(d.node_id) for d in machine.drives)
@@ -140,6 +141,8 @@ def _cmd_machine(args: argparse.Namespace) -> int:
             summary = {
                 "machine": scenario.machine.name, "bus": str(spec), "cycles": server.cycles,
                 "simulated_time_s": server.time_ns * 1e-9, "frames": trace.count,
+                "realtime": args.realtime, "local_cycles": server.local_cycles,
+                "plant": {name: machine.plant.output(name) for name in _plant_outputs(machine)},
                 "drives": [{"node_id": d.node_id, "state": d.state.name,
                             "faults": [f.message for f in d.fault_log]} for d in machine.drives],
             }
@@ -147,6 +150,39 @@ def _cmd_machine(args: argparse.Namespace) -> int:
             machine.close()
     print(f"stopped after {server.cycles} cycles; {out}/summary.json and the trace written")
     return EXIT_OK
+
+
+def _cmd_cnc(args: argparse.Namespace) -> int:
+    from cosim.cnc.job import run_cnc_job
+    from cosim.scenario import load_scenario
+
+    overrides = list(args.set)
+    if args.bus:
+        overrides.append(f'bus.spec="{args.bus}"')
+    scenario = load_scenario(args.scenario, overrides)
+    if args.trace is not None:
+        scenario = _with_trace(scenario, args.trace)
+    out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-cnc"
+    result = run_cnc_job(scenario, out, in_process=args.in_process, realtime=args.realtime,
+                         moves=args.moves, duration_s=args.duration,
+                         progress=not args.no_progress)
+    print(result.text_summary())
+    print(f"results written to {out}/ (summary.json, signals.npz, {scenario.output.trace})")
+    if result.ok:
+        return EXIT_OK
+    return EXIT_CHECK_FAILED if result.reached_drives else EXIT_RUNTIME
+
+
+def _plant_outputs(machine: object) -> list[str]:
+    """The load and motor outputs of every drive of ``machine`` (for summary.json)."""
+    from cosim.machine import PLANT_DRIVES
+
+    names: list[str] = []
+    for _, ports in PLANT_DRIVES[machine.scenario.machine.fmu]:  # type: ignore[attr-defined]
+        for name in (ports.x_load, ports.v_load, ports.theta_m, ports.omega_m):
+            if name not in names:
+                names.append(name)
+    return names
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
@@ -267,7 +303,45 @@ def build_parser() -> argparse.ArgumentParser:
     mach.add_argument("--out", help="output folder (default results/<machine>-machine)")
     mach.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                       help="override a scenario or plant value (repeatable)")
+    mach.add_argument("--realtime", action="store_true",
+                      help="keep the machine's own clock: when the SYNC stays away, run the "
+                      "cycle without it, so a silent controller trips the heartbeat consumer")
     mach.set_defaults(func=_cmd_machine)
+
+    cnc = sub.add_parser(
+        "cnc", help="run our CNC against the drives on a CAN bus (virtual or real)",
+        epilog=_EPILOG,
+        description="Bring the scenario's drives up by SDO, enable them (CiA 402) and run "
+        "point-to-point moves under the CNC position loop, in lockstep with the drives' "
+        "TPDOs or paced to the wall clock (--realtime). Writes summary.json, signals.npz, "
+        "the bus trace and recording.rrd.",
+    )
+    cnc.add_argument("scenario", help="shipped scenario name (ballscrew, rackpinion) or a TOML "
+                     "file")
+    cnc.add_argument("--bus", help="python-can interface[:channel] where the drives are, e.g. "
+                     "socketcan:vcan0, pcan:PCAN_USBBUS1, kvaser:0")
+    cnc.add_argument("--in-process", action="store_true",
+                     help="serve the scenario's virtual machine in this process (reference)")
+    cnc.add_argument("--realtime", action="store_true",
+                     help="pace the cycles to the wall clock; report jitter and overruns")
+    cnc.add_argument("--moves", type=int, default=2,
+                     help="moves forward and back (default 2)")
+    cnc.add_argument("--duration", type=float, metavar="SECONDS",
+                     help="run moves for this much simulated time instead")
+    cnc.add_argument("--out", help="output folder (default results/<machine>-cnc)")
+    cnc.add_argument("--trace", metavar="FILE", help="bus trace file (.log, .asc, .blf, ...)")
+    cnc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a scenario value (repeatable)")
+    cnc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    cnc.set_defaults(func=_cmd_cnc)
+
+    from cosim.busload_report import register as register_busload
+
+    register_busload(sub)
+
+    from cosim.replay import register as register_replay
+
+    register_replay(sub)
 
     build = sub.add_parser("build-fmus", help="build the plant FMUs", epilog=_EPILOG)
     build.add_argument("--out", default="build/fmus", help="folder for the .fmu files")

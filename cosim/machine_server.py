@@ -6,6 +6,13 @@ TPDOs, take their targets and step the plant one bus cycle: the controller's SYN
 run (lockstep across threads; the same loop serves across processes on SocketCAN). The
 controller under test needs nothing but python-can (and canopen, if it likes) on its side.
 
+**Real time** (``realtime=True``): the machine also keeps its own clock, as real drives do.
+When no SYNC has come 1.5 bus cycles after the last one, it runs the cycle without it
+(:meth:`~drivers.virtual_drive.VirtualServoDrive.local_cycle`: no TPDOs, the setpoint held),
+and then one such cycle per bus cycle of wall time. A controller that falls silent is thus
+caught by the drives' heartbeat consumer (0x1016) and the axis stops within the consumer
+time. In lockstep (the default) a silent controller simply freezes the simulation.
+
 Lifecycle: construct, :meth:`MachineServer.start`, let the controller run, then
 :meth:`MachineServer.stop` (also as a context manager), which joins the thread and re-raises
 an error the loop met.
@@ -14,10 +21,14 @@ an error the loop met.
 from __future__ import annotations
 
 import threading
+import time
 from types import TracebackType
 
 from cosim.errors import CosimError
 from cosim.machine import VirtualMachine
+
+#: How long a further drive may see a SYNC after the first one did, s.
+SYNC_SKEW_S = 0.5
 
 
 class MachineServer:
@@ -29,6 +40,8 @@ class MachineServer:
         The machine (plant stepper and drives) to serve; it stays owned by the caller.
     poll_s : float
         How long the loop blocks waiting for a frame before it checks for a stop, s.
+    realtime : bool
+        Run cycles on the machine's own clock when the SYNC stays away (see above).
 
     Attributes
     ----------
@@ -36,11 +49,20 @@ class MachineServer:
         Bus cycles (SYNCs) served so far.
     time_ns : int
         Simulation time, ns (``cycles`` × the bus cycle).
+    local_cycles : int
+        Cycles run without a SYNC (real time only).
+    last_sync_ns : int
+        Simulation time at the start of the last cycle a SYNC paced, ns (-1: none yet).
     """
 
-    def __init__(self, machine: VirtualMachine, poll_s: float = 0.02) -> None:
+    def __init__(
+        self, machine: VirtualMachine, poll_s: float = 0.02, *, realtime: bool = False
+    ) -> None:
         self.machine = machine
         self.poll_s = poll_s
+        self.realtime = realtime
+        self.local_cycles = 0
+        self.last_sync_ns = -1
         self.cycles = 0
         self.time_ns = 0
         self._stop = threading.Event()
@@ -64,13 +86,29 @@ class MachineServer:
         drives = self.machine.drives
         plant = self.machine.plant
         cycle_ns = self.machine.clock.cycle_ns
+        cycle_s = cycle_ns * 1e-9
+        realtime = self.realtime
+        deadline = time.monotonic() + 1.5 * cycle_s
         try:
             while not self._stop.is_set():
+                wait_s = self.poll_s
+                if realtime:
+                    wait_s = max(0.0, min(wait_s, deadline - time.monotonic()))
                 # Drive 0 blocks for the next frame; every drive sees every frame (SYNC too).
-                synced = drives[0].poll(self.time_ns, wait_s=self.poll_s)
-                for drive in drives[1:]:
-                    synced = drive.poll(self.time_ns) or synced
-                if not synced:
+                seen = [drives[0].poll(self.time_ns, wait_s=wait_s)]
+                seen += [drive.poll(self.time_ns) for drive in drives[1:]]
+                synced = any(seen)
+                if synced and not all(seen):
+                    self._await_sync(seen)
+                if synced:
+                    deadline = time.monotonic() + 1.5 * cycle_s
+                    self.last_sync_ns = self.time_ns
+                elif realtime and time.monotonic() >= deadline:
+                    for drive in drives:  # the controller is late or silent: own clock
+                        drive.local_cycle(self.time_ns)
+                    self.local_cycles += 1
+                    deadline += cycle_s
+                else:
                     continue
                 with self._lock:
                     plant.step_cycle()
@@ -78,8 +116,18 @@ class MachineServer:
                     self.time_ns += cycle_ns
                     for drive in drives:
                         drive.after_cycle(self.time_ns)
-        except BaseException as err:  # re-raised in the caller's thread by stop()
+        except BaseException as err:  # noqa: BLE001 - re-raised in the caller's thread by stop()
             self._error = err
+
+    def _await_sync(self, seen: list[bool]) -> None:
+        """Once one drive saw a SYNC, wait (bounded by :data:`SYNC_SKEW_S`) until the others
+        have it too: their copies of the frame may still be on the way (another thread,
+        another socket), and a drive that stepped a cycle late would break the lockstep. A
+        drive that still has none missed this SYNC (dropped, not operational)."""
+        deadline = time.monotonic() + SYNC_SKEW_S
+        for i, drive in enumerate(self.machine.drives):
+            while not seen[i] and (left := deadline - time.monotonic()) > 0:
+                seen[i] = drive.poll(self.time_ns, wait_s=min(left, self.poll_s))
 
     def stop(self) -> None:
         """Stop and join the thread; re-raise what the serving loop raised.

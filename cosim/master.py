@@ -24,6 +24,7 @@ from typing import Protocol
 
 from cosim.clock import TickClock
 from cosim.errors import CosimError
+from cosim.realtime import RealtimePacer
 
 
 class CncNode(Protocol):
@@ -61,45 +62,26 @@ class CycleObserver(Protocol):
     recordings are kept.
     """
 
-    def on_start(self, master: LockstepMaster) -> None: ...
+    def on_start(self, master: CycleLoop) -> None: ...
 
-    def on_cycle(self, master: LockstepMaster) -> None: ...
+    def on_cycle(self, master: CycleLoop) -> None: ...
 
-    def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None: ...
+    def on_stop(self, master: CycleLoop, error: BaseException | None) -> None: ...
 
 
-class LockstepMaster:
-    """Steps CNC, drives and plant cycle by cycle in a fixed order.
+class CycleLoop:
+    """The cycle loop shared by the masters: observers, :meth:`run_cycles`, :meth:`stop`.
 
-    Parameters
-    ----------
-    clock : TickClock
-        The simulation clock (drive tick and bus cycle).
-    cnc : CncNode
-        The controller.
-    drives : sequence of DriveNode
-        Drive nodes, polled in this order.
-    plant : PlantNode
-        The plant stepper.
-    observers : sequence of CycleObserver
-        Recording, visualisation and progress.
+    A subclass sets ``clock`` and ``observers`` and implements :meth:`step` (one bus cycle).
     """
 
-    def __init__(
-        self,
-        clock: TickClock,
-        cnc: CncNode,
-        drives: Sequence[DriveNode],
-        plant: PlantNode,
-        observers: Sequence[CycleObserver] = (),
-    ) -> None:
-        self.clock = clock
-        self.cnc = cnc
-        self.drives = list(drives)
-        self.plant = plant
-        self.observers = list(observers)
-        self._started = False
-        self.missed_syncs = 0
+    clock: TickClock
+    observers: list[CycleObserver]
+    _started: bool = False
+
+    def step(self) -> None:
+        """Run exactly one bus cycle."""
+        raise NotImplementedError
 
     def start(self) -> None:
         """Call the observers' ``on_start``; done automatically by :meth:`run_cycles`."""
@@ -107,26 +89,6 @@ class LockstepMaster:
             self._started = True
             for obs in self.observers:
                 obs.on_start(self)
-
-    def step(self) -> None:
-        """Run exactly one bus cycle (steps 1–6 of the module docstring)."""
-        t_ns = self.clock.time_ns
-        self.cnc.send_cycle(t_ns)
-        synced = False
-        for drive in self.drives:
-            synced = drive.poll(t_ns) or synced
-        if not synced:
-            # No drive saw the SYNC (lost frame, drive not operational on the bus): the
-            # plant still runs its cycle with the firmware holding its last command.
-            self.missed_syncs += 1
-        self.plant.step_cycle()
-        self.clock.advance_cycle()
-        t_end = self.clock.time_ns
-        for drive in self.drives:
-            drive.after_cycle(t_end)
-        self.cnc.receive_cycle(t_end)
-        for obs in self.observers:
-            obs.on_cycle(self)
 
     def run_cycles(self, n_cycles: int, until: Callable[[], bool] | None = None) -> int:
         """Run up to ``n_cycles`` bus cycles, stopping early when ``until()`` is true.
@@ -156,3 +118,63 @@ class LockstepMaster:
         self._started = False
         if first is not None:
             raise first
+
+
+class LockstepMaster(CycleLoop):
+    """Steps CNC, drives and plant cycle by cycle in a fixed order.
+
+    Parameters
+    ----------
+    clock : TickClock
+        The simulation clock (drive tick and bus cycle).
+    cnc : CncNode
+        The controller.
+    drives : sequence of DriveNode
+        Drive nodes, polled in this order.
+    plant : PlantNode
+        The plant stepper.
+    observers : sequence of CycleObserver
+        Recording, visualisation and progress.
+    pacer : RealtimePacer, optional
+        Real-time mode: start each cycle at its deadline on the wall clock.
+    """
+
+    def __init__(
+        self,
+        clock: TickClock,
+        cnc: CncNode,
+        drives: Sequence[DriveNode],
+        plant: PlantNode,
+        observers: Sequence[CycleObserver] = (),
+        pacer: RealtimePacer | None = None,
+    ) -> None:
+        self.clock = clock
+        self.cnc = cnc
+        self.drives = list(drives)
+        self.plant = plant
+        self.observers = list(observers)
+        self._started = False
+        self.missed_syncs = 0
+        self.pacer = pacer
+
+    def step(self) -> None:
+        """Run exactly one bus cycle (steps 1–6 of the module docstring)."""
+        if self.pacer is not None:
+            self.pacer.wait()
+        t_ns = self.clock.time_ns
+        self.cnc.send_cycle(t_ns)
+        synced = False
+        for drive in self.drives:
+            synced = drive.poll(t_ns) or synced
+        if not synced:
+            # No drive saw the SYNC (lost frame, drive not operational on the bus): the
+            # plant still runs its cycle with the firmware holding its last command.
+            self.missed_syncs += 1
+        self.plant.step_cycle()
+        self.clock.advance_cycle()
+        t_end = self.clock.time_ns
+        for drive in self.drives:
+            drive.after_cycle(t_end)
+        self.cnc.receive_cycle(t_end)
+        for obs in self.observers:
+            obs.on_cycle(self)

@@ -108,6 +108,7 @@ def feeddrive_machine(request: pytest.FixtureRequest) -> Iterator[MachineFixture
     """A virtual machine served on a CAN bus for the test (see the module docstring)."""
     from cosim.machine import VirtualMachine, bus_spec_of
     from cosim.machine_server import MachineServer
+    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.scenario import load_scenario
 
     marker = request.node.get_closest_marker("feeddrive_machine")
@@ -117,7 +118,7 @@ def feeddrive_machine(request: pytest.FixtureRequest) -> Iterator[MachineFixture
     overrides = list(kwargs.get("set", ()))
     if kwargs.get("bus"):
         overrides.append(f"bus.spec={kwargs['bus']!r}".replace("'", '"'))
-    scenario = load_scenario(scenario_name, overrides)
+    scenario = effective_scenario(load_scenario(scenario_name, overrides))
     spec = bus_spec_of(scenario)
     machine = VirtualMachine(scenario, spec)
     server = MachineServer(machine)

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import types
 import typing
@@ -163,8 +164,21 @@ class DriveSection:
         Following error time-out (0x6066), ms.
     heartbeat_ms : int
         Heartbeat producer time (0x1017), ms.
+    heartbeat_consumer_ms : int
+        The drive's consumer time of the CNC heartbeat (0x1016.1), ms; 0: not watched. A
+        drive that misses the CNC for this long faults (EMCY 0x8130) and stops the axis.
     quick_stop_decel_m_s2 : float
         Quick-stop deceleration (0x6085), m/s².
+    feed_constant_m : float
+        Load travel per motor revolution, m (0x2200.2); 0: taken from the plant (screw pitch
+        ``h_p``, pinion ``2π r_pinion``). Set it for a real drive.
+    eds : str
+        The drive's EDS or DCF (object types and defaults for the bring-up and the PDO
+        codecs); empty: the shipped ``drivers/eds/servo_drive.eds``. A relative path is
+        taken from the scenario file's folder.
+    rpdo, tpdo : list of list of str
+        PDO mappings, one list per PDO of objects ``"0xIIII.S:BITS"`` (e.g.
+        ``["0x6041.0:16", "0x6064.0:32"]``); empty: the EDS defaults for the mode.
     gains : GainsSection
         Firmware gains, written by SDO at bring-up.
     """
@@ -176,8 +190,38 @@ class DriveSection:
     following_error_window_m: float = field(default=2e-3, metadata=_positive())
     following_error_timeout_ms: int = field(default=10, metadata=_positive(0, 65535, True))
     heartbeat_ms: int = field(default=100, metadata=_positive(0, 65535, True))
+    heartbeat_consumer_ms: int = field(default=150, metadata=_positive(0, 65535, True))
     quick_stop_decel_m_s2: float = field(default=5.0, metadata=_positive())
+    feed_constant_m: float = field(default=0.0, metadata=_positive(0.0, 10.0, True))
+    eds: str = ""
+    rpdo: list[list[str]] = field(default_factory=list)
+    tpdo: list[list[str]] = field(default_factory=list)
     gains: GainsSection = field(default_factory=GainsSection)
+
+
+@dataclass
+class CncSection:
+    """``[cnc]``: our CNC as a node on the bus.
+
+    Attributes
+    ----------
+    node_id : int
+        The CNC's node-ID (its heartbeat 0x700 + node_id), 1..127.
+    heartbeat_ms : int
+        The CNC's heartbeat producer time, ms; 0: none (then set
+        ``drive.heartbeat_consumer_ms = 0`` too).
+    drive_heartbeat_timeout_ms : int
+        How long the CNC accepts a drive's silence before it quick-stops the axis, ms;
+        0: not watched.
+    tpdo_timeout_ms : int
+        Lockstep over a bus (``cosim cnc``): how long the CNC waits for the TPDOs of one SYNC
+        before it reports the drive as not answering, ms of wall time.
+    """
+
+    node_id: int = field(default=127, metadata=_positive(1, 127, True))
+    heartbeat_ms: int = field(default=50, metadata=_positive(0, 65535, True))
+    drive_heartbeat_timeout_ms: int = field(default=300, metadata=_positive(0, 65535, True))
+    tpdo_timeout_ms: int = field(default=2000, metadata=_positive(1, 600_000, True))
 
 
 @dataclass
@@ -424,6 +468,7 @@ class Scenario:
     timing: TimingSection = field(default_factory=TimingSection)
     plant: dict[str, PlantValue] = field(default_factory=dict)
     drive: DriveSection = field(default_factory=DriveSection)
+    cnc: CncSection = field(default_factory=CncSection)
     experiments: ExperimentsSection = field(default_factory=ExperimentsSection)
     output: OutputSection = field(default_factory=OutputSection)
     rackpinion: RackPinionSection = field(default_factory=RackPinionSection)
@@ -557,10 +602,66 @@ def _validate(sc: Scenario) -> None:
             f"experiments.move.position_feedback = {sc.experiments.move.position_feedback!r} "
             "must be 'scale' or 'motor'"
         )
+    parse_pdo_mappings(sc.drive.rpdo, "drive.rpdo")
+    parse_pdo_mappings(sc.drive.tpdo, "drive.tpdo")
+    if sc.cnc.node_id == sc.drive.node_id:
+        raise ScenarioError(
+            f"cnc.node_id = {sc.cnc.node_id} is the node-ID of drive.node_id; they must differ"
+        )
+    if sc.drive.heartbeat_consumer_ms and not sc.cnc.heartbeat_ms:
+        raise ScenarioError(
+            f"drive.heartbeat_consumer_ms = {sc.drive.heartbeat_consumer_ms} needs a CNC "
+            "heartbeat: cnc.heartbeat_ms = 0 would fault the drive"
+        )
+    if 0 < sc.drive.heartbeat_consumer_ms <= sc.cnc.heartbeat_ms:
+        raise ScenarioError(
+            f"drive.heartbeat_consumer_ms = {sc.drive.heartbeat_consumer_ms} must exceed "
+            f"cnc.heartbeat_ms = {sc.cnc.heartbeat_ms} (CiA 301: consumer > producer time)"
+        )
+    if 0 < sc.cnc.drive_heartbeat_timeout_ms <= sc.drive.heartbeat_ms or (
+        sc.cnc.drive_heartbeat_timeout_ms and not sc.drive.heartbeat_ms
+    ):
+        raise ScenarioError(
+            f"cnc.drive_heartbeat_timeout_ms = {sc.cnc.drive_heartbeat_timeout_ms} must exceed "
+            f"drive.heartbeat_ms = {sc.drive.heartbeat_ms} (and that must not be 0)"
+        )
     if sc.machine.firmware_path not in ("fast", "python"):
         raise ScenarioError(
             f"machine.firmware_path = {sc.machine.firmware_path!r} must be 'fast' or 'python'"
         )
+
+
+_PDO_OBJECT = re.compile(r"^0x([0-9A-Fa-f]{4})\.(\d{1,3}):(\d{1,2})$")
+
+
+def parse_pdo_mappings(pdos: list[list[str]], key: str) -> tuple[tuple[tuple[int, int, int], ...], ...]:
+    """PDO mappings from ``[["0x6041.0:16", "0x6064.0:32"], ...]`` to (index, sub, bits).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the item that is not ``0xIIII.S:BITS`` with BITS in 8, 16, 32 (or 1..64 as the
+        drive's EDS allows: checked again at bring-up), or a PDO over 64 bits.
+    """
+    out = []
+    for n, pdo in enumerate(pdos):
+        entries = []
+        for i, item in enumerate(pdo):
+            m = _PDO_OBJECT.match(item.strip()) if isinstance(item, str) else None
+            if m is None:
+                raise ScenarioError(
+                    f"{key}[{n}][{i}] = {item!r}: expected an object as \"0xIIII.S:BITS\", "
+                    "e.g. \"0x6064.0:32\""
+                )
+            index, sub, bits = int(m[1], 16), int(m[2]), int(m[3])
+            if sub > 255 or not 1 <= bits <= 64:
+                raise ScenarioError(f"{key}[{n}][{i}] = {item!r}: sub-index or bit length out "
+                                    "of range")
+            entries.append((index, sub, bits))
+        if not entries or sum(e[2] for e in entries) > 64:
+            raise ScenarioError(f"{key}[{n}] = {pdo!r}: a PDO maps 1 to 64 bits")
+        out.append(tuple(entries))
+    return tuple(out)
 
 
 def scenario_from_dict(data: dict[str, Any]) -> Scenario:
@@ -681,6 +782,13 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         raise ScenarioError(f"{path}: not UTF-8 text ({err})") from err
     apply_overrides(data, overrides or [])
     try:
-        return scenario_from_dict(data)
+        sc = scenario_from_dict(data)
     except ScenarioError as err:
         raise ScenarioError(f"{path.name}: {err}") from None
+    if sc.drive.eds:
+        eds = Path(sc.drive.eds)
+        eds = eds if eds.is_absolute() else (path.parent / eds)
+        if not eds.is_file():
+            raise ScenarioError(f"{path.name}: drive.eds = {sc.drive.eds!r}: no such file ({eds})")
+        sc = dataclasses.replace(sc, drive=dataclasses.replace(sc.drive, eds=str(eds.resolve())))
+    return sc

@@ -165,6 +165,7 @@ class DriveCounters:
     nmt_commands: int = 0
     heartbeats_sent: int = 0
     emcy_sent: int = 0
+    local_cycles: int = 0  # cycles run on the drive's own clock, no SYNC (real-time serving)
 
 
 @dataclass(frozen=True)
@@ -513,10 +514,7 @@ class VirtualServoDrive:
                 f"node {self.node_id}: poll({time_ns}) before after_cycle() of the last SYNC"
             )
         self._now_ns = time_ns
-        scheduled = self._producer.due(time_ns)
-        if scheduled is not None and self.nmt.state is not NmtState.INITIALISING:
-            self._send_frame(heartbeat_frame(self.node_id, self.nmt.state))
-            self.counters.heartbeats_sent += 1
+        self._produce_heartbeat(time_ns)
         recv = self.bus.recv
         timeout = wait_s
         while True:
@@ -561,6 +559,46 @@ class VirtualServoDrive:
                 f"heartbeat of node {node} missing for longer than its consumer time",
                 bytes((node,)),
             )
+
+    def _produce_heartbeat(self, time_ns: int) -> None:
+        """Send the heartbeat (0x1017) when it is due at ``time_ns``."""
+        scheduled = self._producer.due(time_ns)
+        if scheduled is not None and self.nmt.state is not NmtState.INITIALISING:
+            self._send_frame(heartbeat_frame(self.node_id, self.nmt.state))
+            self.counters.heartbeats_sent += 1
+
+    def local_cycle(self, time_ns: int) -> None:
+        """Run one bus cycle on the drive's own clock, without a SYNC.
+
+        A real drive's interpolation cycle goes on when the controller falls silent. In
+        real-time serving the machine calls this when no SYNC came by the cycle's deadline:
+        no TPDOs are sent and no new targets taken; the firmware holds the last setpoint
+        (CiA 402), a running quick-stop or fault-reaction ramp goes on, and the following
+        :meth:`after_cycle` checks the heartbeat consumer, so a lost controller becomes a
+        fault reaction (EMCY 0x8130) within the consumer time.
+
+        Parameters
+        ----------
+        time_ns : int
+            Time of this cycle on the drive's clock, ns.
+
+        Raises
+        ------
+        drivers.errors.ProtocolError
+            If called while :meth:`serving` runs, or before :meth:`after_cycle`.
+        """
+        if self._serving or self._cycle_pending:
+            raise ProtocolError(
+                f"node {self.node_id}: local_cycle({time_ns}) while serving or before "
+                "after_cycle()"
+            )
+        self._now_ns = time_ns
+        self._produce_heartbeat(time_ns)
+        actual = self.firmware.actual
+        self._latch_actuals(actual)
+        self._command_firmware(actual)
+        self.counters.local_cycles += 1
+        self._cycle_pending = True
 
     @contextlib.contextmanager
     def serving(self, poll_interval_s: float = 0.005) -> Iterator[VirtualServoDrive]:

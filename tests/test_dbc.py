@@ -70,8 +70,8 @@ def _run(out: Path, tpdo: tuple | None = None) -> Run:
     sc = load_scenario("ballscrew", QUIET)
 
     class Session(CommissioningSession):
-        def _drive_config(self, mode, acc_gain_s=0.0, node_id=None):  # type: ignore[override]
-            config = super()._drive_config(mode, acc_gain_s, node_id)
+        def drive_config(self, mode, acc_gain_s=0.0, node_id=None):  # type: ignore[override]
+            config = super().drive_config(mode, acc_gain_s, node_id)
             return config if tpdo is None else dataclasses.replace(config, tpdo=tpdo)
 
     session = Session(sc, out, entity="/ballscrew/x", blueprint_images=[], total_sim_s=1.0,

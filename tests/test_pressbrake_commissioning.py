@@ -174,7 +174,8 @@ def test_y1_y2_deviation_quick_stops_both_axes_and_the_ram_is_held(tmp_path: Pat
     with CommissioningSession(drive_scenario(sc), tmp_path, entity=ENTITY,
                               blueprint_images=[], total_sim_s=1.0, progress=False) as s:
         bring_up(s, sc)
-        cycle = BendCycle(s, targets, sc.pressbrake.deviation_limit_m)
+        cycle = BendCycle(s.cnc, targets, sc.pressbrake.deviation_limit_m,
+                          plant=s.machine.plant)
         with pytest.raises(CommissioningError, match=r"Y1/Y2 deviation -1\.0\d+ mm beyond"):
             s.run(targets.y1_m.size, cycle)
         assert cycle.tripped is not None
@@ -205,7 +206,8 @@ def test_pressure_limit_holds_and_faults_the_drive(tmp_path: Path) -> None:
     with CommissioningSession(drive_scenario(sc), tmp_path, entity=ENTITY,
                               blueprint_images=[], total_sim_s=1.0, progress=False) as s:
         bring_up(s, sc)
-        cycle = BendCycle(s, targets, sc.pressbrake.deviation_limit_m)
+        cycle = BendCycle(s.cnc, targets, sc.pressbrake.deviation_limit_m,
+                          plant=s.machine.plant)
         # the limit held for longer than 0x2001.1 = 100 ms: EMCY 0x8311, fault reaction
         with pytest.raises(CommissioningError, match=r"node 2 faulted: .*torque limited"):
             s.run(targets.y1_m.size, cycle)
@@ -270,7 +272,8 @@ def test_lost_supply_ends_with_the_ram_held(tmp_path: Path) -> None:
         bring_up(s, sc)
         plant = s.machine.plant
         targets = bend_targets(sc.pressbrake, 0.200)
-        cycle = BendCycle(s, targets, sc.pressbrake.deviation_limit_m)
+        cycle = BendCycle(s.cnc, targets, sc.pressbrake.deviation_limit_m,
+                          plant=s.machine.plant)
         s.run(1500, cycle)  # 1.5 s of the rapid approach: the ram is moving down mid-stroke
         y_hold = (plant.output("y1"), plant.output("y2"))
         assert 0.03 < y_hold[0] < 0.2

@@ -8,6 +8,12 @@
 2. after the drives and the plant ran, collects the TPDOs, EMCYs, heartbeats and SDO
    answers.
 
+Heartbeats (CiA 301 §7.2.8.3.2.2): the node produces the CNC's own heartbeat every
+:attr:`CncAxisNode.heartbeat_ms` of simulation time (the drives consume it, 0x1016), and it
+consumes the drives' heartbeats: when a drive's heartbeat is missing for longer than
+:attr:`CncAxisNode.heartbeat_timeout_ms`, the node quick-stops every drive of the axis and
+keeps the error in :attr:`CncAxisNode.error`, exactly like a refused target.
+
 A NaN or infinite target from the program is refused by :class:`~cosim.cnc.cyclic.CyclicAxis`
 (the message names the value): the node then sends a quick stop, so the drive ramps the
 axis to a stop while the run and its recording go on, and keeps the error in
@@ -24,6 +30,7 @@ import can
 from cosim.cnc.cyclic import AxisActuals, CyclicAxis, sync_frame
 from cosim.errors import CommissioningError
 from drivers.cia402 import State
+from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
 
 #: A setpoint program: (time_ns, actual values received last cycle) -> target in SI units,
 #: one float for every drive of the axis, or a sequence with one target per drive (a press
@@ -47,9 +54,23 @@ class CncAxisNode:
         The CNC's bus handle.
     axis : CyclicAxis or list of CyclicAxis
         Codecs and state of the configured drive(s), master first.
+    node_id : int
+        The CNC's own node-ID, for its heartbeat (0x700 + node_id).
+    heartbeat_ms : int
+        The CNC's heartbeat producer time, ms of simulation time (0: none).
+    heartbeat_timeout_ms : int
+        Consumer time of the drives' heartbeats, ms (0: not watched).
     """
 
-    def __init__(self, bus: can.BusABC, axis: CyclicAxis | list[CyclicAxis]) -> None:
+    def __init__(
+        self,
+        bus: can.BusABC,
+        axis: CyclicAxis | list[CyclicAxis],
+        *,
+        node_id: int = 0x7F,
+        heartbeat_ms: int = 0,
+        heartbeat_timeout_ms: int = 0,
+    ) -> None:
         self.bus = bus
         self.axes: list[CyclicAxis] = list(axis) if isinstance(axis, list) else [axis]
         self.goal = State.OPERATION_ENABLED
@@ -65,6 +86,18 @@ class CncAxisNode:
         #: Hold each drive at its own actual position (two independent cylinders) instead
         #: of sending every drive the master's hold target (a gantry, master–slave axis).
         self.per_drive_hold = False
+        self.node_id = node_id
+        self.heartbeat_ms = heartbeat_ms
+        self.heartbeat_timeout_ms = heartbeat_timeout_ms
+        self._heartbeat = heartbeat_frame(node_id, NmtState.OPERATIONAL)
+        self._next_heartbeat_ns = 0
+        self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
+        self._last_heartbeat_ns: dict[int, int] = {}
+        self._now_ns = 0
+        self.heartbeats_lost: list[int] = []
+        #: Stamp the TPDOs with the time of the SYNC they answer (over a real bus, where a
+        #: frame's timestamp is its receive time); in-process the drive stamps them itself.
+        self.stamp_tpdos_with_sync = False
 
     def quick_stop(self, error: CommissioningError) -> None:
         """Quick-stop every drive of the axis from the next cycle on (controlword 0x0002,
@@ -140,24 +173,54 @@ class CncAxisNode:
                 msg.timestamp = ts
                 send(msg)
             self._queued.clear()
+        if self.heartbeat_ms and time_ns >= self._next_heartbeat_ns:
+            self._next_heartbeat_ns = time_ns + self.heartbeat_ms * 1_000_000
+            self._heartbeat.timestamp = ts
+            send(self._heartbeat)
+        if self.stamp_tpdos_with_sync:
+            for ax in self.axes:
+                ax.sync_time_s = ts
         self._sync.timestamp = ts
         send(self._sync)
 
+    def on_frame(self, msg: can.Message) -> bool:
+        """Hand one received frame to the drive it belongs to; True when one took it."""
+        if msg.arbitration_id in self._heartbeat_cob_ids:
+            self._last_heartbeat_ns[msg.arbitration_id - HEARTBEAT_BASE] = self._now_ns
+        for ax in self.axes:
+            if ax.on_frame(msg):
+                return True
+        return False
+
     def receive_cycle(self, time_ns: int) -> None:
-        """Collect everything the drives sent."""
+        """Collect everything the drives sent; watch their heartbeats."""
         recv = self.bus.recv
-        axes = self.axes
-        if len(axes) == 1:
-            on_frame = axes[0].on_frame
-            while (msg := recv(0.0)) is not None:
-                on_frame(msg)
-        else:
-            while (msg := recv(0.0)) is not None:
-                for ax in axes:
-                    if ax.on_frame(msg):
-                        break
-        v = axes[0].actual.velocity_m_s
+        self._now_ns = time_ns
+        on_frame = self.on_frame
+        while (msg := recv(0.0)) is not None:
+            on_frame(msg)
+        v = self.axes[0].actual.velocity_m_s
         self._still_cycles = self._still_cycles + 1 if math.isfinite(v) and abs(v) < 1e-4 else 0
+        if self.heartbeat_timeout_ms:
+            self._watch_heartbeats(time_ns)
+
+    def _watch_heartbeats(self, time_ns: int) -> None:
+        timeout_ns = self.heartbeat_timeout_ms * 1_000_000
+        for ax in self.axes:
+            node = ax.node_id
+            last = self._last_heartbeat_ns.setdefault(node, time_ns)  # watched from now on
+            if time_ns - last > timeout_ns and node not in self.heartbeats_lost:
+                self.heartbeats_lost.append(node)
+                self.fault_latched = True
+                self.quick_stop(CommissioningError(
+                    f"heartbeat of drive node {node} lost: none for {(time_ns - last) * 1e-6:.0f}"
+                    f" ms (consumer time {self.heartbeat_timeout_ms} ms); axis quick-stopped"
+                ))
+
+    def set_axes(self, axes: list[CyclicAxis]) -> None:
+        """Replace the drives' codecs (after a new bring-up), keeping heartbeat watching."""
+        self.axes = list(axes)
+        self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
 
     @property
     def stopped(self) -> bool:

@@ -154,6 +154,9 @@ class CyclicAxis:
         self.last_controlword = 0
         self._last_target: float = 0.0
         self._quick_stop_reason: str | None = None
+        #: When set, the SYNC time (s) that TPDOs are stamped with instead of their frame
+        #: timestamp: over a real bus the timestamp is the receive time, not the latch time.
+        self.sync_time_s: float | None = None
 
     def _type_of(self, index: int, subindex: int) -> DataType:
         return self._types.entry(index, subindex).data_type
@@ -373,7 +376,7 @@ class CyclicAxis:
         for name, value in zip(decoder.fields, decoder.codec.unpack(msg.data), strict=True):
             if name is not None:
                 setattr(actual, name, value)
-        actual.time_s = msg.timestamp
+        actual.time_s = msg.timestamp if self.sync_time_s is None else self.sync_time_s
         actual.tpdos_received += 1
         if actual.statusword is not None:
             try:

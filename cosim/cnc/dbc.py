@@ -280,32 +280,22 @@ def write_dbc(path: Path | str, configs: Sequence[DriveConfig]) -> Path:
 def scenario_drive_configs(
     scenario: Scenario, mode: OperationMode = OperationMode.CSV
 ) -> list[DriveConfig]:
-    """The DriveConfig of each of the scenario's drives, as its commissioning session brings
-    them up for ``mode`` (the effective mapping, node IDs and scaling of that run).
-
-    The machine is instantiated (its plant FMU gives the feed constant) without writing any
-    output; nothing is simulated beyond the session's start.
+    """The DriveConfig of each of the scenario's drives, as the CNC brings them up for
+    ``mode`` (the effective mapping, node IDs and scaling of that run; nothing is simulated).
 
     Raises
     ------
     cosim.errors.ScenarioError
-        If ``mode`` is not CSP, CSV or CST, or the scenario does not load.
+        If ``mode`` is not CSP, CSV or CST, or the scenario does not give a feed constant.
     """
-    import dataclasses
-    import tempfile
-
-    from cosim.commissioning.session import CommissioningSession
-    from cosim.scenario import OutputSection
-
-    quiet = dataclasses.replace(
-        scenario, output=OutputSection(rerun=False, bus_log=False, report=False)
+    from cosim.cnc.scenario_drives import (
+        drive_config_of,
+        drive_node_ids,
+        effective_scenario,
+        feed_constant_of,
     )
-    with tempfile.TemporaryDirectory(prefix="cosim-dbc-") as tmp:
-        session = CommissioningSession(
-            quiet, Path(tmp), entity="/dbc/x", blueprint_images=[], total_sim_s=0.0,
-            progress=False,
-        )
-        with session:
-            # the session's own configuration builder, so the DBC matches what it brings up
-            return [session._drive_config(mode, node_id=d.node_id)
-                    for d in session.machine.drives]
+
+    sc = effective_scenario(scenario)
+    feed = feed_constant_of(sc)
+    return [drive_config_of(sc, mode, feed_m_per_rev=feed, node_id=n)
+            for n in drive_node_ids(sc)]

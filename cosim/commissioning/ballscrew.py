@@ -38,6 +38,7 @@ from cosim.analysis.modal import (
     two_inertia_modes,
 )
 from cosim.analysis.motion_metrics import max_following_error, overshoot, settling_time
+from cosim.busload_report import run_entry
 from cosim.cnc.position_loop import PositionLoop
 from cosim.cnc.profile import JerkLimitedProfile
 from cosim.commissioning.result import CommissioningResult
@@ -295,6 +296,8 @@ def _analyse(
     cycle_s = session.master.clock.cycle_ns * 1e-9
     budget = config_frames + [PeriodicFrame("SYNC", 0, cycle_s)]
     load_budget = bus_load_percent(budget, bitrate, warn=True)
+    # classic CAN 125 k..1 M and CAN FD over the drive as brought up (cosim.busload_report)
+    load_table = run_entry([axis.config for axis in session.cnc.axes], bitrate, session.cnc.heartbeat_ms)
     session.load.stop()
     measured: dict[str, Any] = {
         "open_loop": {
@@ -330,6 +333,7 @@ def _analyse(
             "frames": session.bus_trace.count,
             "drive_counters": dict(vars(session.machine.drive.counters)),
         },
+        "bus_load_table": load_table,
         "realtime_factor": session.timing.realtime_factor,
         "simulated_time_s": session.master.clock.time_s,
         "analytic": {

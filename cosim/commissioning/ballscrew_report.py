@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
 from cosim.report import Section, Table, event_table, write_report
 
@@ -66,6 +67,7 @@ def write_ballscrew_report(result: CommissioningResult, out_dir: Path) -> Path:
         ["frames ignored by the drive (unknown COB-ID / short RPDO)",
          b["drive_counters"]["unknown_cob_id"] + b["drive_counters"]["rpdo_too_short"]],
     ])
+    load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [
         Section("Summary", [
@@ -87,7 +89,7 @@ def write_ballscrew_report(result: CommissioningResult, out_dir: Path) -> Path:
         Section("Point-to-point move", [], [move], [
             ("following error", out_dir / "move_following_error.png")
         ]),
-        Section("Bus", [], [bus], [("bus load", out_dir / "bus_load.png")]),
+        Section("Bus", load_text, [bus, *load_tables], [("bus load", out_dir / "bus_load.png")]),
         Section("Commissioning log", [], [log]),
     ]
     failed = [k for k, v in result.checks.items() if not v]

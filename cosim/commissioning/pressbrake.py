@@ -28,7 +28,8 @@ cycle minus the programmed depth, [Y1, Y2]; ``bend.tilt_rad`` the FMU's ram tilt
 the dwell (either side); ``bend.parallelism_max_m`` the largest ``|(y2 − y1) − programmed
 offset|`` over the cycle (plant positions); ``bend.cycle_time_s`` from the first target to
 both cylinders back within 0.1 mm of the start; ``supply_pressure`` min/max over the cycle;
-``realtime_factor`` simulated over wall-clock time of the lockstep cycles (CAN included).
+``realtime_factor`` simulated over wall-clock time of the lockstep cycles (CAN included);
+``bus_load_table`` the cyclic budget on classic CAN and CAN FD (:mod:`cosim.busload_report`).
 """
 
 from __future__ import annotations
@@ -44,10 +45,13 @@ import numpy as np
 from cosim.analysis import hydraulics as hyd
 from cosim.analysis.frf import h1_frf
 from cosim.analysis.modal import dominant_mode, fit_rational
+from cosim.busload_report import run_entry
+from cosim.cnc.axis_node import CncAxisNode
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.errors import AnalysisError, CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
+from cosim.plant import PlantStepper
 from cosim.scenario import PressBrakeSection, Scenario
 from drivers.cia402 import OperationMode
 
@@ -209,27 +213,31 @@ def bend_targets(pb: PressBrakeSection, sheet_top_m: float, start_m: float = 0.0
 
 class BendCycle:
     """The CNC program of the bending cycle: both targets per cycle, the parallelism watch,
-    and a record of the plant's outputs.
+    and (in-process) a record of the plant's outputs.
 
     Parameters
     ----------
-    session : CommissioningSession
-        Enabled in CSP with the two drives.
+    cnc : CncAxisNode
+        The CNC node, enabled in CSP with the two drives (Y1 first).
     targets : BendTargets
         The cycle.
     deviation_limit_m : float
         Parallelism limit; beyond it both axes are quick-stopped.
+    plant : PlantStepper, optional
+        The in-process plant, whose outputs :data:`RECORD` are kept each cycle; None when
+        the machine is elsewhere (``cosim cnc``).
     """
 
     def __init__(
-        self, session: CommissioningSession, targets: BendTargets, deviation_limit_m: float
+        self, cnc: CncAxisNode, targets: BendTargets, deviation_limit_m: float,
+        plant: PlantStepper | None = None,
     ) -> None:
-        self.session = session
+        self.cnc = cnc
         self.targets = targets
         self.limit = deviation_limit_m
         self.k = 0
-        plant = session.machine.plant
-        self._index = [plant.output_index(n) for n in RECORD]
+        self.plant = plant
+        self._index = [plant.output_index(n) for n in RECORD] if plant is not None else []
         self.rows: list[np.ndarray] = []
         self.deviation_m: list[float] = []
         self.tripped: str | None = None
@@ -237,8 +245,9 @@ class BendCycle:
     def __call__(self, t_ns: int, actual: Any) -> tuple[float, float]:
         tg = self.targets
         k = min(self.k, tg.y1_m.size - 1)
-        self.rows.append(self.session.machine.plant.outputs[self._index].copy())
-        a1, a2 = (ax.actual for ax in self.session.cnc.axes)
+        if self.plant is not None:
+            self.rows.append(self.plant.outputs[self._index].copy())
+        a1, a2 = (ax.actual for ax in self.cnc.axes)
         if self.k > 0 and math.isfinite(a1.position_m) and math.isfinite(a2.position_m):
             kp = k - 1  # the actual values answer last cycle's targets
             dev = (a2.position_m - a1.position_m) - (tg.y2_m[kp] - tg.y1_m[kp])
@@ -249,7 +258,7 @@ class BendCycle:
                     f"{self.limit * 1e3:.3f} mm at t = {t_ns * 1e-9:.3f} s: quick stop of both "
                     "axes"
                 )
-                self.session.cnc.quick_stop(CommissioningError(self.tripped))
+                self.cnc.quick_stop(CommissioningError(self.tripped))
         self.k += 1
         return float(tg.y1_m[k]), float(tg.y2_m[k])
 
@@ -338,7 +347,8 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         try:
             bring_up(session, sc)
             t0_ns = session.master.clock.time_ns
-            cycle = BendCycle(session, targets, pb.deviation_limit_m)
+            cycle = BendCycle(session.cnc, targets, pb.deviation_limit_m,
+                              plant=session.machine.plant)
             session.event("bending cycle started")
             session.run(targets.y1_m.size, cycle)
             session.event("bending cycle done")
@@ -427,6 +437,9 @@ def _analyse(sc: Scenario, session: CommissioningSession, cycle: BendCycle,
                             "max_Pa": float(np.max(rec["p_supply"]))},
         "bus": {"bitrate": sc.bus.bitrate, "load_percent": session.load.mean_percent(),
                 "frames": session.bus_trace.count, "axes": len(session.cnc.axes)},
+        # classic CAN 125 k..1 M and CAN FD over both axes as brought up
+        "bus_load_table": run_entry([axis.config for axis in session.cnc.axes],
+                                    sc.bus.bitrate, session.cnc.heartbeat_ms),
         "realtime_factor": session.timing.realtime_factor,
         "simulated_time_s": session.master.clock.time_s,
     }

@@ -4,12 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
 from cosim.report import Section, Table, event_table, write_report
 
 
 def write_pressbrake_report(result: CommissioningResult, out_dir: Path) -> Path:
-    """Write ``report.md``: natural frequency, bending cycle, supply, bus, plot, log."""
+    """Write ``report.md``: natural frequency, bending cycle, supply, plot, bus load, log."""
     s = result.summary
     h, b, sp = s["hydraulic"], s["bend"], s["supply_pressure"]
     hyd = Table(["", "f [Hz]"], [
@@ -38,6 +39,7 @@ def write_pressbrake_report(result: CommissioningResult, out_dir: Path) -> Path:
         ["bus load [%] / frames", f"{s['bus']['load_percent']:.1f} / {s['bus']['frames']}"],
     ])
     checks = Table(["check", "passed"], [[k, "yes" if v else "NO"] for k, v in result.checks.items()])
+    load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [
         Section("Hydraulic natural frequency", [
@@ -53,6 +55,7 @@ def write_pressbrake_report(result: CommissioningResult, out_dir: Path) -> Path:
              "axes when the Y1/Y2 deviation from the programmed offset exceeds its limit."),
         ], [bend, cyc, checks], [("positions, pressures, force and parallelism",
                                   out_dir / "bend_cycle.png")]),
+        *([Section("Bus", load_text, load_tables)] if load_tables else []),
         Section("Commissioning log", [], [log]),
     ]
     return write_report(out_dir / "report.md", "Commissioning report: press brake", sections)

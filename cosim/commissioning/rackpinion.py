@@ -28,6 +28,7 @@ import numpy as np
 
 from cosim.analysis.frf import Frf, h1_frf
 from cosim.analysis.modal import Mode, fit_modes
+from cosim.busload_report import run_entry
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.commissioning.shaker import InstrumentedPlant, Shaker
@@ -248,6 +249,8 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
     budget = [PeriodicFrame("SYNC", 0, cycle_s)]
     for i, axis in enumerate(session.cnc.axes, 1):
         budget += axis.config.periodic_frames(f"drive{i}")
+    # classic CAN 125 k..1 M and CAN FD over both drives as brought up (cosim.busload_report)
+    load_table = run_entry([axis.config for axis in session.cnc.axes], sc.bus.bitrate, session.cnc.heartbeat_ms)
     session.load.stop()
     coh = frf.coherence[(frf.f_Hz >= band[0]) & (frf.f_Hz <= band[1])]
     summary: dict[str, Any] = {
@@ -271,6 +274,7 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
             "frames": session.bus_trace.count,
             "axes": len(session.cnc.axes),
         },
+        "bus_load_table": load_table,
         "realtime_factor": session.timing.realtime_factor,
         "simulated_time_s": session.master.clock.time_s,
         "analytic": {"model": "cosim.analysis.rackpinion_model (same plant and controller, "

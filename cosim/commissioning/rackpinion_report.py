@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
 from cosim.report import Section, Table, event_table, write_report
 
@@ -41,6 +42,7 @@ def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
         ["cyclic budget, both drives + SYNC [%]", b["load_percent_cyclic_budget"]],
         ["frames", b["frames"]],
     ])
+    load_text, load_tables = report_section(s)
     st = s["settings"]
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [
@@ -54,7 +56,7 @@ def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
             f"Minimum coherence in the band: {s['frf']['min_coherence_in_band']:.4f}.",
         ], [modal, others], [("tool-tip FRF", out_dir / "frf_tool_tip.png")]),
         Section("Preload", [], [pre], [("motor torques", out_dir / "preload_torques.png")]),
-        Section("Bus", [], [bus]),
+        Section("Bus", load_text, [bus, *load_tables]),
         Section("Commissioning log", [], [log]),
     ]
     return write_report(out_dir / "report.md",

@@ -20,17 +20,17 @@ when a step fails, so the recording keeps everything up to the fault.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
 
 import numpy as np
 
-from cosim.cnc.axis_node import CncAxisNode, Program
-from cosim.cnc.bringup import BringUpReport, bring_up
-from cosim.cnc.cyclic import CyclicAxis
+from cosim.cnc.axis_node import Program
+from cosim.cnc.bringup import BringUpReport
+from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
+from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of
 from cosim.errors import CommissioningError
 from cosim.machine import VirtualMachine
 from cosim.master import LockstepMaster
@@ -124,8 +124,8 @@ class CommissioningSession:
             self.bus_trace = BusTrace(sniffer, log, [self.load])
             self._closers.append(self.bus_trace.close)
             self.bus_trace.on_start(None)
-            self.cnc = CncAxisNode(self.cnc_bus, [
-                CyclicAxis(self._drive_config(OperationMode.CSV, node_id=d.node_id))
+            self.cnc = cnc_node_for(scenario, self.cnc_bus, [
+                self.drive_config(OperationMode.CSV, node_id=d.node_id)
                 for d in self.machine.drives
             ])
             self.demand_m = math.nan
@@ -163,39 +163,22 @@ class CommissioningSession:
             self.master = LockstepMaster(
                 self.machine.clock, self.cnc, self.machine.drives, self.machine.plant, observers
             )
+            drives = self.machine.drives
+            self.controller = CncController(
+                self.cnc, self.master, self.cnc_bus,
+                serving=lambda i: drives[i].serving(),
+                event=self.event,
+                fault_text=lambda i: (drives[i].fault_log[-1].message if drives[i].fault_log
+                                      else "no fault message"),
+                drive_faulted=lambda i: drives[i].state in (State.FAULT,
+                                                            State.FAULT_REACTION_ACTIVE),
+            )
             self.master.start()
         except BaseException:
             self.close()
             raise
 
     # ------------------------------------------------------------------ set-up helpers
-
-    def _drive_config(
-        self, mode: OperationMode, acc_gain_s: float = 0.0, node_id: int | None = None
-    ) -> DriveConfig:
-        from drivers.firmware_api import FirmwareGains
-
-        d = self.scenario.drive
-        g = d.gains
-        gains = FirmwareGains(
-            Kp=g.Kp, Ki=g.Ki, Ka=g.Ka, Kt=g.Kt, torque_limit_Nm=g.torque_limit_Nm,
-            acc_gain_s=acc_gain_s, current_tau_s=g.current_tau_s,
-            feedback_scale=self.machine.pitch_m / (2.0 * math.pi),
-            encoder_counts=d.encoder_counts,
-        )
-        return DriveConfig(
-            node_id=d.node_id if node_id is None else node_id,
-            mode=mode,
-            cycle_us=self.scenario.timing.bus_cycle_us,
-            heartbeat_ms=d.heartbeat_ms,
-            following_error_window_m=d.following_error_window_m,
-            following_error_timeout_ms=d.following_error_timeout_ms,
-            encoder_counts_per_rev=d.encoder_counts,
-            feed_constant_m_per_rev=self.machine.pitch_m,
-            scale_resolution_m=d.scale_resolution_m,
-            rated_torque_Nm=d.rated_torque_Nm,
-            gains=gains,
-        )
 
     def _signal_units(self) -> dict[str, str]:
         e = self.entity
@@ -253,68 +236,37 @@ class CommissioningSession:
             If the program produced a refused target (the axis was quick-stopped first) or
             the drive faulted.
         """
-        self.cnc.program = program
-        t0 = time.perf_counter()
-        sim0 = self.master.clock.time_ns
-        n = self.master.run_cycles(n_cycles, until)
-        self.timing.wall_s += time.perf_counter() - t0
-        self.timing.sim_s += (self.master.clock.time_ns - sim0) * 1e-9
-        self.cnc.program = None
-        self._check_axis()
-        return n
+        sim0, wall0 = self.controller.sim_s, self.controller.wall_s
+        try:
+            return self.controller.run(n_cycles, program, until)
+        finally:
+            self.timing.sim_s += self.controller.sim_s - sim0
+            self.timing.wall_s += self.controller.wall_s - wall0
 
-    def _check_axis(self) -> None:
-        if self.cnc.error is not None:
-            err = self.cnc.error
-            # Let the quick stop bring the axis to rest before reporting (recorded too).
-            self.master.run_cycles(2000, lambda: self.cnc.stopped)
-            self.event(f"refused target: {err}", "ERROR")
-            raise err
-        bad = (State.FAULT, State.FAULT_REACTION_ACTIVE)
-        for drive, axis in zip(self.machine.drives, self.cnc.axes, strict=True):
-            if axis.faulted or drive.state in bad:
-                self.master.run_cycles(2000, lambda: all(
-                    d.state not in (State.FAULT_REACTION_ACTIVE,) for d in self.machine.drives
-                ) and self.cnc.faulted)
-                last = drive.fault_log[-1].message if drive.fault_log else "no fault message"
-                codes = [f"0x{m.code:04X}" for m in axis.emcy]
-                self.event(f"drive fault: {last} (EMCY {', '.join(codes)})", "ERROR")
-                raise CommissioningError(f"drive node {drive.node_id} faulted: {last}")
+    def drive_config(
+        self, mode: OperationMode, acc_gain_s: float = 0.0, node_id: int | None = None
+    ) -> DriveConfig:
+        """The configuration the session brings drive ``node_id`` (default: the master) up
+        with for ``mode`` (the scenario's drive section, the plant's feed constant)."""
+        return drive_config_of(
+            self.scenario, mode, feed_m_per_rev=self.machine.pitch_m, node_id=node_id,
+            acc_gain_s=acc_gain_s,
+        )
 
     def configure(self, mode: OperationMode, acc_gain_s: float = 0.0) -> BringUpReport:
-        """Bring the drive up for ``mode`` by SDO (disabling it first if it runs).
+        """Bring the drives up for ``mode`` by SDO (disabling them first if they run).
 
         Raises
         ------
         CommissioningError
             On an SDO abort (naming object and abort code) or a state that will not leave.
         """
-        def all_disabled() -> bool:
-            return all(a.actual.state in (None, State.SWITCH_ON_DISABLED) for a in self.cnc.axes)
-
-        if not all_disabled():
-            self.cnc.goal = State.SWITCH_ON_DISABLED
-            self.master.run_cycles(50, all_disabled)
-        axes: list[CyclicAxis] = []
-        report = None
-        for drive in self.machine.drives:
-            config = self._drive_config(mode, acc_gain_s, node_id=drive.node_id)
-            with drive.serving():
-                report = bring_up(self.cnc_bus, config, timeout_s=2.0)
-            while self.cnc_bus.recv(0.0) is not None:  # SDO answers canopen already consumed
-                pass
-            axes.append(CyclicAxis(config))
-            self.event(
-                f"bring-up node {config.node_id}: {report.sdo_transfers} SDO transfers, "
-                f"mode {mode.name}, NMT operational"
-            )
-        self.cnc.axes = axes
-        self.cnc.goal = State.OPERATION_ENABLED
-        assert report is not None
-        return report
+        configs = [self.drive_config(mode, acc_gain_s, node_id=d.node_id)
+                   for d in self.machine.drives]
+        return self.controller.configure(configs)
 
     def enable(self, max_cycles: int = 100) -> int:
-        """Walk the drive to Operation enabled with cyclic controlwords.
+        """Walk the drives to Operation enabled with cyclic controlwords.
 
         Returns
         -------
@@ -324,18 +276,9 @@ class CommissioningSession:
         Raises
         ------
         CommissioningError
-            If the drive is not enabled after ``max_cycles``.
+            If a drive is not enabled after ``max_cycles``.
         """
-        self.cnc.goal = State.OPERATION_ENABLED
-        self.cnc.acknowledge_fault()
-        n = self.master.run_cycles(max_cycles, lambda: self.cnc.enabled)
-        if not self.cnc.enabled:
-            states = ", ".join(f"node {a.node_id}: {a.actual.state}" for a in self.cnc.axes)
-            raise CommissioningError(
-                f"drives not Operation enabled after {max_cycles} cycles ({states})"
-            )
-        self.event(f"Operation enabled after {n} cycles")
-        return n
+        return self.controller.enable(max_cycles)
 
     def sdo_write(self, *items: tuple[int, int, float | int], node: int = 0) -> None:
         """Expedited SDO writes ``(index, subindex, value)`` to drive number ``node`` (0: the
@@ -346,23 +289,7 @@ class CommissioningSession:
         CommissioningError
             On an abort (naming the object and the abort code) or a missing answer.
         """
-        axis = self.cnc.axes[node]
-        n_before = len(axis.sdo_responses)
-        for index, subindex, value in items:
-            self.cnc.queue(axis.sdo_write_frame(index, subindex, value))
-        self.master.run_cycles(20, lambda: len(axis.sdo_responses) >= n_before + len(items))
-        answers = axis.sdo_responses[n_before:]
-        if len(answers) < len(items):
-            index, subindex, value = items[len(answers)]
-            raise CommissioningError(
-                f"no SDO answer for 0x{index:04X}:{subindex:02X} = {value!r}"
-            )
-        for (index, subindex, value), answer in zip(items, answers, strict=False):
-            if answer.abort_code:
-                raise CommissioningError(
-                    f"SDO write 0x{index:04X}:{subindex:02X} = {value!r} aborted with "
-                    f"0x{answer.abort_code:08X}"
-                )
+        self.controller.sdo_write(*items, node=node)
 
     def measure(
         self,

@@ -1,0 +1,609 @@
+"""``cosim cnc``: our CNC's job on the drives of a scenario, wherever those drives are.
+
+The job is what a CNC does at a commissioned axis, through the bus only:
+
+1. bring every drive of the scenario up by SDO (node IDs, EDS/DCF, PDO mapping, scaling,
+   heartbeats from the scenario's ``[drive]`` and ``[cnc]`` sections), NMT start;
+2. enable them through CiA 402 (a rack-and-pinion master also gets its preload M_T by SDO);
+3. run point-to-point moves under the CNC position loop (``[experiments.move]``: a
+   jerk-limited profile, P loop with velocity feed-forward, CSV), forward and back, for
+   ``moves`` moves or until ``duration_s`` of simulated time;
+4. record what the CNC sees (demand, actual positions, following error, velocity, torque,
+   statusword; per cycle), the bus trace, and write ``summary.json``, ``signals.npz`` and, if
+   enabled, ``recording.rrd``.
+
+Where the drives are is the caller's choice:
+
+* ``in_process=True``: a :class:`~cosim.machine.VirtualMachine` of the scenario in this
+  process, stepped by :class:`~cosim.master.LockstepMaster` (the reference run);
+* otherwise the drives answer on ``bus.spec`` (a ``cosim machine`` process on
+  ``socketcan:vcan0``, or real drives), stepped by :class:`~cosim.cnc.bus_master.BusMaster`.
+
+In lockstep both give bit-identical signals for the same scenario and seed. With
+``realtime=True`` the cycles are paced to the wall clock and the timing is reported.
+A fault (a refused target, a drive fault, a lost heartbeat, a drive that does not answer)
+stops the axis, keeps the recording up to the fault and is reported in the summary.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cosim.cnc.axis_node import CncAxisNode
+from cosim.cnc.bus_master import BusMaster
+from cosim.cnc.controller import CncController
+from cosim.cnc.cyclic import AxisActuals
+from cosim.cnc.drive_config import DriveConfig
+from cosim.cnc.position_loop import PositionLoop
+from cosim.cnc.profile import JerkLimitedProfile
+from cosim.cnc.scenario_drives import (
+    cnc_node_for,
+    drive_config_of,
+    drive_node_ids,
+    effective_scenario,
+    feed_constant_of,
+)
+from cosim.errors import CommissioningError, CosimError, ScenarioError
+from cosim.master import CycleLoop, LockstepMaster
+from cosim.observers import BusTrace, Progress, SignalRecorder
+from cosim.realtime import RealtimePacer
+from cosim.scenario import Scenario
+from drivers.bus import BusSpec, open_bus
+from drivers.busload import BusLoadMeter
+from drivers.cia402 import OperationMode
+
+#: Signals the CNC records each cycle (suffix, unit), for the master drive of the axis.
+SIGNALS: tuple[tuple[str, str], ...] = (
+    ("position_demand", "m"),
+    ("position", "m"),
+    ("position_motor", "m"),
+    ("following_error", "m"),
+    ("velocity_command", "m/s"),
+    ("velocity", "m/s"),
+    ("torque", "N m"),
+    ("statusword", ""),
+)
+#: Plants ``cosim cnc`` runs: electric CSV axes with ``[experiments.move]``, and the press
+#: brake's bending cycle (``[pressbrake]``, the two cylinders in CSP).
+SUPPORTED_PLANTS = ("ballscrew", "rackpinion", "pressbrake")
+
+
+@dataclass
+class CncJobResult:
+    """What a CNC job leaves behind (also written to its output folder).
+
+    Attributes
+    ----------
+    summary : dict
+        ``summary.json``.
+    t_ns : numpy.ndarray
+        Time of each recorded cycle, ns.
+    signals : dict of str to numpy.ndarray
+        The recorded signals by name (see :data:`SIGNALS`; torques of further drives as
+        ``torque_node<N>``).
+    """
+
+    summary: dict[str, Any]
+    t_ns: np.ndarray
+    signals: dict[str, np.ndarray] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True when the job ended without a fault or error."""
+        return self.summary.get("error") is None
+
+    @property
+    def reached_drives(self) -> bool:
+        """False when the job stopped before the drives were up (bring-up failed)."""
+        return self.summary.get("error_stage") not in ("set-up", "bring-up")
+
+    def text_summary(self) -> str:
+        """A few lines for the console."""
+        s = self.summary
+        lines = [
+            f"{s['machine']} over {s['bus']} ({s['stepping']}): {s['cycles']} cycles, "
+            f"{s['simulated_time_s']:.3f} s simulated at a real-time factor of "
+            f"{s['realtime_factor']:.1f}",
+            f"moves: {s['moves_done']}, max |following error| "
+            f"{s['max_following_error_m'] * 1e6:.2f} µm, end error "
+            f"{s['final_position_error_m'] * 1e6:+.2f} µm",
+        ]
+        if s.get("realtime"):
+            rt = s["realtime"]
+            lines.append(
+                f"real-time: start jitter median {rt['jitter_median_us']:.1f} µs, p99 "
+                f"{rt['jitter_p99_us']:.1f} µs, max {rt['jitter_max_us']:.1f} µs, "
+                f"{rt['overruns']} overrun(s), {s['late_cycles']} cycle(s) with late TPDOs"
+            )
+        if s.get("error"):
+            lines.append(f"STOPPED: {s['error']}")
+        return "\n".join(lines)
+
+
+class ReversingMoves:
+    """The move program: forward and back over ``distance_m``, each move a jerk-limited
+    profile under a :class:`PositionLoop`, each followed by a dwell.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        ``[experiments.move]`` gives the profile, the gains and the dwell.
+    start_m : float
+        Position of the axis when the program starts, m.
+    t0_ns : int
+        Simulation time of the program's first cycle, ns.
+    cycle_ns : int
+        Bus cycle, ns.
+    """
+
+    def __init__(self, scenario: Scenario, start_m: float, t0_ns: int, cycle_ns: int) -> None:
+        mv = scenario.experiments.move
+        self._mv = mv
+        self.cycle_ns = cycle_ns
+        self.start_m = start_m
+        self.demand_m = start_m
+        self.moves_done = 0
+        profile = JerkLimitedProfile(start_m, start_m + mv.distance_m, mv.v_max_m_s,
+                                     mv.a_max_m_s2, mv.j_max_m_s3)
+        self.move_ns = math.ceil((profile.duration_s + mv.dwell_s) * 1e9 / cycle_ns) * cycle_ns
+        self._profiles = (
+            profile,
+            JerkLimitedProfile(start_m + mv.distance_m, start_m, mv.v_max_m_s, mv.a_max_m_s2,
+                               mv.j_max_m_s3),
+        )
+        self._t0_ns = t0_ns
+        self._k = -1
+        self._loop: PositionLoop | None = None
+
+    def cycles_for(self, moves: int) -> int:
+        """Bus cycles that ``moves`` moves with their dwells take."""
+        return moves * self.move_ns // self.cycle_ns
+
+    def __call__(self, t_ns: int, actual: AxisActuals) -> float:
+        k = (t_ns - self._t0_ns) // self.move_ns
+        if k != self._k:
+            self.moves_done = max(self.moves_done, k)
+            mv = self._mv
+            self._k = k
+            self._loop = PositionLoop(
+                self._profiles[k % 2], self._t0_ns + k * self.move_ns, mv.Kv_1_s,
+                mv.feedforward, lead_s=1.5 * self.cycle_ns * 1e-9, feedback=mv.position_feedback,
+            )
+        assert self._loop is not None
+        v = self._loop(t_ns, actual)
+        self.demand_m = self._loop.demand_m
+        return v
+
+    def demand_at(self, t_s: float) -> float:
+        """The demand of the move in progress at simulation time ``t_s`` (e.g. the latch time
+        of the actual position just received), m."""
+        loop = self._loop
+        if loop is None or not math.isfinite(t_s):
+            return self.demand_m
+        return float(loop.profile.sample([t_s - loop.t0_ns * 1e-9])[0][0])
+
+    @property
+    def target_m(self) -> float:
+        """The end position of the move in progress, m."""
+        profile = self._profiles[max(self._k, 0) % 2]
+        return float(profile.sample([profile.duration_s])[0][0])
+
+
+class BendPrograms:
+    """The press brake's program: ``moves`` bending cycles back to back (each a
+    :class:`~cosim.commissioning.pressbrake.BendCycle` from the ram's position at its start,
+    with the Y1/Y2 parallelism watch), on the CNC's actual values only.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The (effective) press-brake scenario.
+    cnc : CncAxisNode
+        The CNC node with the two drives enabled in CSP.
+    t0_ns, cycle_ns : int
+        Simulation time of the first cycle and the bus cycle, ns.
+    """
+
+    def __init__(self, scenario: Scenario, cnc: CncAxisNode, t0_ns: int, cycle_ns: int) -> None:
+        from cosim.commissioning.pressbrake import bend_targets, plant_value
+
+        self._targets = bend_targets(scenario.pressbrake, plant_value(scenario, "sheet_top"),
+                                     cnc.axes[0].actual.position_m)
+        self._sc = scenario
+        self._cnc = cnc
+        self.t0_ns = t0_ns
+        self.cycle_ns = cycle_ns
+        self.cycle_len = self._targets.y1_m.size
+        self.move_ns = self.cycle_len * cycle_ns
+        self.moves_done = 0
+        self.demand_m = float(self._targets.y1_m[0])
+        self._i = 0
+        self._bend = self._new_bend()
+
+    def _new_bend(self) -> object:
+        from cosim.commissioning.pressbrake import BendCycle
+
+        return BendCycle(self._cnc, self._targets, self._sc.pressbrake.deviation_limit_m)
+
+    def cycles_for(self, moves: int) -> int:
+        """Bus cycles of ``moves`` bending cycles."""
+        return moves * self.cycle_len
+
+    def __call__(self, t_ns: int, actual: AxisActuals) -> tuple[float, float]:
+        i = (t_ns - self.t0_ns) // self.move_ns
+        if i != self._i:  # the next bending cycle, with a fresh parallelism watch
+            self._i = i
+            self.moves_done = i
+            self._bend = self._new_bend()
+        y1, y2 = self._bend(t_ns, actual)  # type: ignore[operator]
+        self.demand_m = y1
+        return y1, y2
+
+    def demand_at(self, t_s: float) -> float:
+        """Y1's target at simulation time ``t_s`` (the latch time of the actual value), m."""
+        if not math.isfinite(t_s):
+            return self.demand_m
+        k = round((t_s * 1e9 - self.t0_ns) / self.cycle_ns) - 1  # the target it answers
+        return float(self._targets.y1_m[min(max(k, 0) % self.cycle_len, self.cycle_len - 1)])
+
+    @property
+    def target_m(self) -> float:
+        """Y1's end position of the bending cycle, m."""
+        return float(self._targets.y1_m[-1])
+
+    @property
+    def tripped(self) -> str | None:
+        """The parallelism watch's stop message, if it stopped the axes."""
+        return self._bend.tripped  # type: ignore[attr-defined]
+
+
+def _check(scenario: Scenario, moves: int, duration_s: float | None) -> None:
+    if scenario.machine.fmu not in SUPPORTED_PLANTS:
+        raise ScenarioError(
+            f"machine.fmu = {scenario.machine.fmu!r}: cosim cnc runs the jobs of "
+            f"{', '.join(SUPPORTED_PLANTS)} only"
+        )
+    if scenario.machine.fmu == "pressbrake":
+        from cosim.commissioning.pressbrake import check_pressbrake
+
+        check_pressbrake(scenario)
+    if moves < 1:
+        raise ScenarioError(f"moves = {moves!r} must be >= 1")
+    if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
+        raise ScenarioError(f"duration_s = {duration_s!r} must be a positive number of seconds")
+
+
+class CncJob:
+    """One run of the job (see the module docstring); use :func:`run_cnc_job`.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario (drives, move, bus, output).
+    out_dir : Path
+        Output folder (created).
+    in_process : bool
+        Serve the scenario's virtual machine in this process (lockstep reference).
+    realtime : bool
+        Pace the cycles to the wall clock.
+    progress : bool
+        Show a progress bar.
+    """
+
+    def __init__(self, scenario: Scenario, out_dir: Path, *, in_process: bool = False,
+                 realtime: bool = False, progress: bool = False) -> None:
+        from cosim.machine import bus_spec_of, scenario_clock
+
+        scenario = effective_scenario(scenario)
+        self.scenario = scenario
+        self.out_dir = out_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        self.in_process = in_process
+        self.realtime = realtime
+        self.spec: BusSpec = bus_spec_of(scenario)
+        self._closers: list = []
+        self.events: list[tuple[int, str, str]] = []
+        self.machine = None
+        self.stage = "set-up"
+        clock = scenario_clock(scenario)
+        try:
+            if in_process:
+                from cosim.machine import VirtualMachine
+
+                self.machine = VirtualMachine(scenario, self.spec)
+                self._closers.append(self.machine.close)
+                feed = self.machine.pitch_m
+            else:
+                feed = feed_constant_of(scenario)
+            # A ballscrew axis runs with its active damping on, as it was commissioned.
+            self._acc_gain_s = (1.0 / scenario.experiments.active_damping.omega0_rad_s
+                                if scenario.machine.fmu == "ballscrew" else 0.0)
+            self._feed_m = feed
+            self.mode = (OperationMode.CSP if scenario.machine.fmu == "pressbrake"
+                         else OperationMode.CSV)
+            self.configs = self.configs_for(self.mode)
+            self.bus = open_bus(self.spec, preserve_timestamps=True)
+            self._closers.append(self.bus.shutdown)
+            self.load = BusLoadMeter(scenario.bus.bitrate)
+            out = scenario.output
+            trace_file = out_dir / out.trace if out.bus_log else None
+            self.trace = BusTrace(open_bus(self.spec, preserve_timestamps=True), trace_file,
+                                  [self.load], keep_frames=False)
+            self._closers.append(self.trace.close)
+            self.cnc: CncAxisNode = cnc_node_for(scenario, self.bus, self.configs)
+            self.program: ReversingMoves | None = None
+            entity = f"/{scenario.machine.name}/x"
+            extra = [(f"{q}_node{c.node_id}", u) for c in self.configs[1:]
+                     for q, u in (("position", "m"), ("torque", "N m"))]
+            self.units = {f"{entity}/{n}": u for n, u in (*SIGNALS, *extra)}
+            self.names = list(self.units)
+            self.signals = SignalRecorder(self.names, self._sample)
+            observers: list = [self.signals, self.trace]
+            self.recorder = None
+            if out.rerun:
+                observers.append(self._rerun_observer(entity))
+            self.pacer = RealtimePacer(clock.cycle_ns) if realtime else None
+            observers.append(Progress(0.0, "cnc", enabled=progress))
+            self.master: CycleLoop
+            if self.machine is not None:
+                self.master = LockstepMaster(clock, self.cnc, self.machine.drives,
+                                             self.machine.plant, observers, pacer=self.pacer)
+                drives = self.machine.drives
+                serving = lambda i: drives[i].serving()  # noqa: E731
+            else:
+                self.cnc.stamp_tpdos_with_sync = True
+                self.master = BusMaster(clock, self.cnc, self.bus, observers, pacer=self.pacer,
+                                        tpdo_timeout_s=scenario.cnc.tpdo_timeout_ms * 1e-3)
+                serving = None
+            self.controller = CncController(self.cnc, self.master, self.bus, serving=serving,
+                                            event=self.event)
+            self.trace.on_start(None)
+        except BaseException:
+            self.close()
+            raise
+
+    def _rerun_observer(self, entity: str) -> object:
+        from cosim.rerun_log import RerunRecorder, default_blueprint
+        from cosim.rerun_observer import RerunObserver
+
+        machine = self.scenario.machine.name
+        bp = default_blueprint(
+            machine, ["x"],
+            {"position": ["position_demand", "position", "position_motor"],
+             "following error": ["following_error"],
+             "velocity": ["velocity_command", "velocity"],
+             "torque": ["torque"] + [f"torque_node{c.node_id}" for c in self.configs[1:]]},
+            images=[], has_bus=True,
+        )
+        self.recorder = RerunRecorder(self.out_dir / "recording.rrd",
+                                      app_id=f"feeddrive-{machine}-cnc", blueprint=bp)
+        self._closers.append(self.recorder.close)
+        return RerunObserver(self.recorder, self.signals, self.units, self.trace)
+
+    def event(self, text: str, level: str = "INFO") -> None:
+        """Record a job event at the current simulation time."""
+        self.events.append((self.master.clock.time_ns if hasattr(self, "master") else 0,
+                            text, level))
+
+    def _sample(self) -> tuple[float, ...]:
+        cnc = self.cnc
+        a = cnc.axes[0].actual
+        prog = self.program
+        # The demand at the instant the drive latched the position just received: so the
+        # difference is the following error of that instant (the loop's own error lags a cycle).
+        demand = prog.demand_at(a.time_s) if prog is not None and cnc.program is prog \
+            else math.nan
+        x = a.scale_position_m if self.scenario.experiments.move.position_feedback == "scale" \
+            else a.position_m
+        v_cmd = cnc.target if self.mode is OperationMode.CSV else math.nan
+        others = [v for ax in cnc.axes[1:] for v in (ax.actual.position_m, ax.actual.torque_Nm)]
+        return (demand, x, a.position_m, demand - x, v_cmd, a.velocity_m_s, a.torque_Nm,
+                float(a.statusword or 0), *others)
+
+    def configs_for(self, mode: OperationMode) -> list[DriveConfig]:
+        """The bring-up configuration of every drive of the scenario for ``mode``."""
+        return [
+            drive_config_of(self.scenario, mode, feed_m_per_rev=self._feed_m, node_id=n,
+                            acc_gain_s=self._acc_gain_s)
+            for n in drive_node_ids(self.scenario)
+        ]
+
+    # The operations a commissioning step uses (the session's names, so that e.g. the press
+    # brake's bring-up runs unchanged on this job).
+
+    def configure(self, mode: OperationMode) -> None:
+        """Bring every drive up for ``mode`` by SDO; the real-time schedule starts after."""
+        self.configs = self.configs_for(mode)
+        self.controller.configure(self.configs)
+        if self.pacer is not None:
+            self.pacer.resync()  # the SYNC starts after the bring-up
+
+    def enable(self, max_cycles: int = 100) -> int:
+        """Walk every drive to Operation enabled."""
+        return self.controller.enable(max_cycles)
+
+    def sdo_write(self, *items: tuple[int, int, float | int], node: int = 0) -> None:
+        """Expedited SDO writes to drive number ``node`` within the cyclic exchange."""
+        self.controller.sdo_write(*items, node=node)
+
+    def run(self, moves: int = 2, duration_s: float | None = None) -> CncJobResult:
+        """Bring up, enable, run the moves; write the results.
+
+        Parameters
+        ----------
+        moves : int
+            Moves (alternately forward and back) when ``duration_s`` is not given.
+        duration_s : float, optional
+            Run moves for this much simulated time instead, s.
+        """
+        from cosim.machine import OBJ_TENSION_TORQUE
+
+        sc = self.scenario
+        _check(sc, moves, duration_s)
+        error: BaseException | None = None
+        t_wall = time.perf_counter()
+        try:
+            self.stage = "bring-up"
+            if sc.machine.fmu == "pressbrake":
+                from cosim.commissioning.pressbrake import bring_up
+
+                bring_up(self, sc)  # type: ignore[arg-type]  # CSP, 0x6080/0x6085, enable
+            else:
+                self.configure(OperationMode.CSV)
+                self.enable()
+            self.stage = "cyclic"
+            if sc.machine.fmu == "rackpinion":
+                self.sdo_write((OBJ_TENSION_TORQUE, 1, sc.rackpinion.preload_percent))
+                self.event(f"preload M_T = {sc.rackpinion.preload_percent} % by SDO 0x2300.1")
+            self.controller.run(5)
+            cycle_ns = self.master.clock.cycle_ns
+            t0 = self.master.clock.time_ns
+            if sc.machine.fmu == "pressbrake":
+                self.program = BendPrograms(sc, self.cnc, t0, cycle_ns)  # type: ignore[assignment]
+                what = "bending cycles"
+            else:
+                mv = sc.experiments.move
+                a = self.cnc.axis.actual
+                start = a.scale_position_m if mv.position_feedback == "scale" else a.position_m
+                if not math.isfinite(start):
+                    raise CommissioningError(
+                        f"no position from drive node {self.cnc.axis.node_id}")
+                self.program = ReversingMoves(sc, start, t0, cycle_ns)
+                what = f"moves of {mv.distance_m} m from {start:.6f} m"
+            assert self.program is not None
+            n = (math.ceil(duration_s * 1e9 / cycle_ns) if duration_s is not None
+                 else self.program.cycles_for(moves))
+            self.event(f"{what}, {n} cycles")
+            self.controller.run(n, self.program)
+            self.program.moves_done = max(self.program.moves_done,
+                                          -(-n * cycle_ns // self.program.move_ns))
+        except (CommissioningError, CosimError) as err:
+            error = err
+            self.event(str(err), "ERROR")
+        except BaseException as err:
+            self._finish(err, t_wall)
+            raise
+        return self._finish(error, t_wall)
+
+    def _finish(self, error: BaseException | None, t_wall: float) -> CncJobResult:
+        self.master.stop(error)
+        self.trace.drain()
+        t_ns = self.signals.t_ns.copy()
+        signals = {name.rsplit("/", 1)[-1]: self.signals.values(name).copy()
+                   for name in self.names}
+        summary = self._summary(error, t_wall, t_ns, signals)
+        np.savez(self.out_dir / "signals.npz", t_ns=t_ns, **signals)
+        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        if self.recorder is not None and self.events and not self.recorder.closed:
+            self.recorder.text_log(
+                f"/{self.scenario.machine.name}/events",
+                np.asarray([e[0] for e in self.events], dtype=np.int64),
+                [e[1] for e in self.events], level=[e[2] for e in self.events],
+            )
+        return CncJobResult(summary, t_ns, signals)
+
+    def _summary(self, error: BaseException | None, t_wall: float, t_ns: np.ndarray,
+                 signals: dict[str, np.ndarray]) -> dict[str, Any]:
+        sc = self.scenario
+        fe = signals["following_error"]
+        fe = fe[np.isfinite(fe)]
+        prog = self.program
+        x = signals["position"]
+        final_err = (prog.target_m - float(x[-1])) if prog is not None and x.size else math.nan
+        sim_s = self.master.clock.time_ns * 1e-9
+        wall = time.perf_counter() - t_wall
+        stepping = ("lockstep, machine in this process" if self.in_process
+                    else "lockstep over the bus" if not self.realtime else "real time")
+        if self.in_process and self.realtime:
+            stepping = "real time, machine in this process"
+        out: dict[str, Any] = {
+            "machine": sc.machine.name, "bus": str(self.spec), "stepping": stepping,
+            "seed": sc.seed, "drives": [c.node_id for c in self.configs],
+            "cycles": int(self.master.clock.cycles), "simulated_time_s": sim_s,
+            "wall_time_s": wall, "realtime_factor": sim_s / wall if wall > 0 else math.nan,
+            "moves_done": prog.moves_done if prog is not None else 0,
+            "max_following_error_m": float(np.max(np.abs(fe))) if fe.size else math.nan,
+            "final_position_error_m": final_err,
+            "late_cycles": getattr(self.master, "late_cycles", 0),
+            "missing_tpdos": getattr(self.master, "missing_tpdos", 0),
+            "heartbeats_lost": list(self.cnc.heartbeats_lost),
+            "emcy": {str(a.node_id): [f"0x{m.code:04X}" for m in a.emcy] for a in self.cnc.axes},
+            "states": {str(a.node_id): (a.actual.state.name if a.actual.state else None)
+                       for a in self.cnc.axes},
+            "bus_frames": self.trace.count,
+            "bus_load_mean_percent": self.load.mean_percent(),
+            "events": [{"t_s": t * 1e-9, "text": text, "level": lvl}
+                       for t, text, lvl in self.events],
+            "error": None if error is None else str(error),
+            "error_stage": None if error is None else self.stage,
+        }
+        if self.pacer is not None:
+            out["realtime"] = self.pacer.timing().as_dict()
+        return out
+
+    def close(self) -> None:
+        """Close recorder, trace, buses and the in-process machine (idempotent)."""
+        while self._closers:
+            closer = self._closers.pop()
+            try:
+                closer()
+            except Exception:  # noqa: BLE001, S110 - closing must go on
+                pass
+
+    def __enter__(self) -> CncJob:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def run_cnc_job(
+    scenario: Scenario,
+    out_dir: Path,
+    *,
+    in_process: bool = False,
+    realtime: bool = False,
+    moves: int = 2,
+    duration_s: float | None = None,
+    progress: bool = False,
+) -> CncJobResult:
+    """Run our CNC's job on the scenario's drives (see the module docstring).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario; ``bus.spec`` is where the drives are (unless ``in_process``).
+    out_dir : Path
+        Output folder: ``summary.json``, ``signals.npz``, the bus trace, ``recording.rrd``.
+    in_process : bool
+        Run the scenario's virtual machine in this process (the lockstep reference).
+    realtime : bool
+        Pace the cycles to the wall clock and report jitter and overruns.
+    moves : int
+        Number of moves (forward, back, ...) when ``duration_s`` is not given.
+    duration_s : float, optional
+        Run moves for this much simulated time instead, s.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    CncJobResult
+        Also when the axis was stopped by a fault (``result.ok`` is then False).
+
+    Raises
+    ------
+    ScenarioError
+        For a scenario this job cannot run, before anything is sent.
+    """
+    _check(scenario, moves, duration_s)
+    with CncJob(scenario, out_dir, in_process=in_process, realtime=realtime,
+                progress=progress) as job:
+        return job.run(moves, duration_s)

@@ -1,0 +1,167 @@
+"""Real-time pacing of a bus cycle to the wall clock, with its jitter and overruns.
+
+In real-time mode the SYNC producer (our CNC, or the master of an in-process run) starts
+cycle *k* at ``t0 + k · T`` of the monotonic clock. :class:`RealtimePacer` waits for that
+instant: it sleeps until shortly before it (``time.sleep`` overshoots by 50–100 µs on a
+stock Linux kernel) and spins the rest, so a cycle starts within a few µs of its deadline
+when the machine has a core free.
+
+It measures, per cycle,
+
+* the **start jitter**: actual start − deadline, µs (≥ 0; a late start is never hidden);
+* an **overrun**: the cycle's work ended after the next cycle's deadline. The next cycle
+  then starts at once (the lockstep simulation never skips a cycle), and the schedule is
+  kept: later cycles catch up towards their deadlines instead of drifting.
+
+:class:`CycleTiming` summarises both (median, p99, max, count) for the summary and the
+benchmark; nothing is asserted here.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from cosim.errors import CosimError
+
+#: Sleep until this long before a deadline, then spin: covers the sleep overshoot.
+_SPIN_NS = 200_000
+
+
+@dataclass(frozen=True)
+class CycleTiming:
+    """Timing statistics of a paced run.
+
+    Attributes
+    ----------
+    cycles : int
+        Cycles paced.
+    period_us : float
+        The cycle period, µs.
+    jitter_median_us, jitter_p99_us, jitter_max_us : float
+        Start jitter (start − deadline), µs; NaN before the first cycle.
+    overruns : int
+        Cycles whose work ended after the next deadline.
+    work_max_us : float
+        Longest work of one cycle (start to the next :meth:`RealtimePacer.wait`), µs.
+    """
+
+    cycles: int
+    period_us: float
+    jitter_median_us: float
+    jitter_p99_us: float
+    jitter_max_us: float
+    overruns: int
+    work_max_us: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        """For summary.json."""
+        return {
+            "cycles": self.cycles, "period_us": self.period_us,
+            "jitter_median_us": self.jitter_median_us, "jitter_p99_us": self.jitter_p99_us,
+            "jitter_max_us": self.jitter_max_us, "overruns": self.overruns,
+            "work_max_us": self.work_max_us,
+        }
+
+    def text(self) -> str:
+        """One line for the console."""
+        return (
+            f"real-time: {self.cycles} cycles of {self.period_us:.0f} µs, start jitter median "
+            f"{self.jitter_median_us:.1f} µs, p99 {self.jitter_p99_us:.1f} µs, max "
+            f"{self.jitter_max_us:.1f} µs, {self.overruns} overrun(s), longest cycle "
+            f"{self.work_max_us:.1f} µs"
+        )
+
+
+class RealtimePacer:
+    """Waits for each cycle's deadline on the monotonic clock and records the timing.
+
+    Parameters
+    ----------
+    period_ns : int
+        Cycle period, ns (the bus cycle).
+    spin_ns : int
+        Busy-wait for the last ``spin_ns`` before a deadline (0: sleep only).
+
+    Raises
+    ------
+    cosim.errors.CosimError
+        If ``period_ns`` is not positive.
+    """
+
+    def __init__(self, period_ns: int, spin_ns: int = _SPIN_NS) -> None:
+        if period_ns <= 0:
+            raise CosimError(f"real-time period {period_ns!r} ns must be > 0")
+        self.period_ns = int(period_ns)
+        self.spin_ns = int(spin_ns)
+        self._t0: int | None = None
+        self._k = 0
+        self._last_start = 0
+        self._jitter = np.zeros(4096, dtype=np.int64)
+        self._n = 0
+        self.overruns = 0
+        self._work_max_ns = 0
+
+    def wait(self) -> int:
+        """Block until the next cycle's deadline; return the start jitter, ns.
+
+        The first call fixes the schedule (its start is cycle 0's deadline).
+        """
+        now = time.monotonic_ns()
+        if self._t0 is None:
+            self._t0 = now
+            self._last_start = now
+            self._k = 0
+            self._record(0)
+            return 0
+        work = now - self._last_start
+        self._work_max_ns = max(self._work_max_ns, work)
+        self._k += 1
+        deadline = self._t0 + self._k * self.period_ns
+        if now > deadline:
+            self.overruns += 1  # this cycle starts late: reported, never hidden
+        else:
+            sleep_ns = deadline - now - self.spin_ns
+            if sleep_ns > 0:
+                time.sleep(sleep_ns * 1e-9)
+            while (now := time.monotonic_ns()) < deadline:
+                pass
+        self._last_start = now
+        jitter = now - deadline
+        self._record(jitter)
+        return jitter
+
+    def resync(self) -> None:
+        """Start a new schedule at the next :meth:`wait` (after a pause in which no cycle
+        ran on purpose, e.g. the SDO bring-up before the SYNC starts); the statistics so far
+        are kept."""
+        self._t0 = None
+        self._k = 0
+
+    def _record(self, jitter_ns: int) -> None:
+        if self._n == len(self._jitter):
+            self._jitter = np.concatenate([self._jitter, np.zeros_like(self._jitter)])
+        self._jitter[self._n] = jitter_ns
+        self._n += 1
+
+    @property
+    def jitter_ns(self) -> np.ndarray:
+        """Start jitter of every cycle so far, ns (a copy)."""
+        return self._jitter[: self._n].copy()
+
+    def timing(self) -> CycleTiming:
+        """The statistics so far (cycle 0, which fixes the schedule, counts with jitter 0)."""
+        j = self._jitter[: self._n] * 1e-3
+        nan = math.nan
+        return CycleTiming(
+            cycles=self._n,
+            period_us=self.period_ns * 1e-3,
+            jitter_median_us=float(np.median(j)) if self._n else nan,
+            jitter_p99_us=float(np.percentile(j, 99)) if self._n else nan,
+            jitter_max_us=float(j.max()) if self._n else nan,
+            overruns=self.overruns,
+            work_max_us=self._work_max_ns * 1e-3,
+        )

@@ -1,0 +1,56 @@
+"""The real-time pacer: schedule, jitter statistics and overruns (no timing goal asserted:
+those are measured in benchmarks/bench_realtime.py)."""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from cosim.errors import CosimError
+from cosim.realtime import RealtimePacer
+
+
+def test_paced_cycles_keep_the_schedule() -> None:
+    pacer = RealtimePacer(2_000_000)  # 2 ms
+    t0 = time.monotonic_ns()
+    for _ in range(26):
+        pacer.wait()
+    elapsed_ms = (time.monotonic_ns() - t0) * 1e-6
+    # 25 periods after the first call: never early (a deadline is never anticipated)
+    assert elapsed_ms >= 50.0
+    timing = pacer.timing()
+    assert timing.cycles == 26 and timing.period_us == 2000.0
+    assert min(pacer.jitter_ns) >= 0
+    assert timing.jitter_median_us <= timing.jitter_p99_us <= timing.jitter_max_us
+
+
+def test_an_overrun_is_counted_and_the_schedule_catches_up() -> None:
+    pacer = RealtimePacer(1_000_000, spin_ns=0)
+    pacer.wait()
+    time.sleep(0.0035)  # one cycle's work takes 3.5 periods
+    pacer.wait()
+    assert pacer.overruns == 1
+    assert pacer.jitter_ns[-1] >= 2_500_000  # started 2.5 periods late, reported as such
+    t = time.monotonic_ns()
+    pacer.wait()  # deadline 2 is already past: no sleep, a second overrun
+    pacer.wait()  # deadline 3 too
+    assert (time.monotonic_ns() - t) < 1_000_000
+    assert pacer.overruns == 3
+    assert pacer.timing().work_max_us >= 3500.0
+
+
+def test_resync_starts_a_new_schedule_and_keeps_statistics() -> None:
+    pacer = RealtimePacer(1_000_000)
+    pacer.wait()
+    time.sleep(0.01)  # a pause on purpose (bring-up)
+    pacer.resync()
+    pacer.wait()
+    pacer.wait()
+    assert pacer.overruns == 0
+    assert pacer.timing().cycles == 3
+
+
+def test_bad_period() -> None:
+    with pytest.raises(CosimError, match="-5"):
+        RealtimePacer(-5)
