@@ -110,6 +110,8 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
     scenario = effective_scenario(load_scenario(args.scenario, overrides))
+    if args.trace is not None:
+        scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-machine"
     out.mkdir(parents=True, exist_ok=True)
     spec = bus_spec_of(scenario)
@@ -303,6 +305,8 @@ def build_parser() -> argparse.ArgumentParser:
     mach.add_argument("--out", help="output folder (default results/<machine>-machine)")
     mach.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                       help="override a scenario or plant value (repeatable)")
+    mach.add_argument("--trace", metavar="FILE",
+                      help="bus trace file (default bus.log): .log, .asc, .blf, .csv, .trc")
     mach.add_argument("--realtime", action="store_true",
                       help="keep the machine's own clock: when the SYNC stays away, run the "
                       "cycle without it, so a silent controller trips the heartbeat consumer")
