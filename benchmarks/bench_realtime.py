@@ -2,6 +2,8 @@
 
 Printed, measured in one run:
 
+0. **The machine's floor**: how often a bare Python spin loop is stalled for over 200 µs
+   (preemption, hypervisor steal): no paced loop can do better than that.
 1. **Real-time mode**, one process, the embedded virtual bus: the ballscrew job of
    ``cosim cnc --in-process --realtime`` (bring-up, then moves forward and back under the
    CNC position loop) for ``--seconds`` (default 60) at the 1 kHz bus cycle. The cycle start
@@ -47,6 +49,22 @@ def _vcan0_works() -> bool:
         return True
     except Exception:  # noqa: BLE001 - any failure means: no vcan0 here
         return False
+
+
+def machine_stalls(seconds: float) -> None:
+    """The machine's own floor: gaps a bare Python spin loop sees (preemption, steal)."""
+    import numpy as np
+
+    gaps = []
+    end = time.monotonic_ns() + int(seconds * 1e9)
+    last = time.monotonic_ns()
+    while (now := time.monotonic_ns()) < end:
+        if now - last > 200_000:
+            gaps.append(now - last)
+        last = now
+    g = np.array(gaps) * 1e-3
+    print(f"machine floor: a bare spin loop over {seconds:g} s was stalled {g.size} times "
+          f"> 200 µs (max {g.max() if g.size else 0:.0f} µs, {g.sum() * 1e-3:.1f} ms in all)")
 
 
 def realtime(seconds: float, out: Path) -> None:
@@ -103,6 +121,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-rt-") as tmp:
         t = time.perf_counter()
+        machine_stalls(min(10.0, args.seconds))
         realtime(args.seconds, Path(tmp))
         lockstep(args.lockstep_seconds, Path(tmp))
         print(f"benchmark wall time {time.perf_counter() - t:.1f} s")

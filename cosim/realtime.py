@@ -3,15 +3,17 @@
 In real-time mode the SYNC producer (our CNC, or the master of an in-process run) starts
 cycle *k* at ``t0 + k · T`` of the monotonic clock. :class:`RealtimePacer` waits for that
 instant: it sleeps until shortly before it (``time.sleep`` overshoots by 50–100 µs on a
-stock Linux kernel) and spins the rest, so a cycle starts within a few µs of its deadline
-when the machine has a core free.
+stock Linux kernel, p99 about 400 µs in a small VM) and spins the last 600 µs, so a cycle
+starts within a few µs of its deadline when the machine has a core free.
 
 It measures, per cycle,
 
 * the **start jitter**: actual start − deadline, µs (≥ 0; a late start is never hidden);
 * an **overrun**: the cycle's work ended after the next cycle's deadline. The next cycle
-  then starts at once (the lockstep simulation never skips a cycle), and the schedule is
-  kept: later cycles catch up towards their deadlines instead of drifting.
+  then starts at once (the lockstep simulation never skips a cycle) and the schedule is
+  re-anchored at that start: the following cycles keep the period T again instead of coming
+  in a burst to catch up (a drive would see a burst of SYNCs as SYNC jitter). The
+  simulation then runs that much behind the wall clock; :attr:`RealtimePacer.lag_ns` sums it.
 
 :class:`CycleTiming` summarises both (median, p99, max, count) for the summary and the
 benchmark; nothing is asserted here.
@@ -27,8 +29,9 @@ import numpy as np
 
 from cosim.errors import CosimError
 
-#: Sleep until this long before a deadline, then spin: covers the sleep overshoot.
-_SPIN_NS = 200_000
+#: Sleep until this long before a deadline, then spin: covers the sleep overshoot (measured
+#: on a 2-vCPU VM: median 93 µs, p99 395 µs, max 3.8 ms for a 500 µs sleep).
+_SPIN_NS = 600_000
 
 
 @dataclass(frozen=True)
@@ -47,6 +50,8 @@ class CycleTiming:
         Cycles whose work ended after the next deadline.
     work_max_us : float
         Longest work of one cycle (start to the next :meth:`RealtimePacer.wait`), µs.
+    lag_ms : float
+        How far the overruns put the simulation behind the wall clock, ms.
     """
 
     cycles: int
@@ -56,6 +61,7 @@ class CycleTiming:
     jitter_max_us: float
     overruns: int
     work_max_us: float
+    lag_ms: float = 0.0
 
     def as_dict(self) -> dict[str, float | int]:
         """For summary.json."""
@@ -63,7 +69,7 @@ class CycleTiming:
             "cycles": self.cycles, "period_us": self.period_us,
             "jitter_median_us": self.jitter_median_us, "jitter_p99_us": self.jitter_p99_us,
             "jitter_max_us": self.jitter_max_us, "overruns": self.overruns,
-            "work_max_us": self.work_max_us,
+            "work_max_us": self.work_max_us, "lag_ms": self.lag_ms,
         }
 
     def text(self) -> str:
@@ -71,8 +77,8 @@ class CycleTiming:
         return (
             f"real-time: {self.cycles} cycles of {self.period_us:.0f} µs, start jitter median "
             f"{self.jitter_median_us:.1f} µs, p99 {self.jitter_p99_us:.1f} µs, max "
-            f"{self.jitter_max_us:.1f} µs, {self.overruns} overrun(s), longest cycle "
-            f"{self.work_max_us:.1f} µs"
+            f"{self.jitter_max_us:.1f} µs, {self.overruns} overrun(s) ({self.lag_ms:.1f} ms "
+            f"behind the wall clock), longest cycle {self.work_max_us:.1f} µs"
         )
 
 
@@ -103,6 +109,7 @@ class RealtimePacer:
         self._jitter = np.zeros(4096, dtype=np.int64)
         self._n = 0
         self.overruns = 0
+        self.lag_ns = 0
         self._work_max_ns = 0
 
     def wait(self) -> int:
@@ -123,6 +130,11 @@ class RealtimePacer:
         deadline = self._t0 + self._k * self.period_ns
         if now > deadline:
             self.overruns += 1  # this cycle starts late: reported, never hidden
+            self.lag_ns += now - deadline
+            self._t0 = now - self._k * self.period_ns  # re-anchor: no burst of late cycles
+            self._last_start = now
+            self._record(now - deadline)
+            return now - deadline
         else:
             sleep_ns = deadline - now - self.spin_ns
             if sleep_ns > 0:
@@ -164,4 +176,5 @@ class RealtimePacer:
             jitter_max_us=float(j.max()) if self._n else nan,
             overruns=self.overruns,
             work_max_us=self._work_max_ns * 1e-3,
+            lag_ms=self.lag_ns * 1e-6,
         )

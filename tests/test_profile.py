@@ -205,3 +205,25 @@ def test_overshoot() -> None:
     assert overshoot(np.linspace(0, 0.1, 10), 0.0, 0.1) == 0.0
     with pytest.raises(AnalysisError, match="zero move"):
         overshoot(actual, 0.1, 0.1)
+
+
+@pytest.mark.parametrize("args", [
+    (0.0, 0.05, 0.25, 3.0, 100.0),  # cruise phase
+    (0.1, -0.02, 0.25, 3.0, 100.0),  # backwards
+    (0.0, 1e-4, 0.25, 3.0, 100.0),  # too short for a constant-acceleration phase
+    (0.3, 0.3, 0.1, 1.0, 20.0),  # no move
+])
+def test_scalar_at_equals_sample_bit_for_bit(args: tuple[float, ...]) -> None:
+    """The position loop's scalar path gives exactly the vectorised values (the lockstep
+    runs stay bit-identical whichever a caller uses), boundaries and outside included."""
+    p = JerkLimitedProfile(*args)
+    t = np.concatenate([np.linspace(-0.1, p.duration_s + 0.1, 4001),
+                        np.cumsum((0.0,) + p.segment_durations_s)])
+    vec = np.array(p.sample(t))
+    scalar = np.array([p.at(float(tk)) for tk in t]).T
+    assert np.array_equal(vec, scalar)
+
+
+def test_scalar_at_refuses_a_non_finite_time() -> None:
+    with pytest.raises(ScenarioError, match="nan"):
+        JerkLimitedProfile(0.0, 0.01, 0.1, 1.0, 10.0).at(float("nan"))

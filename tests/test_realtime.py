@@ -25,19 +25,21 @@ def test_paced_cycles_keep_the_schedule() -> None:
     assert timing.jitter_median_us <= timing.jitter_p99_us <= timing.jitter_max_us
 
 
-def test_an_overrun_is_counted_and_the_schedule_catches_up() -> None:
+def test_an_overrun_is_counted_and_the_schedule_is_re_anchored() -> None:
     pacer = RealtimePacer(1_000_000, spin_ns=0)
     pacer.wait()
     time.sleep(0.0035)  # one cycle's work takes 3.5 periods
     pacer.wait()
     assert pacer.overruns == 1
-    assert pacer.jitter_ns[-1] >= 2_500_000  # started 2.5 periods late, reported as such
+    late_ns = int(pacer.jitter_ns[-1])
+    assert late_ns >= 2_500_000  # started 2.5 periods late, reported as such
+    assert pacer.lag_ns == late_ns
     t = time.monotonic_ns()
-    pacer.wait()  # deadline 2 is already past: no sleep, a second overrun
-    pacer.wait()  # deadline 3 too
-    assert (time.monotonic_ns() - t) < 1_000_000
-    assert pacer.overruns == 3
+    pacer.wait()  # no burst to catch up: a whole period after the late start
+    assert time.monotonic_ns() - t >= 900_000
+    assert pacer.overruns == 1
     assert pacer.timing().work_max_us >= 3500.0
+    assert pacer.timing().lag_ms == pytest.approx(late_ns * 1e-6)
 
 
 def test_resync_starts_a_new_schedule_and_keeps_statistics() -> None:

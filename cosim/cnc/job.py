@@ -187,13 +187,12 @@ class ReversingMoves:
         loop = self._loop
         if loop is None or not math.isfinite(t_s):
             return self.demand_m
-        return float(loop.profile.sample([t_s - loop.t0_ns * 1e-9])[0][0])
+        return loop.profile.at(t_s - loop.t0_ns * 1e-9)[0]
 
     @property
     def target_m(self) -> float:
         """The end position of the move in progress, m."""
-        profile = self._profiles[max(self._k, 0) % 2]
-        return float(profile.sample([profile.duration_s])[0][0])
+        return float(self._profiles[max(self._k, 0) % 2].end_m)
 
 
 class BendPrograms:

@@ -66,7 +66,7 @@ class PositionLoop:
         self.ff = feedforward
         self.lead_s = lead_s
         self.use_scale = feedback == "scale"
-        self.demand_m = profile.sample([0.0])[0][0]
+        self.demand_m = profile.at(0.0)[0]
         self.following_error_m = 0.0
 
     def __call__(self, time_ns: int, actual: AxisActuals) -> float:
@@ -74,8 +74,7 @@ class PositionLoop:
         x = actual.scale_position_m if self.use_scale else actual.position_m
         t_meas = actual.time_s - self.t0_ns * 1e-9
         t_cmd = (time_ns - self.t0_ns) * 1e-9 + self.lead_s
-        pos, _, _, _ = self.profile.sample([t_meas])
-        _, vel, _, _ = self.profile.sample([t_cmd])
-        self.demand_m = float(pos[0])
+        at = self.profile.at
+        self.demand_m = at(t_meas)[0]
         self.following_error_m = self.demand_m - x
-        return self.ff * float(vel[0]) + self.Kv * self.following_error_m
+        return self.ff * at(t_cmd)[1] + self.Kv * self.following_error_m

@@ -14,6 +14,7 @@ segment), so sampling at any period does not accumulate error; the end state is 
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
@@ -75,6 +76,9 @@ class JerkLimitedProfile:
     _t0: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _state0: NDArray[np.float64] = field(init=False, repr=False, compare=False)
     _jerk: NDArray[np.float64] = field(init=False, repr=False, compare=False)
+    _t0_list: list[float] = field(init=False, repr=False, compare=False)
+    _state0_list: list[tuple[float, ...]] = field(init=False, repr=False, compare=False)
+    _jerk_list: list[float] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         for name in ("start_m", "end_m"):
@@ -132,6 +136,10 @@ class JerkLimitedProfile:
         object.__setattr__(self, "_t0", t0)
         object.__setattr__(self, "_state0", state0)
         object.__setattr__(self, "_jerk", jerk)
+        # plain-float copies for :meth:`at`
+        object.__setattr__(self, "_t0_list", [float(x) for x in t0])
+        object.__setattr__(self, "_state0_list", [tuple(float(x) for x in row) for row in state0])
+        object.__setattr__(self, "_jerk_list", [float(x) for x in jerk])
 
     @property
     def distance_m(self) -> float:
@@ -165,7 +173,7 @@ class JerkLimitedProfile:
         dt = tt - self._t0[idx]
         p0, v0, a0 = self._state0[idx, 0], self._state0[idx, 1], self._state0[idx, 2]
         jk = self._jerk[idx]
-        pos = p0 + v0 * dt + a0 * dt * dt / 2.0 + jk * dt**3 / 6.0
+        pos = p0 + v0 * dt + a0 * dt * dt / 2.0 + jk * (dt * dt * dt) / 6.0
         vel = v0 + a0 * dt + jk * dt * dt / 2.0
         acc = a0 + jk * dt
         done = t >= self.duration_s
@@ -175,6 +183,35 @@ class JerkLimitedProfile:
         acc = np.where(done | before, 0.0, acc)
         jerk = np.where(done | before, 0.0, jk)
         return pos, vel, acc, jerk
+
+    def at(self, t_s: float) -> tuple[float, float, float, float]:
+        """Position, velocity, acceleration and jerk at one time ``t_s`` (s from the start).
+
+        The per-cycle path of the CNC's position loop: the same closed form as
+        :meth:`sample` (the same values, bit for bit), in plain floats, without NumPy's
+        per-call overhead (about 15 µs a call against 1 µs).
+
+        Raises
+        ------
+        cosim.errors.ScenarioError
+            If ``t_s`` is not finite.
+        """
+        t = float(t_s)
+        if not math.isfinite(t):
+            raise ScenarioError(f"t_s = {t_s!r} is not a finite time")
+        if t >= self.duration_s:
+            return float(self.end_m), 0.0, 0.0, 0.0
+        if t < 0.0:
+            return float(self.start_m), 0.0, 0.0, 0.0
+        t0 = self._t0_list
+        i = min(max(bisect.bisect_right(t0, t) - 1, 0), 6)
+        dt = t - t0[i]
+        p0, v0, a0 = self._state0_list[i]
+        jk = self._jerk_list[i]
+        pos = p0 + v0 * dt + a0 * dt * dt / 2.0 + jk * (dt * dt * dt) / 6.0
+        vel = v0 + a0 * dt + jk * dt * dt / 2.0
+        acc = a0 + jk * dt
+        return pos, vel, acc, jk
 
     def sample_period(
         self, period_ns: int, *, extra_ns: int = 0
