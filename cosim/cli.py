@@ -77,9 +77,7 @@ def _cmd_dbc(args: argparse.Namespace) -> int:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from cosim.scenario import load_scenario
-    from cosim.sweep import parse_param, run_sweep
-
-    from cosim.sweep import ChatterSpec
+    from cosim.sweep import ChatterSpec, parse_param, run_sweep
 
     params = [parse_param(p) for p in args.param]
     chatter = ChatterSpec.parse(args.chatter) if args.chatter is not None else None
@@ -127,18 +125,21 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     except BaseException:
         trace.close()
         raise
-    server = MachineServer(machine, realtime=args.realtime)
+    # The serving thread reads the trace after every poll: a kernel socket left unread for
+    # long drops frames once its buffer is full.
+    server = MachineServer(machine, realtime=args.realtime, on_poll=trace.drain)
     try:
         server.start()
         nodes = ", ".join(str(d.node_id) for d in machine.drives)
         print(f"serving {scenario.machine.name} (CiA 402 nodes {nodes}) on {spec}; "
               "stop with Ctrl-C or SIGTERM", flush=True)
         while not stop.wait(0.2):
-            trace.drain()
+            pass
     finally:
         try:
             server.stop()
         finally:
+            trace.drain()  # what came after the thread's last poll
             trace.close()
             summary = {
                 "machine": scenario.machine.name, "bus": str(spec), "cycles": server.cycles,
@@ -172,7 +173,7 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
     print(f"results written to {out}/ (summary.json, signals.npz, {scenario.output.trace})")
     if result.ok:
         return EXIT_OK
-    return EXIT_CHECK_FAILED if result.reached_drives else EXIT_RUNTIME
+    return EXIT_RUNTIME if result.stopped_by_error else EXIT_CHECK_FAILED
 
 
 def _plant_outputs(machine: object) -> list[str]:

@@ -25,3 +25,7 @@ class AnalysisError(CosimError, ValueError):
 
 class CommissioningError(CosimError, RuntimeError):
     """A commissioning step failed (bring-up, drive fault, experiment)."""
+
+
+class DriveSilentError(CommissioningError):
+    """A drive stopped answering on the bus (no TPDO for a SYNC within the time-out)."""

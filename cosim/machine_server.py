@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 
 from cosim.errors import CosimError
@@ -42,6 +43,10 @@ class MachineServer:
         How long the loop blocks waiting for a frame before it checks for a stop, s.
     realtime : bool
         Run cycles on the machine's own clock when the SYNC stays away (see above).
+    on_poll : callable, optional
+        Called from the serving thread after every poll (every served cycle, and at least
+        every ``poll_s`` when idle), e.g. a bus trace's ``drain``: a kernel socket that is
+        not read often enough drops frames once its buffer (about 280 frames) is full.
 
     Attributes
     ----------
@@ -56,9 +61,11 @@ class MachineServer:
     """
 
     def __init__(
-        self, machine: VirtualMachine, poll_s: float = 0.02, *, realtime: bool = False
+        self, machine: VirtualMachine, poll_s: float = 0.02, *, realtime: bool = False,
+        on_poll: Callable[[], None] | None = None,
     ) -> None:
         self.machine = machine
+        self.on_poll = on_poll
         self.poll_s = poll_s
         self.realtime = realtime
         self.local_cycles = 0
@@ -100,6 +107,8 @@ class MachineServer:
                 synced = any(seen)
                 if synced and not all(seen):
                     self._await_sync(seen)
+                if self.on_poll is not None:
+                    self.on_poll()
                 if synced:
                     deadline = time.monotonic() + 1.5 * cycle_s
                     self.last_sync_ns = self.time_ns

@@ -79,7 +79,7 @@ def test_no_machine_on_the_bus_is_named(tmp_path: Path) -> None:
     sc = _scenario(extra=("cnc.tpdo_timeout_ms=200",))
     result = run_cnc_job(sc, tmp_path / "none")
     # canopen's SDO client times out at bring-up: the error names the node and the object
-    assert not result.ok and not result.reached_drives
+    assert not result.ok and result.stopped_by_error
     assert "node 1" in result.summary["error"] and "0x" in result.summary["error"]
     assert result.summary["error_stage"] == "bring-up" and result.summary["cycles"] == 0
     assert (tmp_path / "none" / "summary.json").exists()
@@ -106,7 +106,8 @@ def test_a_machine_that_stops_answering_stops_the_lockstep_cnc(tmp_path: Path) -
     finally:
         stopper.join(5)
         vm.close()
-    assert not result.ok
+    assert not result.ok and result.stopped_by_error
+    assert result.summary["error_kind"] == "DriveSilentError"
     assert "TPDO" in result.summary["error"] and "node(s) 1" in result.summary["error"]
     assert 250 <= result.t_ns.size <= 320  # everything up to the loss is recorded
     assert (tmp_path / "lost" / "summary.json").exists()
@@ -166,7 +167,7 @@ def test_realtime_cnc_stops_the_axis_when_a_drive_falls_silent(tmp_path: Path) -
         stopper.join(5)
         vm.close()
     s = result.summary
-    assert not result.ok
+    assert not result.ok and not result.stopped_by_error  # the axis was stopped on purpose
     assert "heartbeat of drive node 1 lost" in s["error"]
     assert s["heartbeats_lost"] == [1]
     assert s["late_cycles"] >= 250 and s["missing_tpdos"] >= 2 * 250

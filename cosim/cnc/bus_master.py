@@ -37,7 +37,7 @@ import can
 
 from cosim.clock import TickClock
 from cosim.cnc.axis_node import CncAxisNode
-from cosim.errors import CommissioningError, CosimError
+from cosim.errors import CosimError, DriveSilentError
 from cosim.master import CycleLoop, CycleObserver
 from cosim.realtime import RealtimePacer
 
@@ -99,7 +99,7 @@ class BusMaster(CycleLoop):
 
         Raises
         ------
-        CommissioningError
+        cosim.errors.DriveSilentError
             Lockstep: a drive sent not all its TPDOs within ``tpdo_timeout_s``.
         """
         pacer = self.pacer
@@ -118,7 +118,7 @@ class BusMaster(CycleLoop):
             if pacer is None:
                 nodes = ", ".join(str(a.node_id) for a, m in zip(cnc.axes, missing,
                                                                   strict=True) if m)
-                raise CommissioningError(
+                raise DriveSilentError(
                     f"drive node(s) {nodes} sent {sum(missing)} TPDO(s) too few within "
                     f"{self.tpdo_timeout_s:g} s of the SYNC at t = {t_ns * 1e-9:.3f} s: "
                     "is the machine running on this bus?"

@@ -100,9 +100,12 @@ class CncJobResult:
         return self.summary.get("error") is None
 
     @property
-    def reached_drives(self) -> bool:
-        """False when the job stopped before the drives were up (bring-up failed)."""
-        return self.summary.get("error_stage") not in ("set-up", "bring-up")
+    def stopped_by_error(self) -> bool:
+        """True when the job could not go on (the bring-up failed, or a drive stopped
+        answering), as opposed to an axis stopped by a fault reaction (a drive fault, a lost
+        heartbeat, a refused target, the parallelism watch)."""
+        return (self.summary.get("error_stage") in ("set-up", "bring-up")
+                or self.summary.get("error_kind") == "DriveSilentError")
 
     def text_summary(self) -> str:
         """A few lines for the console."""
@@ -421,6 +424,7 @@ class CncJob:
         """Bring every drive up for ``mode`` by SDO; the real-time schedule starts after."""
         self.configs = self.configs_for(mode)
         self.controller.configure(self.configs)
+        self.stage = "cyclic"
         if self.pacer is not None:
             self.pacer.resync()  # the SYNC starts after the bring-up
 
@@ -449,7 +453,7 @@ class CncJob:
         error: BaseException | None = None
         t_wall = time.perf_counter()
         try:
-            self.stage = "bring-up"
+            self.stage = "bring-up"  # until the drives are configured by SDO
             if sc.machine.fmu == "pressbrake":
                 from cosim.commissioning.pressbrake import bring_up
 
@@ -457,7 +461,6 @@ class CncJob:
             else:
                 self.configure(OperationMode.CSV)
                 self.enable()
-            self.stage = "cyclic"
             if sc.machine.fmu == "rackpinion":
                 self.sdo_write((OBJ_TENSION_TORQUE, 1, sc.rackpinion.preload_percent))
                 self.event(f"preload M_T = {sc.rackpinion.preload_percent} % by SDO 0x2300.1")
@@ -542,6 +545,7 @@ class CncJob:
                        for t, text, lvl in self.events],
             "error": None if error is None else str(error),
             "error_stage": None if error is None else self.stage,
+            "error_kind": None if error is None else type(error).__name__,
         }
         if self.pacer is not None:
             out["realtime"] = self.pacer.timing().as_dict()
