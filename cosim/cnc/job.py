@@ -32,7 +32,7 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -58,6 +58,9 @@ from cosim.scenario import Scenario
 from drivers.bus import BusSpec, open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode
+
+if TYPE_CHECKING:
+    from cosim.rerun_log import RerunRecorder
 
 #: Signals the CNC records each cycle (suffix, unit), for the master drive of the axis.
 SIGNALS: tuple[tuple[str, str], ...] = (
@@ -348,7 +351,7 @@ class CncJob:
             self.names = list(self.units)
             self.signals = SignalRecorder(self.names, self._sample)
             observers: list = [self.signals, self.trace]
-            self.recorder = None
+            self.recorder: RerunRecorder | None = None
             if out.rerun:
                 observers.append(self._rerun_observer(entity))
             self.pacer = RealtimePacer(clock.cycle_ns) if realtime else None
@@ -384,10 +387,11 @@ class CncJob:
              "torque": ["torque"] + [f"torque_node{c.node_id}" for c in self.configs[1:]]},
             images=[], has_bus=True,
         )
-        self.recorder = RerunRecorder(self.out_dir / "recording.rrd",
-                                      app_id=f"feeddrive-{machine}-cnc", blueprint=bp)
-        self._closers.append(self.recorder.close)
-        return RerunObserver(self.recorder, self.signals, self.units, self.trace)
+        recorder = RerunRecorder(self.out_dir / "recording.rrd",
+                                 app_id=f"feeddrive-{machine}-cnc", blueprint=bp)
+        self.recorder = recorder
+        self._closers.append(recorder.close)
+        return RerunObserver(recorder, self.signals, self.units, self.trace)
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a job event at the current simulation time."""
@@ -501,7 +505,7 @@ class CncJob:
         signals = {name.rsplit("/", 1)[-1]: self.signals.values(name).copy()
                    for name in self.names}
         summary = self._summary(error, t_wall, t_ns, signals)
-        np.savez(self.out_dir / "signals.npz", t_ns=t_ns, **signals)
+        np.savez(self.out_dir / "signals.npz", t_ns=t_ns, **signals)  # type: ignore[arg-type]
         (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
         if self.recorder is not None and self.events and not self.recorder.closed:
             self.recorder.text_log(
