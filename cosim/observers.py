@@ -41,11 +41,22 @@ class SignalRecorder:
         self.names = list(names)
         self._sample = sample
         self.decimate = decimate
-        self._t = np.zeros(_CHUNK, dtype=np.int64)
-        self._v = np.zeros((_CHUNK, len(self.names)))
+        # Fixed-size blocks, never copied while recording: growing one array by doubling
+        # would copy megabytes in a single cycle (a 1–3 ms stall of a real-time run).
+        self._blocks_t: list[np.ndarray] = []
+        self._blocks_v: list[np.ndarray] = []
+        self._new_block()
         self._n = 0
         self._count = 0
+        self._joined: tuple[int, np.ndarray, np.ndarray] | None = None
         self.flushed = 0  # samples already handed to :meth:`take_new`
+
+    def _new_block(self) -> None:
+        self._bt = np.zeros(_CHUNK, dtype=np.int64)
+        self._bv = np.zeros((_CHUNK, len(self.names)))
+        self._blocks_t.append(self._bt)
+        self._blocks_v.append(self._bv)
+        self._k = 0  # samples in the current block
 
     def on_start(self, master: LockstepMaster) -> None:
         """Nothing to prepare."""
@@ -55,35 +66,50 @@ class SignalRecorder:
         self._count += 1
         if self._count % self.decimate:
             return
-        if self._n == len(self._t):
-            self._t = np.concatenate([self._t, np.zeros_like(self._t)])
-            self._v = np.concatenate([self._v, np.zeros_like(self._v)])
-        n = self._n
-        self._t[n] = master.clock.time_ns
-        self._v[n] = self._sample()
-        self._n = n + 1
+        if self._k == _CHUNK:
+            self._new_block()
+        k = self._k
+        self._bt[k] = master.clock.time_ns
+        self._bv[k] = self._sample()
+        self._k = k + 1
+        self._n += 1
 
     def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
         """Nothing to release; the data stay available."""
 
+    def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """All samples as one (t, values) pair (joined once per new sample count)."""
+        n = self._n
+        if len(self._blocks_t) == 1:
+            return self._bt[:n], self._bv[:n]
+        if self._joined is None or self._joined[0] != n:
+            t = np.concatenate(self._blocks_t)[:n]
+            v = np.concatenate(self._blocks_v)[:n]
+            self._joined = (n, t, v)
+        return self._joined[1], self._joined[2]
+
     @property
     def t_ns(self) -> np.ndarray:
         """Sample times, ns."""
-        return self._t[: self._n]
+        return self._arrays()[0]
 
     def values(self, name: str) -> np.ndarray:
         """Recorded values of one signal."""
-        return self._v[: self._n, self.names.index(name)]
+        return self._arrays()[1][:, self.names.index(name)]
 
     def as_dict(self) -> dict[str, np.ndarray]:
         """All signals by name (views)."""
-        return {name: self._v[: self._n, j] for j, name in enumerate(self.names)}
+        v = self._arrays()[1]
+        return {name: v[:, j] for j, name in enumerate(self.names)}
 
     def take_new(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """The samples recorded since the last call (for chunked streaming)."""
         a, b = self.flushed, self._n
         self.flushed = b
-        return self._t[a:b].copy(), {n: self._v[a:b, j].copy() for j, n in enumerate(self.names)}
+        i0 = a // _CHUNK
+        t = np.concatenate(self._blocks_t[i0:])[a - i0 * _CHUNK:b - i0 * _CHUNK]
+        v = np.concatenate(self._blocks_v[i0:])[a - i0 * _CHUNK:b - i0 * _CHUNK]
+        return t, {n: v[:, j].copy() for j, n in enumerate(self.names)}
 
 
 class BusTrace:

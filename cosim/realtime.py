@@ -2,9 +2,10 @@
 
 In real-time mode the SYNC producer (our CNC, or the master of an in-process run) starts
 cycle *k* at ``t0 + k · T`` of the monotonic clock. :class:`RealtimePacer` waits for that
-instant: it sleeps until shortly before it (``time.sleep`` overshoots by 50–100 µs on a
-stock Linux kernel, p99 about 400 µs in a small VM) and spins the last 600 µs, so a cycle
-starts within a few µs of its deadline when the machine has a core free.
+instant: it sleeps until ``spin_ns`` before it and busy-waits the rest. ``time.sleep``
+overshoots by 50–100 µs on a stock Linux kernel, and in a small VM a sleeping vCPU can wake
+milliseconds late (measured here: 16 overruns in 20 s with a 600 µs spin, 1 with no sleep at
+all), so the scenario's default (``timing.realtime_spin_us``) never sleeps.
 
 It measures, per cycle,
 
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import math
 import time
+from array import array
 from dataclasses import dataclass
 
 import numpy as np
@@ -106,8 +108,7 @@ class RealtimePacer:
         self._t0: int | None = None
         self._k = 0
         self._last_start = 0
-        self._jitter = np.zeros(4096, dtype=np.int64)
-        self._n = 0
+        self._jitter = array("q")  # appended in O(1), never copied as a whole in a cycle
         self.overruns = 0
         self.lag_ns = 0
         self._work_max_ns = 0
@@ -154,26 +155,24 @@ class RealtimePacer:
         self._k = 0
 
     def _record(self, jitter_ns: int) -> None:
-        if self._n == len(self._jitter):
-            self._jitter = np.concatenate([self._jitter, np.zeros_like(self._jitter)])
-        self._jitter[self._n] = jitter_ns
-        self._n += 1
+        self._jitter.append(jitter_ns)
 
     @property
     def jitter_ns(self) -> np.ndarray:
         """Start jitter of every cycle so far, ns (a copy)."""
-        return self._jitter[: self._n].copy()
+        return np.array(self._jitter, dtype=np.int64)
 
     def timing(self) -> CycleTiming:
         """The statistics so far (cycle 0, which fixes the schedule, counts with jitter 0)."""
-        j = self._jitter[: self._n] * 1e-3
+        j = self.jitter_ns * 1e-3
+        n = len(self._jitter)
         nan = math.nan
         return CycleTiming(
-            cycles=self._n,
+            cycles=n,
             period_us=self.period_ns * 1e-3,
-            jitter_median_us=float(np.median(j)) if self._n else nan,
-            jitter_p99_us=float(np.percentile(j, 99)) if self._n else nan,
-            jitter_max_us=float(j.max()) if self._n else nan,
+            jitter_median_us=float(np.median(j)) if n else nan,
+            jitter_p99_us=float(np.percentile(j, 99)) if n else nan,
+            jitter_max_us=float(j.max()) if n else nan,
             overruns=self.overruns,
             work_max_us=self._work_max_ns * 1e-3,
             lag_ms=self.lag_ns * 1e-6,

@@ -126,10 +126,22 @@ class BusSection:
 
 @dataclass
 class TimingSection:
-    """``[timing]``: the drive tick and the bus cycle, both in µs (whole numbers)."""
+    """``[timing]``: the drive tick and the bus cycle, both in µs (whole numbers).
+
+    Attributes
+    ----------
+    drive_tick_us, bus_cycle_us : int
+        Drive tick (current and velocity loops) and bus cycle (SYNC), µs.
+    realtime_spin_us : int
+        Real-time mode (``--realtime``): busy-wait this long before each cycle's deadline
+        and sleep before that, µs. The default (a whole cycle or more) never sleeps: the
+        most exact pacing, at the price of one core at 100 %; a sleep can wake up
+        milliseconds late in a virtual machine. 0 sleeps only.
+    """
 
     drive_tick_us: int = field(default=125, metadata=_positive())
     bus_cycle_us: int = field(default=1000, metadata=_positive())
+    realtime_spin_us: int = field(default=1_000_000, metadata=_positive(0, 10_000_000, True))
 
 
 @dataclass

@@ -27,6 +27,7 @@ stops the axis, keeps the recording up to the fault and is reported in the summa
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -354,7 +355,9 @@ class CncJob:
             self.recorder: RerunRecorder | None = None
             if out.rerun:
                 observers.append(self._rerun_observer(entity))
-            self.pacer = RealtimePacer(clock.cycle_ns) if realtime else None
+            self.pacer = (RealtimePacer(clock.cycle_ns,
+                                        spin_ns=scenario.timing.realtime_spin_us * 1000)
+                          if realtime else None)
             observers.append(Progress(0.0, "cnc", enabled=progress))
             self.master: CycleLoop
             if self.machine is not None:
@@ -430,6 +433,11 @@ class CncJob:
         self.controller.configure(self.configs)
         self.stage = "cyclic"
         if self.pacer is not None:
+            # A full collection now, and everything that exists moved out of the collector's
+            # reach: a later generation-2 pass over the whole heap (FMU, EDS, canopen
+            # objects) would stall one cycle by about 100 ms.
+            gc.collect()
+            gc.freeze()
             self.pacer.resync()  # the SYNC starts after the bring-up
 
     def enable(self, max_cycles: int = 100) -> int:
