@@ -23,7 +23,6 @@ from cosim.analysis.modal import fit_modes  # noqa: E402
 from cosim.commissioning.rackpinion import run_rackpinion  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 
-
 POL_ORDER = int(sys.argv[1]) if len(sys.argv) > 1 else 60
 
 

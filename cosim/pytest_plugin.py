@@ -106,9 +106,9 @@ class MachineFixture:
 @pytest.fixture
 def feeddrive_machine(request: pytest.FixtureRequest) -> Iterator[MachineFixture]:
     """A virtual machine served on a CAN bus for the test (see the module docstring)."""
+    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.machine import VirtualMachine, bus_spec_of
     from cosim.machine_server import MachineServer
-    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.scenario import load_scenario
 
     marker = request.node.get_closest_marker("feeddrive_machine")

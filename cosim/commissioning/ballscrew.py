@@ -25,7 +25,6 @@ import time
 from pathlib import Path
 from typing import Any
 
-
 from cosim.analysis.ballscrew_model import BallscrewParameters, analytic_summary
 from cosim.analysis.frf import Frf, h1_frf
 from cosim.analysis.modal import (
