@@ -116,13 +116,15 @@ def lockstep(seconds: float, out: Path) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=60.0, help="real-time run, s")
+    ap.add_argument("--seconds", type=float, default=60.0,
+                    help="real-time run, s (0: skip it)")
     ap.add_argument("--lockstep-seconds", type=float, default=10.0, help="lockstep runs, s")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="bench-rt-") as tmp:
         t = time.perf_counter()
-        machine_stalls(min(10.0, args.seconds))
-        realtime(args.seconds, Path(tmp))
+        if args.seconds > 0:  # 0: the lockstep rows only (e.g. inside an emulated VM)
+            machine_stalls(min(10.0, args.seconds))
+            realtime(args.seconds, Path(tmp))
         lockstep(args.lockstep_seconds, Path(tmp))
         print(f"benchmark wall time {time.perf_counter() - t:.1f} s")
 

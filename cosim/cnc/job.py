@@ -530,7 +530,12 @@ class CncJob:
         fe = fe[np.isfinite(fe)]
         prog = self.program
         x = signals["position"]
-        final_err = (prog.target_m - float(x[-1])) if prog is not None and x.size else math.nan
+        demand = signals["position_demand"]
+        # The end error of the last move, when the run ended at rest on it (not mid-move, as
+        # a --duration run may).
+        final_err = math.nan
+        if prog is not None and x.size and demand[-1] == prog.target_m:
+            final_err = prog.target_m - float(x[-1])
         sim_s = self.master.clock.time_ns * 1e-9
         wall = time.perf_counter() - t_wall
         stepping = ("lockstep, machine in this process" if self.in_process
