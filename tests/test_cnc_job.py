@@ -246,3 +246,19 @@ def test_scenario_file_with_its_own_eds(tmp_path: Path) -> None:
     result = run_cnc_job(sc, tmp_path / "out", in_process=True, moves=1)
     assert result.ok, result.summary["error"]
     assert result.summary["max_following_error_m"] < 5e-4
+
+
+def test_cnc_heartbeat_on_the_wire(tmp_path: Path) -> None:
+    """The CNC's heartbeat as the drives see it: 0x77F, one byte 0x05 (operational), every
+    cnc.heartbeat_ms of simulation time from the first cyclic SYNC; counted in the budget."""
+    import can
+
+    sc = _scenario(extra=("experiments.move.dwell_s=0.05", "cnc.heartbeat_ms=40"))
+    result = run_cnc_job(sc, tmp_path / "hb", in_process=True, moves=1)
+    assert result.ok
+    with can.LogReader(str(tmp_path / "hb" / "bus.log")) as reader:
+        beats = [(round(m.timestamp * 1e3), bytes(m.data)) for m in reader
+                 if m.arbitration_id == 0x77F]
+    times = [t for t, _ in beats]
+    assert {data for _, data in beats} == {b"\x05"}
+    assert np.all(np.diff(times) == 40) and len(times) >= result.summary["cycles"] // 40
