@@ -129,7 +129,9 @@ def test_dead_machine_stops_the_lockstep_cnc(
     assert cnc.proc.wait(timeout=120) == 4, cnc.stderr_text()
     summary = json.loads((tmp_path / "cnc" / "summary.json").read_text())
     assert "node(s) 1" in summary["error"] and "TPDO" in summary["error"]
-    assert summary["error_kind"] == "DriveSilentError" and summary["cycles"] >= 20
+    # 20 TPDO1 frames were seen before the kill: at least 19 whole cycles (the last one may
+    # have lost its TPDO2 with the machine)
+    assert summary["error_kind"] == "DriveSilentError" and summary["cycles"] >= 19
     assert np.load(tmp_path / "cnc" / "signals.npz")["t_ns"].size == summary["cycles"]
 
 
