@@ -23,13 +23,10 @@ During bring-up the CNC's SDO client blocks on answers, so :meth:`VirtualServoDr
 answers frames from a thread; afterwards the lockstep loop polls from the main thread.
 
 Measuring function (manufacturer object 0x2100, written by SDO, e.g. with the lockstep
-``CyclicAxis.sdo_write_frame``): .3 chirp type (1 linear, 2 exponential), .4 injection point
-(1 torque in N m, 2 velocity setpoint in the velocity unit, :class:`ExcitationPoint`),
-.5 amplitude, .6/.7 start/end frequency (Hz), .8 duration (s), then .1 = 1 starts it in
-Operation enabled (.1 = 0 stops it). From the next SYNC the drive generates the chirp per
-drive tick into ``firmware.set_excitation`` and copies ``firmware.trace`` after every cycle;
-.2 shows the status and .9 the samples recorded. :meth:`VirtualServoDrive.measurement`
-returns the excitation and the traces as arrays (:class:`Measurement`).
+``CyclicAxis.sdo_write_frame``): :mod:`drivers.measuring` holds its state machine, the chirp
+and the trace buffer; from the SYNC after .1 = 1 the drive hands the chirp of each cycle to
+``firmware.set_excitation`` and copies ``firmware.trace`` after every cycle.
+:meth:`VirtualServoDrive.measurement` returns the excitation and the traces as arrays.
 
 Faults (transition 13, EMCY with the code, fault reaction = the 0x6085 quick-stop ramp as a
 CSV ramp to zero speed, then Fault with the firmware OFF): following error (CSP, 0x6065 /
@@ -48,17 +45,15 @@ feed constant (0x2200.2) / 2π, i.e. m/s of the motor-side linear axis.
 from __future__ import annotations
 
 import contextlib
-import enum
 import functools
 import math
 import struct
 import threading
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import can
-import numpy as np
 
 from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS
 from drivers.cia402 import (
@@ -74,13 +69,12 @@ from drivers.cia402 import (
 from drivers.emcy import REGISTER_BITS, EmcyCode, ErrorRegister, emcy_frame
 from drivers.errors import DriversError, FirmwareError, ProtocolError
 from drivers.firmware_api import (
-    TRACE_SIGNALS,
     Actuals,
-    ExcitationPoint,
     FirmwareChannel,
     FirmwareGains,
     FirmwareMode,
 )
+from drivers.measuring import Measurement, MeasuringFunction
 from drivers.nmt import (
     HEARTBEAT_BASE,
     NMT_COB_ID,
@@ -131,22 +125,6 @@ class DriveSetupError(DriversError, ValueError):
     """A :class:`VirtualServoDrive` constructor argument is invalid."""
 
 
-class MeasurementStatus(enum.IntEnum):
-    """0x2100.2 status of the measuring function."""
-
-    IDLE = 0
-    RUNNING = 1
-    FINISHED = 2
-    ABORTED = 3  # stopped by 0x2100.1 = 0 or by leaving Operation enabled
-
-
-class Sweep(enum.IntEnum):
-    """0x2100.3 excitation type."""
-
-    LINEAR_CHIRP = 1  # instantaneous frequency linear in time
-    EXPONENTIAL_CHIRP = 2  # instantaneous frequency exponential in time
-
-
 @dataclass
 class DriveCounters:
     """Frame counters of one drive (ignored frames never raise; they are counted here)."""
@@ -175,73 +153,6 @@ class FaultRecord:
     time_ns: int
     code: int
     message: str
-
-
-@dataclass(frozen=True)
-class Measurement:
-    """Result of the measuring function (0x2100), one sample per drive tick.
-
-    Attributes
-    ----------
-    tick_s : float
-        Drive tick, s.
-    start_time_ns : int
-        Simulation time at the start of the first excited tick.
-    point : ExcitationPoint
-        Injection point.
-    sweep : Sweep
-        Chirp type.
-    amplitude : float
-        Excitation amplitude (N m at TORQUE, velocity unit at VELOCITY).
-    f_start_Hz, f_end_Hz, duration_s : float
-        Chirp parameters.
-    excitation : numpy.ndarray
-        Sample added during tick i.
-    signals : dict[str, numpy.ndarray]
-        ``TRACE_SIGNALS`` traces, sample i taken at the end of tick i (torque: applied
-        during tick i).
-    status : MeasurementStatus
-        Status when the data were taken.
-    """
-
-    tick_s: float
-    start_time_ns: int
-    point: ExcitationPoint
-    sweep: Sweep
-    amplitude: float
-    f_start_Hz: float
-    f_end_Hz: float
-    duration_s: float
-    excitation: np.ndarray
-    signals: dict[str, np.ndarray]
-    status: MeasurementStatus
-
-    @property
-    def n_samples(self) -> int:
-        """Recorded ticks."""
-        return int(self.excitation.shape[0])
-
-    @property
-    def time_s(self) -> np.ndarray:
-        """Start time of each tick, s (the trace sample i belongs to the end of tick i)."""
-        return self.start_time_ns * 1e-9 + np.arange(self.n_samples) * self.tick_s
-
-
-def chirp(
-    t_s: np.ndarray, amplitude: float, f_start_Hz: float, f_end_Hz: float, duration_s: float,
-    sweep: Sweep = Sweep.LINEAR_CHIRP,
-) -> np.ndarray:
-    """Chirp samples ``A·sin(φ(t))``.
-
-    Linear: φ = 2π (f0 t + (f1 − f0) t² / 2T). Exponential: φ = 2π f0 (k^t − 1)/ln k with
-    k = (f1/f0)^(1/T).
-    """
-    if sweep is Sweep.EXPONENTIAL_CHIRP:
-        log_k = math.log(f_end_Hz / f_start_Hz) / duration_s
-        phase = _TWO_PI * f_start_Hz * np.expm1(log_k * t_s) / log_k
-    else:
-        phase = _TWO_PI * (f_start_Hz * t_s + 0.5 * (f_end_Hz - f_start_Hz) / duration_s * t_s**2)
-    return amplitude * np.sin(phase)
 
 
 @dataclass
@@ -278,23 +189,6 @@ class _Ramp:
     deceleration: float  # velocity unit / s
     zero_cycles: int = 0
     still_cycles: int = 0  # consecutive cycles at standstill since the ramp reached zero
-
-
-@dataclass
-class _MeasuringState:
-    status: MeasurementStatus = MeasurementStatus.IDLE
-    point: ExcitationPoint = ExcitationPoint.NONE
-    sweep: Sweep = Sweep.LINEAR_CHIRP
-    amplitude: float = 0.0
-    f_start_Hz: float = 0.0
-    f_end_Hz: float = 0.0
-    duration_s: float = 0.0
-    n_total: int = 0
-    n_excited: int = 0  # ticks whose excitation was handed to the firmware
-    n_traced: int = 0  # ticks whose trace was captured
-    start_time_ns: int = 0
-    excitation: np.ndarray = field(default_factory=lambda: np.zeros(0))
-    trace: np.ndarray = field(default_factory=lambda: np.zeros((len(TRACE_SIGNALS), 0)))
 
 
 class VirtualServoDrive:
@@ -385,7 +279,7 @@ class VirtualServoDrive:
         self._fe_inc = 0
         self._fe_exceeded = False
         self._prev_position_target: int | None = None
-        self._mf = _MeasuringState()
+        self._mf = MeasuringFunction(tick_ns, firmware.ticks_per_cycle)
         self._rpdos: list[_RxPdo] = []
         self._tpdos: list[_TxPdo] = []
         self._dispatch: dict[int, Callable[[can.Message], bool]] = {}
@@ -650,23 +544,10 @@ class VirtualServoDrive:
         drivers.errors.ProtocolError
             If the measuring function never ran.
         """
-        mf = self._mf
-        if mf.n_total == 0:
+        m = self._mf.measurement()
+        if m is None:
             raise ProtocolError(f"node {self.node_id}: the measuring function (0x2100) never ran")
-        n = mf.n_traced
-        return Measurement(
-            tick_s=self.tick_ns * 1e-9,
-            start_time_ns=mf.start_time_ns,
-            point=mf.point,
-            sweep=mf.sweep,
-            amplitude=mf.amplitude,
-            f_start_Hz=mf.f_start_Hz,
-            f_end_Hz=mf.f_end_Hz,
-            duration_s=mf.duration_s,
-            excitation=mf.excitation[:n].copy(),
-            signals={name: mf.trace[i, :n].copy() for i, name in enumerate(TRACE_SIGNALS)},
-            status=mf.status,
-        )
+        return m
 
     # ------------------------------------------------------------------ frames
 
@@ -1160,89 +1041,38 @@ class VirtualServoDrive:
 
     def _excite(self) -> None:
         mf = self._mf
-        if mf.status is not MeasurementStatus.RUNNING:
+        if not mf.running:
             return
         if self.state_machine.state is not State.OPERATION_ENABLED:
-            mf.status = MeasurementStatus.ABORTED
+            mf.abort()
             self._measuring_status_update()
             return
-        tpc = self.firmware.ticks_per_cycle
-        if mf.n_excited == 0:
-            mf.start_time_ns = self._now_ns
-        start = mf.n_excited
-        stop = min(start + tpc, mf.n_total)
-        ticks = np.arange(start, start + tpc)
-        samples = chirp(
-            ticks * (self.tick_ns * 1e-9), mf.amplitude, mf.f_start_Hz, mf.f_end_Hz,
-            mf.duration_s, mf.sweep,
-        )
-        samples[stop - start :] = 0.0  # past the duration
-        mf.excitation[start:stop] = samples[: stop - start]
-        mf.n_excited = stop
-        self.firmware.set_excitation(mf.point, samples)
+        self.firmware.set_excitation(mf.point, mf.excite(self._now_ns))
 
     def _capture_trace(self) -> None:
         mf = self._mf
         if mf.n_traced >= mf.n_excited:
             return
-        start, stop = mf.n_traced, mf.n_excited
-        mf.trace[:, start:stop] = self.firmware.trace[:, : stop - start]
-        mf.n_traced = stop
-        if mf.status is MeasurementStatus.RUNNING and mf.n_traced >= mf.n_total:
-            mf.status = MeasurementStatus.FINISHED
-            self.od.set(0x2100, 1, 0)
+        if mf.capture(self.firmware.trace):
+            self.od.set(0x2100, 1, 0)  # finished: the start object falls back
         self._measuring_status_update()
 
     def _measuring_status_update(self) -> None:
         self.od.set(0x2100, 2, int(self._mf.status))
         self.od.set(0x2100, 9, int(self._mf.n_traced))
 
-    def _start_measuring(self, pending: tuple[int, Value]) -> None:
-        """0x2100.1 = 1: validate the parameters and arm the chirp for the next SYNC."""
-
-        def get(sub: int) -> Value:
-            return pending[1] if pending[0] == sub else self.od.get(0x2100, sub)
-
-        if self.state_machine.state is not State.OPERATION_ENABLED:
-            raise DeviceStateError(
-                f"measuring function start needs Operation enabled, drive is in "
-                f"{self.state_machine.state.name}"
-            )
-        sweep = Sweep(int(get(3)))
-        point = ExcitationPoint(int(get(4)))
-        amplitude, f0, f1, duration = (float(get(s)) for s in (5, 6, 7, 8))
-        nyquist = 0.5e9 / self.tick_ns
-        if not 0.0 < f0 <= nyquist or not 0.0 < f1 <= nyquist:
-            raise ValueRangeError(
-                f"0x2100.6/7: chirp {f0}..{f1} Hz must lie in (0, {nyquist:.0f}] Hz"
-            )
-        if sweep is Sweep.EXPONENTIAL_CHIRP and f0 == f1:
-            raise ValueRangeError(f"0x2100.3: exponential chirp needs f_start != f_end ({f0} Hz)")
-        n_total = round(duration * 1e9 / self.tick_ns)
-        if not 0 < n_total <= 600 * 1e9 / self.tick_ns:
-            raise ValueRangeError(f"0x2100.8: duration {duration} s must lie in (0, 600] s")
-        self._mf = _MeasuringState(
-            status=MeasurementStatus.RUNNING,
-            point=point,
-            sweep=sweep,
-            amplitude=amplitude,
-            f_start_Hz=f0,
-            f_end_Hz=f1,
-            duration_s=duration,
-            n_total=n_total,
-            excitation=np.zeros(n_total),
-            trace=np.zeros((len(TRACE_SIGNALS), n_total)),
-        )
-
     # ------------------------------------------------------------------ OD hooks
 
     def _validate_measuring(self, entry: OdEntry, value: Value) -> None:
-        running = self._mf.status is MeasurementStatus.RUNNING
+        mf = self._mf
+        running = mf.running
         if entry.subindex == 1:
             if value == 1 and not running:
-                self._start_measuring((1, value))
+                state = self.state_machine.state
+                mf.start(lambda sub: value if sub == 1 else self.od.get(0x2100, sub),
+                         state is State.OPERATION_ENABLED, state.name)
             elif value == 0 and running:
-                self._mf.status = MeasurementStatus.ABORTED
+                mf.abort()
                 self._measuring_status_update()
             elif value == 1 and running:
                 raise DeviceStateError("measuring function is already running")
@@ -1419,7 +1249,7 @@ class VirtualServoDrive:
             self.state_machine = Cia402StateMachine()
             self._errors.clear()
             self._ramp = None
-            self._mf = _MeasuringState()
+            self._mf = MeasuringFunction(self.tick_ns, self.firmware.ticks_per_cycle)
             self._fe_ns = self._fe_inc = self._torque_limited_ns = 0
             self._fe_exceeded = False
             self._prev_position_target = None

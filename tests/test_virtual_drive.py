@@ -28,9 +28,10 @@ from drivers.firmware_api import (
     FirmwareGains,
     FirmwareMode,
 )
+from drivers.measuring import MeasurementStatus, Sweep, chirp
 from drivers.nmt import NmtState
 from drivers.sdo import download_request, parse_response, upload_request
-from drivers.virtual_drive import MeasurementStatus, Sweep, VirtualServoDrive, chirp
+from drivers.virtual_drive import VirtualServoDrive
 
 NODE = 3
 CYCLE_NS = 1_000_000

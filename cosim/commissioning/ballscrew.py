@@ -46,7 +46,7 @@ from cosim.scenario import ChirpSection, Scenario
 from drivers.busload import bus_load_percent
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import ExcitationPoint
-from drivers.virtual_drive import Measurement
+from drivers.measuring import Measurement
 
 ENTITY = "/ballscrew/x"
 PLOTS = {

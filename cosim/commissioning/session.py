@@ -42,7 +42,7 @@ from drivers.bus import open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode, State
 from drivers.firmware_api import ExcitationPoint
-from drivers.virtual_drive import Measurement, MeasurementStatus, Sweep
+from drivers.measuring import Measurement, MeasurementStatus, Sweep
 
 #: Manufacturer objects of the drive's EDS (drivers/eds/servo_drive.eds).
 OBJ_GAINS = 0x2000  # sub 1 Kp, 2 Ki, 3 Ka, 4 Kt, 5 acceleration-feedback gain (s), 6 tau, 7 Kv_pos
