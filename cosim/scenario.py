@@ -646,7 +646,9 @@ def _validate(sc: Scenario) -> None:
 _PDO_OBJECT = re.compile(r"^0x([0-9A-Fa-f]{4})\.(\d{1,3}):(\d{1,2})$")
 
 
-def parse_pdo_mappings(pdos: list[list[str]], key: str) -> tuple[tuple[tuple[int, int, int], ...], ...]:
+def parse_pdo_mappings(
+    pdos: list[list[str]], key: str
+) -> tuple[tuple[tuple[int, int, int], ...], ...]:
     """PDO mappings from ``[["0x6041.0:16", "0x6064.0:32"], ...]`` to (index, sub, bits).
 
     Raises

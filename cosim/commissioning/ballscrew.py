@@ -294,9 +294,10 @@ def _analyse(
 
     cycle_s = session.master.clock.cycle_ns * 1e-9
     budget = config_frames + [PeriodicFrame("SYNC", 0, cycle_s)]
-    load_budget = bus_load_percent(budget, bitrate, warn=True)
+    load_budget = bus_load_percent(budget, bitrate, warn=False)  # run_entry warns (below)
     # classic CAN 125 k..1 M and CAN FD over the drive as brought up (cosim.busload_report)
-    load_table = run_entry([axis.config for axis in session.cnc.axes], bitrate, session.cnc.heartbeat_ms)
+    load_table = run_entry([axis.config for axis in session.cnc.axes], bitrate,
+                           session.cnc.heartbeat_ms)
     session.load.stop()
     measured: dict[str, Any] = {
         "open_loop": {

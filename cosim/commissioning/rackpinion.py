@@ -250,7 +250,8 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
     for i, axis in enumerate(session.cnc.axes, 1):
         budget += axis.config.periodic_frames(f"drive{i}")
     # classic CAN 125 k..1 M and CAN FD over both drives as brought up (cosim.busload_report)
-    load_table = run_entry([axis.config for axis in session.cnc.axes], sc.bus.bitrate, session.cnc.heartbeat_ms)
+    load_table = run_entry([axis.config for axis in session.cnc.axes], sc.bus.bitrate,
+                           session.cnc.heartbeat_ms)
     session.load.stop()
     coh = frf.coherence[(frf.f_Hz >= band[0]) & (frf.f_Hz <= band[1])]
     summary: dict[str, Any] = {
@@ -270,7 +271,8 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
         "bus": {
             "bitrate": sc.bus.bitrate,
             "load_percent": session.load.mean_percent(),
-            "load_percent_cyclic_budget": bus_load_percent(budget, sc.bus.bitrate, warn=True),
+            # warned once, with the FD alternatives, by run_entry's BusCycleWarning
+            "load_percent_cyclic_budget": bus_load_percent(budget, sc.bus.bitrate, warn=False),
             "frames": session.bus_trace.count,
             "axes": len(session.cnc.axes),
         },

@@ -18,8 +18,9 @@ from drivers.emcy import EMCY_BASE
 from drivers.nmt import HEARTBEAT_BASE, NMT_COB_ID
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE
 
-# CiA 301 predefined connection set, function codes (COB-ID bits 7..10). NMT 0x000, SYNC 0x080, EMCY 0x080 + node, SDO 0x580/0x600 + node, heartbeat 0x700 + node:
-# the protocol modules' own constants.
+#: CiA 301 predefined connection set, function codes (COB-ID bits 7..10). NMT 0x000, SYNC
+#: 0x080, EMCY 0x080 + node, SDO 0x580/0x600 + node and heartbeat 0x700 + node are the
+#: protocol modules' own constants (imported above).
 TIME_COB_ID = 0x100
 TPDO_BASES = (0x180, 0x280, 0x380, 0x480)
 RPDO_BASES = (0x200, 0x300, 0x400, 0x500)
