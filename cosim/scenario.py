@@ -191,6 +191,10 @@ class DriveSection:
     rpdo, tpdo : list of list of str
         PDO mappings, one list per PDO of objects ``"0xIIII.S:BITS"`` (e.g.
         ``["0x6041.0:16", "0x6064.0:32"]``); empty: the EDS defaults for the mode.
+    manufacturer_objects : bool
+        Write the virtual drive's manufacturer objects at bring-up (0x2000 gains, 0x2200
+        scaling, 0x2300 tension torque); set false for a real drive (its own tuning stays,
+        the CNC keeps the scaling to itself; 0x6072 and every CiA 402 object are written).
     gains : GainsSection
         Firmware gains, written by SDO at bring-up.
     """
@@ -208,6 +212,7 @@ class DriveSection:
     eds: str = ""
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
+    manufacturer_objects: bool = True
     gains: GainsSection = field(default_factory=GainsSection)
 
 

@@ -262,3 +262,30 @@ def test_cnc_heartbeat_on_the_wire(tmp_path: Path) -> None:
     times = [t for t, _ in beats]
     assert {data for _, data in beats} == {b"\x05"}
     assert np.all(np.diff(times) == 40) and len(times) >= result.summary["cycles"] // 40
+
+
+def test_real_drive_mode_writes_no_manufacturer_object(tmp_path: Path) -> None:
+    """drive.manufacturer_objects = false (a real drive): the bring-up sends CiA 301/402
+    objects only — no SDO download to 0x2000 (gains), 0x2200 (scaling) or 0x2300 — and the
+    job still brings the drive up, enables it and moves."""
+    import can
+
+    from cosim.cnc.bringup import bringup_writes
+    from cosim.cnc.drive_config import DriveConfig
+    from drivers.cia402 import OperationMode
+    from drivers.firmware_api import FirmwareGains
+
+    gains = FirmwareGains(Kp=700.0, Ki=500.0, Ka=0.887, Kt=0.72, torque_limit_Nm=20.0)
+    for manufacturer in (True, False):
+        config = DriveConfig(node_id=1, mode=OperationMode.CSV, gains=gains,
+                             manufacturer_objects=manufacturer)
+        indices = {w.index for w in bringup_writes(config)}
+        assert (0x2000 in indices and 0x2200 in indices) is manufacturer
+        assert 0x6072 in indices and 0x6076 in indices and 0x608F in indices
+    sc = _scenario(extra=("drive.manufacturer_objects=false", "experiments.move.dwell_s=0.05"))
+    result = run_cnc_job(sc, tmp_path / "real", in_process=True, moves=1)
+    assert result.ok, result.summary["error"]
+    with can.LogReader(str(tmp_path / "real" / "bus.log")) as reader:
+        sdo_objects = {int.from_bytes(bytes(m.data[1:3]), "little") for m in reader
+                       if m.arbitration_id == 0x601}
+    assert 0x6060 in sdo_objects and not sdo_objects & {0x2000, 0x2200, 0x2300}

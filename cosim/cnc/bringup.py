@@ -182,8 +182,13 @@ def bringup_writes(config: DriveConfig) -> list[SdoWrite]:
         SdoWrite(0x1006, 0, config.cycle_us, "communication cycle period, µs"),
         SdoWrite(0x6060, 0, int(config.mode), f"modes of operation: {config.mode.name}"),
         SdoWrite(0x608F, 1, config.encoder_counts_per_rev, "encoder increments per revolution"),
-        SdoWrite(0x2200, 1, config.scale_resolution_nm, "linear scale resolution, nm"),
-        SdoWrite(0x2200, 2, config.feed_constant_nm, "feed constant, nm/rev"),
+    ]
+    if config.manufacturer_objects:  # the virtual drive's scaling objects (its EDS)
+        writes += [
+            SdoWrite(0x2200, 1, config.scale_resolution_nm, "linear scale resolution, nm"),
+            SdoWrite(0x2200, 2, config.feed_constant_nm, "feed constant, nm/rev"),
+        ]
+    writes += [
         SdoWrite(0x6076, 0, config.rated_torque_mNm, "motor rated torque, mN m"),
         SdoWrite(0x6065, 0, config.following_error_window_inc, "following error window, inc"),
         SdoWrite(0x6066, 0, config.following_error_timeout_ms, "following error time out, ms"),
@@ -199,8 +204,10 @@ def bringup_writes(config: DriveConfig) -> list[SdoWrite]:
             )
         )
     if config.gains is not None:
-        for name, sub in GAIN_SUBINDEX.items():
-            writes.append(SdoWrite(0x2000, sub, float(getattr(config.gains, name)), f"gain {name}"))
+        if config.manufacturer_objects:
+            for name, sub in GAIN_SUBINDEX.items():
+                writes.append(
+                    SdoWrite(0x2000, sub, float(getattr(config.gains, name)), f"gain {name}"))
         writes.append(SdoWrite(0x6072, 0, config.max_torque_permille, "max torque, ‰"))
     return writes
 

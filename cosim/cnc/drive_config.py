@@ -118,6 +118,10 @@ class DriveConfig:
         Drive's consumer time for the CNC heartbeat (0x1016.1), ms; 0 off.
     eds_path : Path
         The drive's EDS.
+    manufacturer_objects : bool
+        Write the virtual drive's manufacturer objects at bring-up (0x2200 scale resolution
+        and feed constant, 0x2000 gains). False for a real drive, whose manufacturer objects
+        differ: the CNC then keeps the scaling to itself, and the drive keeps its own tuning.
 
     Raises
     ------
@@ -141,6 +145,7 @@ class DriveConfig:
     cnc_node_id: int = 0x7F
     heartbeat_consumer_ms: int = 0
     eds_path: Path = field(default=SERVO_DRIVE_EDS)
+    manufacturer_objects: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.node_id, int) or not 1 <= self.node_id <= 127:

@@ -473,7 +473,7 @@ class CncJob:
             else:
                 self.configure(OperationMode.CSV)
                 self.enable()
-            if sc.machine.fmu == "rackpinion":
+            if sc.machine.fmu == "rackpinion" and sc.drive.manufacturer_objects:
                 self.sdo_write((OBJ_TENSION_TORQUE, 1, sc.rackpinion.preload_percent))
                 self.event(f"preload M_T = {sc.rackpinion.preload_percent} % by SDO 0x2300.1")
             self.controller.run(5)

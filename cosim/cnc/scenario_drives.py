@@ -146,6 +146,7 @@ def drive_config_of(
         cnc_node_id=scenario.cnc.node_id,
         heartbeat_consumer_ms=d.heartbeat_consumer_ms,
         eds_path=Path(d.eds) if d.eds else SERVO_DRIVE_EDS,
+        manufacturer_objects=d.manufacturer_objects,
     )
 
 
