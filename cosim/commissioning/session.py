@@ -266,29 +266,15 @@ class CommissioningSession:
         return self.controller.configure(configs)
 
     def enable(self, max_cycles: int = 100) -> int:
-        """Walk the drives to Operation enabled with cyclic controlwords.
-
-        Returns
-        -------
-        int
-            Cycles it took.
-
-        Raises
-        ------
-        CommissioningError
-            If a drive is not enabled after ``max_cycles``.
-        """
+        """Walk the drives to Operation enabled; the cycles it took
+        (:meth:`cosim.cnc.controller.CncController.enable`, which raises
+        :class:`CommissioningError` when they are not enabled after ``max_cycles``)."""
         return self.controller.enable(max_cycles)
 
     def sdo_write(self, *items: tuple[int, int, float | int], node: int = 0) -> None:
-        """Expedited SDO writes ``(index, subindex, value)`` to drive number ``node`` (0: the
-        master), sent in one cycle of the lockstep loop, in order; waits for every answer.
-
-        Raises
-        ------
-        CommissioningError
-            On an abort (naming the object and the abort code) or a missing answer.
-        """
+        """Expedited SDO writes ``(index, subindex, value)`` to drive ``node`` within the
+        lockstep loop (:meth:`cosim.cnc.controller.CncController.sdo_write`, which raises
+        :class:`CommissioningError` naming the object on an abort or a missing answer)."""
         self.controller.sdo_write(*items, node=node)
 
     def measure(
