@@ -123,7 +123,7 @@ class RealtimePacer:
             self._t0 = now
             self._last_start = now
             self._k = 0
-            self._record(0)
+            self._jitter.append(0)
             return 0
         work = now - self._last_start
         self._work_max_ns = max(self._work_max_ns, work)
@@ -133,9 +133,6 @@ class RealtimePacer:
             self.overruns += 1  # this cycle starts late: reported, never hidden
             self.lag_ns += now - deadline
             self._t0 = now - self._k * self.period_ns  # re-anchor: no burst of late cycles
-            self._last_start = now
-            self._record(now - deadline)
-            return now - deadline
         else:
             sleep_ns = deadline - now - self.spin_ns
             if sleep_ns > 0:
@@ -144,7 +141,7 @@ class RealtimePacer:
                 pass
         self._last_start = now
         jitter = now - deadline
-        self._record(jitter)
+        self._jitter.append(jitter)
         return jitter
 
     def resync(self) -> None:
@@ -152,10 +149,6 @@ class RealtimePacer:
         ran on purpose, e.g. the SDO bring-up before the SYNC starts); the statistics so far
         are kept."""
         self._t0 = None
-        self._k = 0
-
-    def _record(self, jitter_ns: int) -> None:
-        self._jitter.append(jitter_ns)
 
     @property
     def jitter_ns(self) -> np.ndarray:

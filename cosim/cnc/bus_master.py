@@ -91,7 +91,7 @@ class BusMaster(CycleLoop):
         self._started = False
 
     def _expected(self) -> list[tuple[int, int]]:
-        """(node, TPDO count before the SYNC) of every drive that owes TPDOs."""
+        """(TPDOs owed per SYNC, TPDOs received so far) of every drive of the axis."""
         return [(len(a.config.tpdos), a.actual.tpdos_received) for a in self.cnc.axes]
 
     def step(self) -> None:

@@ -154,7 +154,6 @@ class ReversingMoves:
         mv = scenario.experiments.move
         self._mv = mv
         self.cycle_ns = cycle_ns
-        self.start_m = start_m
         self.demand_m = start_m
         self.moves_done = 0
         profile = JerkLimitedProfile(start_m, start_m + mv.distance_m, mv.v_max_m_s,
@@ -334,6 +333,7 @@ class CncJob:
             self._feed_m = feed
             self.mode = (OperationMode.CSP if scenario.machine.fmu == "pressbrake"
                          else OperationMode.CSV)
+            self._scale_feedback = scenario.experiments.move.position_feedback == "scale"
             self.configs = self.configs_for(self.mode)
             self.bus = open_bus(self.spec, preserve_timestamps=True)
             self._closers.append(self.bus.shutdown)
@@ -398,8 +398,7 @@ class CncJob:
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a job event at the current simulation time."""
-        self.events.append((self.master.clock.time_ns if hasattr(self, "master") else 0,
-                            text, level))
+        self.events.append((self.master.clock.time_ns, text, level))
 
     def _sample(self) -> tuple[float, ...]:
         cnc = self.cnc
@@ -409,8 +408,7 @@ class CncJob:
         # difference is the following error of that instant (the loop's own error lags a cycle).
         demand = prog.demand_at(a.time_s) if prog is not None and cnc.program is prog \
             else math.nan
-        x = a.scale_position_m if self.scenario.experiments.move.position_feedback == "scale" \
-            else a.position_m
+        x = a.scale_position_m if self._scale_feedback else a.position_m
         v_cmd = cnc.target if self.mode is OperationMode.CSV else math.nan
         others = [v for ax in cnc.axes[1:] for v in (ax.actual.position_m, ax.actual.torque_Nm)]
         return (demand, x, a.position_m, demand - x, v_cmd, a.velocity_m_s, a.torque_Nm,
@@ -485,7 +483,7 @@ class CncJob:
             else:
                 mv = sc.experiments.move
                 a = self.cnc.axis.actual
-                start = a.scale_position_m if mv.position_feedback == "scale" else a.position_m
+                start = a.scale_position_m if self._scale_feedback else a.position_m
                 if not math.isfinite(start):
                     raise CommissioningError(
                         f"no position from drive node {self.cnc.axis.node_id}")
