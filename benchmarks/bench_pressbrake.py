@@ -17,7 +17,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.commissioning import run_commissioning  # noqa: E402
+from cosim.machines import run_commissioning  # noqa: E402
 from cosim.scenario import load_scenario  # noqa: E402
 
 

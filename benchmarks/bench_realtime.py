@@ -31,11 +31,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.cnc.job import run_cnc_job  # noqa: E402
-from cosim.cnc.scenario_drives import effective_scenario  # noqa: E402
+from cosim.machines import load_machine  # noqa: E402
+from cosim.machines import run_cnc as run_cnc_job  # noqa: E402
 from cosim.machine import VirtualMachine  # noqa: E402
 from cosim.machine_server import MachineServer  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
 
 QUIET = ["output.rerun=false", "output.bus_log=false"]
 
@@ -68,7 +67,7 @@ def machine_stalls(seconds: float) -> None:
 
 
 def realtime(seconds: float, out: Path) -> None:
-    sc = load_scenario("ballscrew", ['bus.spec="virtual:bench-rt"', *QUIET])
+    sc = load_machine("ballscrew", ['bus.spec="virtual:bench-rt"', *QUIET])
     r = run_cnc_job(sc, out / "rt", in_process=True, realtime=True, duration_s=seconds)
     rt = r.summary["realtime"]
     print(f"real-time, one process, virtual bus, {seconds:g} s at 1 kHz "
@@ -81,10 +80,10 @@ def realtime(seconds: float, out: Path) -> None:
 
 
 def lockstep(seconds: float, out: Path) -> None:
-    sc = load_scenario("ballscrew", ['bus.spec="virtual:bench-ls"', *QUIET])
+    sc = load_machine("ballscrew", ['bus.spec="virtual:bench-ls"', *QUIET])
     ref = run_cnc_job(sc, out / "in", in_process=True, duration_s=seconds)
     rows = [("one process (LockstepMaster)", ref.summary["realtime_factor"])]
-    with VirtualMachine(effective_scenario(sc)) as vm, MachineServer(vm):
+    with VirtualMachine(sc) as vm, MachineServer(vm):
         thr = run_cnc_job(sc, out / "thr", duration_s=seconds)
     rows.append(("two threads over the virtual bus", thr.summary["realtime_factor"]))
     if _vcan0_works():

@@ -269,7 +269,8 @@ def run_busload(args: argparse.Namespace) -> int:
     ----------
     args : argparse.Namespace
         ``scenario`` (name or TOML path), ``set`` (list of ``KEY=VALUE``), ``mode``
-        (``CSP``/``CSV``/``CST``).
+        (``CSP``/``CSV``/``CST``), and ``load_machine``, the machine-file loader
+        (:func:`cosim.machines.load_machine`, given to :func:`register`).
 
     Returns
     -------
@@ -283,9 +284,8 @@ def run_busload(args: argparse.Namespace) -> int:
         If the scenario does not load.
     """
     from cosim.cnc.dbc import scenario_drive_configs
-    from cosim.scenario import load_scenario
 
-    scenario = load_scenario(args.scenario, list(args.set))
+    scenario = args.load_machine(args.scenario, list(args.set), check_fmu=False)
     mode = OperationMode[args.mode]
     configs = scenario_drive_configs(scenario, mode)
     budget = cycle_budget(configs, cnc_heartbeat_ms=scenario.cnc.heartbeat_ms)
@@ -299,8 +299,10 @@ def run_busload(args: argparse.Namespace) -> int:
     return EXIT_FITS if mine.fits else EXIT_DOES_NOT_FIT
 
 
-def register(subparsers: Any) -> argparse.ArgumentParser:
-    """Add ``busload`` to the ``cosim`` subcommands (``parser.add_subparsers()`` result).
+def register(subparsers: Any, load_machine: Any) -> argparse.ArgumentParser:
+    """Add ``busload`` to the ``cosim`` subcommands (``parser.add_subparsers()`` result);
+    ``load_machine`` is the machine-file loader the command uses
+    (:func:`cosim.machines.load_machine`: the CLI composes the layers).
 
     Returns
     -------
@@ -321,5 +323,5 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                         "(repeatable)")
     parser.add_argument("--mode", choices=["CSP", "CSV", "CST"], default="CSV",
                         help="cyclic mode whose RPDO is counted (default CSV)")
-    parser.set_defaults(func=run_busload)
+    parser.set_defaults(func=run_busload, load_machine=load_machine)
     return parser

@@ -1,6 +1,6 @@
 """The ``cosim`` command line: one entry point with subcommands.
 
-Exit codes (also in ``cosim --help``):
+Exit codes (also in ``cosim --help``; defined in :mod:`cosim.exit_codes`):
 
 ====  ==========================================================================
 0     success
@@ -19,31 +19,31 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cosim.exit_codes import (
+    EXIT_BUILD,
+    EXIT_CHECK_FAILED,
+    EXIT_OK,
+    EXIT_RUNTIME,
+    EXIT_USAGE,
+)
+from cosim.exit_codes import EXIT_CODES_HELP as _EPILOG
+
 if TYPE_CHECKING:
     from cosim.scenario import Scenario
 
-EXIT_OK = 0
-EXIT_CHECK_FAILED = 1
-EXIT_USAGE = 2
-EXIT_BUILD = 3
-EXIT_RUNTIME = 4
-
-_EPILOG = """exit codes: 0 success, 1 a check failed, 2 bad usage or scenario,
-3 FMU build failed, 4 simulation error (partial results kept)"""
-
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cosim.commissioning import run_commissioning
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine, run_commissioning
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = load_machine(args.scenario, args.set)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / scenario.machine.name
     result = run_commissioning(scenario, out, progress=not args.no_progress)
     print(result.text_summary())
-    trace = scenario.output.trace if scenario.output.bus_log else "no bus trace"
-    print(f"results written to {out}/ (summary.json, report.md, recording.rrd, {trace})")
+    written = [name for name in ("summary.json", "report.md", "recording.rrd",
+                                 Path(scenario.output.trace).name) if (out / name).exists()]
+    print(f"results written to {out}/ ({', '.join(written)})")
     return EXIT_OK if result.ok else EXIT_CHECK_FAILED
 
 
@@ -63,10 +63,10 @@ def _with_trace(scenario: Scenario, trace: str) -> Scenario:
 
 def _cmd_dbc(args: argparse.Namespace) -> int:
     from cosim.cnc.dbc import scenario_drive_configs, write_dbc
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine
     from drivers.cia402 import OperationMode
 
-    scenario = load_scenario(args.scenario, args.set)
+    scenario = load_machine(args.scenario, args.set, check_fmu=False)
     out = Path(args.out) if args.out else Path(f"{scenario.machine.name}.dbc")
     configs = scenario_drive_configs(scenario, OperationMode[args.mode])
     write_dbc(out, configs)
@@ -76,12 +76,12 @@ def _cmd_dbc(args: argparse.Namespace) -> int:
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine
     from cosim.sweep import ChatterSpec, parse_param, run_sweep
 
     params = [parse_param(p) for p in args.param]
     chatter = ChatterSpec.parse(args.chatter) if args.chatter is not None else None
-    machine = load_scenario(args.scenario, args.set).machine.name
+    machine = load_machine(args.scenario, args.set, check_fmu=False).machine.name
     out = Path(args.out) if args.out else Path("results") / f"{machine}-sweep"
     result = run_sweep(args.scenario, params, out, overrides=args.set, jobs=args.jobs,
                        dask_address=args.dask, lft=not args.no_lft,
@@ -97,17 +97,16 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     import signal
     import threading
 
-    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.machine import VirtualMachine, bus_spec_of
     from cosim.machine_server import MachineServer
+    from cosim.machines import load_machine
     from cosim.observers import BusTrace
-    from cosim.scenario import load_scenario
     from drivers.bus import open_bus
 
     overrides = list(args.set)
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
-    scenario = effective_scenario(load_scenario(args.scenario, overrides))
+    scenario = load_machine(args.scenario, overrides)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-machine"
@@ -156,19 +155,18 @@ def _cmd_machine(args: argparse.Namespace) -> int:
 
 
 def _cmd_cnc(args: argparse.Namespace) -> int:
-    from cosim.cnc.job import run_cnc_job
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine, run_cnc
 
     overrides = list(args.set)
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
-    scenario = load_scenario(args.scenario, overrides)
+    scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-cnc"
-    result = run_cnc_job(scenario, out, in_process=args.in_process, realtime=args.realtime,
-                         moves=args.moves, duration_s=args.duration,
-                         progress=not args.no_progress)
+    result = run_cnc(scenario, out, in_process=args.in_process, realtime=args.realtime,
+                     moves=args.moves, duration_s=args.duration,
+                     progress=not args.no_progress)
     print(result.text_summary())
     print(f"results written to {out}/ (summary.json, signals.npz, {scenario.output.trace})")
     if result.ok:
@@ -177,32 +175,54 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
 
 
 def _plant_outputs(machine: object) -> list[str]:
-    """The load and motor outputs of every drive of ``machine`` (for summary.json)."""
-    from cosim.machine import PLANT_DRIVES
-
+    """The load and motor outputs of every drive of ``machine`` (for summary.json): the ports
+    its machine file names."""
     names: list[str] = []
-    for _, ports in PLANT_DRIVES[machine.scenario.machine.fmu]:  # type: ignore[attr-defined]
-        for name in (ports.x_load, ports.v_load, ports.theta_m, ports.omega_m):
-            if name not in names:
+    for ax in machine.scenario.axes:  # type: ignore[attr-defined]
+        p = ax.ports
+        for name in (p.x_load, p.v_load, p.theta_m, p.omega_m):
+            if name and name not in names:
                 names.append(name)
     return names
 
 
 def _cmd_build(args: argparse.Namespace) -> int:
-    from fmus.build import available_plants, build_fmu
+    """Build the plant FMUs and print the path of each.
 
-    out = Path(args.out)
+    With ``--out DIR`` every FMU is built into DIR (replacing what is there). Without it (an
+    ``args.out`` of None) each goes where the runs load it from (:func:`fmus.build.ensure_fmu`:
+    ``$COSIM_FMU_DIR``, else the per-user cache), built only when missing there.
+    """
+    from fmus.build import available_plants, build_fmu, ensure_fmu
+
     plants = args.plant or available_plants()
     for plant in plants:
-        path = build_fmu(plant, out)
+        path = ensure_fmu(plant) if args.out is None else build_fmu(plant, Path(args.out))
         print(path)
+    return EXIT_OK
+
+
+def _cmd_list(args: argparse.Namespace) -> int:
+    """Print the registered machine types and the shipped machine files."""
+    from cosim.machines import machine_types
+    from cosim.scenario import load_scenario, shipped_scenarios
+
+    print("machine types (machine.type):")
+    for name, mt in machine_types().items():
+        print(f"  {name:<12} {mt.description}")
+    print("shipped machine files (cosim run NAME):")
+    for name in shipped_scenarios():
+        sc = load_scenario(name)
+        axes = ", ".join(f"{a.name}@{a.node_id}" for a in sc.axes)
+        print(f"  {name:<12} type {sc.machine.type}, plant {sc.machine.fmu}, drives {axes}")
     return EXIT_OK
 
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     from fmpy.validation import validate_fmu
 
-    from cosim.scenario import load_scenario, shipped_scenarios
+    from cosim.machines import load_machine
+    from cosim.scenario import shipped_scenarios
     from fmus.build import available_plants, ensure_fmu
 
     problems = 0
@@ -216,11 +236,11 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             print(f"  {p}")
     for name in args.scenario or shipped_scenarios():
         try:
-            load_scenario(name)
-            print(f"scenario {name}: ok")
+            load_machine(name)
+            print(f"machine file {name}: ok")
         except Exception as err:  # noqa: BLE001 - report every scenario, then fail
             problems += 1
-            print(f"scenario {name}: {err}")
+            print(f"machine file {name}: {err}")
     return EXIT_OK if problems == 0 else EXIT_CHECK_FAILED
 
 
@@ -239,7 +259,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Bring the drive up over the bus, measure FRFs, run a move, "
         "write summary.json, report.md, recording.rrd and bus.log.",
     )
-    run.add_argument("scenario", help="shipped scenario name (ballscrew) or a TOML file")
+    run.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake) or "
+                     "the path of a machine file (TOML)")
     run.add_argument("--out", help="output folder (default results/<machine>)")
     run.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
@@ -341,17 +362,28 @@ def build_parser() -> argparse.ArgumentParser:
     cnc.set_defaults(func=_cmd_cnc)
 
     from cosim.busload_report import register as register_busload
+    from cosim.machines import load_machine
 
-    register_busload(sub)
+    register_busload(sub, load_machine)
 
     from cosim.replay import register as register_replay
 
-    register_replay(sub)
+    register_replay(sub, load_machine)
+
+    from cosim.plant_inspect import register as register_inspect
+
+    register_inspect(sub)
 
     build = sub.add_parser("build-fmus", help="build the plant FMUs", epilog=_EPILOG)
-    build.add_argument("--out", default="build/fmus", help="folder for the .fmu files")
+    build.add_argument("--out", default=None,
+                       help="folder for the .fmu files (default: where the runs load them: "
+                       "$COSIM_FMU_DIR, else the per-user cache)")
     build.add_argument("plant", nargs="*", help="plants to build (default: all)")
     build.set_defaults(func=_cmd_build)
+
+    lst = sub.add_parser("list", help="list the machine types and the shipped machine files",
+                         epilog=_EPILOG)
+    lst.set_defaults(func=_cmd_list)
 
     val = sub.add_parser(
         "validate", help="validate the FMUs (fmpy validate) and the scenarios", epilog=_EPILOG

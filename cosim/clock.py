@@ -3,6 +3,9 @@
 The base tick is the drive cycle (125 µs, 8 kHz). The bus cycle (CiA 402 0x60C2 and
 SYNC period 0x1006) is a whole number of base ticks. Simulation time in ns is always
 ``tick * tick_ns``; it is kept apart from the wall clock.
+
+The default tick and cycle are the drives' (:mod:`drivers.timebase`); they are re-exported
+here, so ``cosim.clock.DRIVE_TICK_NS`` and ``drivers.timebase.DRIVE_TICK_NS`` are one value.
 """
 
 from __future__ import annotations
@@ -10,11 +13,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from cosim.errors import ScenarioError
-
-#: Default drive tick, ns (8 kHz).
-DRIVE_TICK_NS = 125_000
-#: Default bus cycle, ns (1 kHz).
-BUS_CYCLE_NS = 1_000_000
+from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
 
 
 @dataclass
@@ -65,3 +64,6 @@ class TickClock:
     def advance_cycle(self) -> None:
         """Advance by one bus cycle."""
         self.ticks += self.ticks_per_cycle
+
+
+__all__ = ["BUS_CYCLE_NS", "DRIVE_TICK_NS", "TickClock"]

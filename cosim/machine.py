@@ -6,7 +6,6 @@ fieldbus connector. The CNC (:mod:`cosim.cnc`) only sees it through CAN frames.
 
 from __future__ import annotations
 
-import math
 import uuid
 from dataclasses import replace
 from pathlib import Path
@@ -16,14 +15,16 @@ import can
 
 from cosim.clock import TickClock
 from cosim.errors import FmuCallError, ScenarioError
+from cosim.cnc.scenario_drives import plant_fmu_path
 from cosim.fmu import FmuSlave
+from cosim.hydraulic_plant import hydraulic_channel
 from cosim.plant import PlantStepper, TorquePlantPorts
+from cosim.plant_check import check_plant, feed_constant_m, read_plant_fmu
 from cosim.scenario import Scenario
 from drivers.bus import BusSpec, open_bus
 from drivers.errors import BusConfigError
 from drivers.fault_bus import FaultInjector
 from drivers.virtual_drive import VirtualServoDrive
-from fmus.build import ensure_fmu
 
 
 def bus_spec_of(scenario: Scenario) -> BusSpec:
@@ -50,62 +51,24 @@ def scenario_clock(scenario: Scenario) -> TickClock:
     )
 
 
-def plant_parameters(scenario: Scenario, slave: FmuSlave) -> dict[str, float | int | bool]:
-    """The scenario's ``[plant]`` values, checked against the FMU's variable table.
+def drive_ports(scenario: Scenario) -> dict[str, TorquePlantPorts]:
+    """The FMU ports of each drive of the machine file, keyed by the drive's channel key (its
+    firmware prefix, or the axis name and node ID on the Python path).
 
-    Raises
-    ------
-    ScenarioError
-        For a name the FMU does not have, or one that is not a parameter.
+    The plant stepper reads the sensor outputs by these names; a role the file leaves empty
+    (``a_load``, ``x_scale``) is absent, and the torque input is used on the Python path only.
     """
-    out: dict[str, float | int | bool] = {}
-    for name, value in scenario.plant.items():
-        if not slave.has_variable(name):
-            near = [n for n in slave.variable_names if name.lower() in n.lower()][:6]
-            raise ScenarioError(
-                f"plant.{name}: the FMU {slave.path.name} has no such parameter"
-                + (f" (similar: {', '.join(near)})" if near else "")
-            )
-        var = slave.variable(name)
-        if var.causality != "parameter":
-            raise ScenarioError(f"plant.{name} is an FMU {var.causality}, not a parameter")
-        out[name] = value
+    out: dict[str, TorquePlantPorts] = {}
+    for ax in scenario.axes:
+        p = ax.ports
+        key = ax.firmware_prefix or f"{ax.name}@{ax.node_id}"
+        out[key] = TorquePlantPorts(
+            theta_m=p.theta_m, omega_m=p.omega_m, x_load=p.x_load, v_load=p.v_load,
+            a_load=p.a_load or None, x_scale=p.x_scale or None, torque_in=p.torque_in,
+            torque_output=p.torque_output,
+        )
     return out
 
-
-def _rackpinion_ports(i: int) -> TorquePlantPorts:
-    return TorquePlantPorts(
-        theta_m=f"theta_m{i}", omega_m=f"omega_m{i}", x_load="x_carriage", v_load="v_carriage",
-        a_load="a_carriage", x_scale="x_scale", torque_in=f"T_m{i}", torque_output=f"torque{i}",
-    )
-
-
-#: The drives of each plant: (firmware variable prefix, the FMU's names for that drive).
-#: The first drive takes ``drive.node_id``; further drives take the following node IDs.
-PLANT_DRIVES: dict[str, list[tuple[str, TorquePlantPorts]]] = {
-    "ballscrew": [("fw_", TorquePlantPorts())],
-    "rackpinion": [("fw1_", _rackpinion_ports(1)), ("fw2_", _rackpinion_ports(2))],
-    # hydraulic axes Y1/Y2 (drivers/hydraulic_channel.py): the ports name the FMU's sensor
-    # outputs for the session's signal recording; no torque input is driven
-    "pressbrake": [
-        (f"hy{i}_", TorquePlantPorts(
-            theta_m=f"y{i}_enc", omega_m=f"v{i}", x_load=f"y{i}", v_load=f"v{i}", a_load=None,
-            x_scale=f"y{i}_enc", torque_in=f"u{i}", torque_output=f"hy{i}_force",
-        ))
-        for i in (1, 2)
-    ],
-}
-
-#: Plants whose drives are hydraulic axis controllers (:class:`HydraulicPlantStepper`).
-HYDRAULIC_PLANTS: frozenset[str] = frozenset({"pressbrake"})
-
-
-#: Real inputs the scenario or the machine's instruments set each cycle, per plant.
-PLANT_DISTURBANCES: dict[str, list[str]] = {
-    "ballscrew": ["F_load"],
-    "rackpinion": ["F_tool", "pl_M_T"] + [f"F_exc_{k}" for k in range(1, 17)],
-    "pressbrake": ["F_ext1", "F_ext2"],
-}
 
 #: Manufacturer object of the master drive for the tension torque M_T, % of 0x6076
 #: (drivers/eds/servo_drive.eds); the drive hands it to the torque equalisation in the plant.
@@ -122,14 +85,23 @@ class VirtualMachine:
     spec : BusSpec, optional
         The bus (default :func:`bus_spec_of`); the CNC must open the same one.
     fmu_path : Path, optional
-        The plant FMU (default: built on demand by :func:`fmus.build.ensure_fmu`).
+        The plant FMU (default: the machine file's, a shipped plant built on demand).
+
+    Raises
+    ------
+    cosim.plant_check.PlantFmuError
+        If the FMU is missing or no FMI 2.0 co-simulation FMU for this platform.
+    cosim.plant_check.PlantShapeError
+        If its variables do not fit the machine file (every problem listed at once).
+    ScenarioError
+        If the FMU refuses a ``[plant]`` parameter at initialization.
 
     Attributes
     ----------
     plant : PlantStepper
         The plant FMU with the drive firmware (fast or Python path).
     drives : list of VirtualServoDrive
-        The drive nodes (node IDs ``drive.node_id``, ``drive.node_id + 1``, ...).
+        The drive nodes, in the order of the machine file's ``[[axes]]``.
     drive : VirtualServoDrive
         The first drive (the master of a master–slave axis).
     buses : list of can.BusABC
@@ -145,33 +117,27 @@ class VirtualMachine:
         self.scenario = scenario
         self.spec = spec or bus_spec_of(scenario)
         self.clock = scenario_clock(scenario)
-        self.fmu_path = fmu_path or ensure_fmu(scenario.machine.fmu)
+        self.fmu_path = fmu_path or plant_fmu_path(scenario)
+        md = read_plant_fmu(self.fmu_path)
+        check_plant(md, scenario, drive_kind=scenario.machine.drive_type)
+        #: Load travel per motor revolution of each drive, m (the machine file's feed).
+        self.feeds_m = [feed_constant_m(md, scenario, i) for i in range(len(scenario.axes))]
         slave = FmuSlave(self.fmu_path)
+        layout = drive_ports(scenario)
+        params = dict(scenario.plant)
         try:
-            params = plant_parameters(scenario, slave)
-        except BaseException:
-            slave.close()
-            raise
-        layout = PLANT_DRIVES.get(scenario.machine.fmu)
-        if layout is None:
-            slave.close()
-            raise ScenarioError(
-                f"machine.fmu = {scenario.machine.fmu!r}: no drive layout; known plants: "
-                f"{', '.join(PLANT_DRIVES)}"
+            self.plant = PlantStepper(
+                slave,
+                python_path=scenario.machine.firmware_path == "python",
+                drives=layout,
+                parameters=params,
+                disturbances=scenario.machine.disturbances,
+                cycle_ns=self.clock.cycle_ns,
+                tick_ns=self.clock.tick_ns,
+                # a hydraulic axis controller in the FMU is the firmware of its drive
+                channel_factory=(hydraulic_channel if scenario.machine.drive_type == "hydraulic"
+                                 else None),
             )
-        try:
-            if scenario.machine.fmu in HYDRAULIC_PLANTS:
-                self.plant = self._hydraulic_plant(slave, layout, params)
-            else:
-                self.plant = PlantStepper(
-                    slave,
-                    python_path=scenario.machine.firmware_path == "python",
-                    drives=dict(layout),
-                    parameters=params,
-                    disturbances=PLANT_DISTURBANCES.get(scenario.machine.fmu),
-                    cycle_ns=self.clock.cycle_ns,
-                    tick_ns=self.clock.tick_ns,
-                )
         except FmuCallError as err:
             # The FMU checks its parameters at initialization and names the bad one.
             raise ScenarioError(f"the plant FMU refused the [plant] parameters: {err}") from err
@@ -184,15 +150,15 @@ class VirtualMachine:
             if faults.rules else None
         )
         try:
-            for i, (prefix, _) in enumerate(layout):
+            for key, ax in zip(layout, scenario.axes, strict=True):
                 bus = open_bus(self.spec, preserve_timestamps=True)
                 if self.faults is not None:
-                    bus = self.faults.wrap(bus, f"drive {scenario.drive.node_id + i}")
+                    bus = self.faults.wrap(bus, f"drive {ax.node_id}")
                 self.buses.append(bus)
                 self.drives.append(VirtualServoDrive(
                     bus,
-                    scenario.drive.node_id + i,
-                    self.plant.channel(prefix),
+                    ax.node_id,
+                    self.plant.channel(key),
                     cycle_ns=self.clock.cycle_ns,
                     tick_ns=self.clock.tick_ns,
                 ))
@@ -202,25 +168,6 @@ class VirtualMachine:
         self.drive = self.drives[0]
         if self.plant.slave.has_variable("pl_M_T"):
             self._connect_tension_torque()
-
-    def _hydraulic_plant(
-        self, slave: FmuSlave, layout: list[tuple[str, TorquePlantPorts]],
-        params: dict[str, float | int | bool],
-    ) -> PlantStepper:
-        """The press brake: the hydraulic axis controllers in the FMU are the firmware."""
-        from drivers.hydraulic_channel import HydraulicPlantStepper
-
-        if self.scenario.machine.firmware_path == "python":
-            slave.close()
-            raise ScenarioError(
-                f"machine.firmware_path = 'python': {self.scenario.machine.fmu} runs its "
-                "hydraulic axis controllers in the FMU only (use 'fast')"
-            )
-        return HydraulicPlantStepper(
-            slave, prefixes=[p for p, _ in layout], parameters=params,
-            disturbances=PLANT_DISTURBANCES.get(self.scenario.machine.fmu),
-            cycle_ns=self.clock.cycle_ns, tick_ns=self.clock.tick_ns,
-        )
 
     def _connect_tension_torque(self) -> None:
         """M_T set by SDO on the master drive (0x2300.1, % of its rated torque 0x6076) goes
@@ -232,24 +179,6 @@ class VirtualMachine:
             plant.set_input("pl_M_T", float(value) / 100.0 * rated_Nm)  # type: ignore[arg-type]
 
         drive.od.add_hooks(OBJ_TENSION_TORQUE, changed=changed)
-
-    @property
-    def pitch_m(self) -> float:
-        """Load travel per motor revolution, m: the screw pitch h_p of a ballscrew, 2π·r of a
-        pinion of radius r (the drive's feed constant)."""
-        slave = self.plant.slave
-        if slave.has_variable("h_p"):
-            h, name = slave.get("h_p"), "plant.h_p"
-        elif slave.has_variable("r_pinion"):
-            h, name = 2.0 * math.pi * slave.get("r_pinion"), "plant.r_pinion"
-        elif slave.has_variable("encoder_resolution"):
-            # hydraulic axis: one linear-encoder count per "revolution" (0x608F = 1)
-            h, name = slave.get("encoder_resolution"), "plant.encoder_resolution"
-        else:
-            raise ScenarioError(f"{slave.path.name} has neither h_p nor r_pinion")
-        if not (isinstance(h, float) and math.isfinite(h) and h > 0):
-            raise ScenarioError(f"{name} gives a feed of {h!r} m per revolution; must be > 0")
-        return h
 
     def close(self) -> None:
         """Shut the buses and free the FMU (idempotent)."""

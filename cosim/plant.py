@@ -7,7 +7,9 @@ hands each drive a :class:`drivers.firmware_api.FirmwareChannel`:
 * **fast path** (default): the firmware runs in C inside the FMU (``<prefix>enable`` set
   true). A cycle is the channels writing their ``<prefix>*`` inputs, one
   ``doStep(cycle)``, and the channels reading outputs and per-tick traces: one crossing
-  into C per bus cycle (DESIGN.md "Speed").
+  into C per bus cycle (DESIGN.md "Speed"). The channels are
+  :class:`cosim.firmware_channels.FmuFirmwareChannel` unless a ``channel_factory`` builds
+  others (the hook below).
 * **Python path** (``python_path=True``): any torque-in plant FMU. Per drive tick each
   :class:`drivers.firmware.PythonFirmware` computes its torque from the latest outputs,
   the stepper writes the torque inputs, ``doStep(tick)``, reads the sensor outputs and
@@ -19,6 +21,13 @@ calls :meth:`step_cycle`; drives read ``actual`` and ``trace``.
 
 The hot path does no name lookups and allocates no arrays: ports and index tables are
 resolved at construction.
+
+**Hook for other in-FMU firmware**: ``PlantStepper(..., channel_factory=f)`` builds each
+drive's fast-path channel with ``f(slave, prefix, ports, clock)``. The channel is a
+:class:`drivers.firmware_api.FirmwareChannel` for the drive and a :class:`FastChannel` for
+the stepper (``write_inputs()`` before the cycle's ``doStep``, ``read_outputs()`` after).
+The press brake's hydraulic axis controllers plug in this way
+(:func:`cosim.hydraulic_plant.hydraulic_channel`); no subclass of the stepper is needed.
 """
 
 from __future__ import annotations
@@ -28,19 +37,16 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
-from typing import Self
+from typing import Protocol, Self, runtime_checkable
 
 import numpy as np
 
 from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS, TickClock
 from cosim.errors import ScenarioError
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave, RealPort
 from drivers.errors import FirmwareError
-from drivers.firmware import (
-    FmuFirmwareChannel,
-    PlantSignalNames,
-    PythonFirmwareChannel,
-)
+from drivers.firmware import PlantSignalNames, PythonFirmwareChannel
 from drivers.firmware_api import FirmwareChannel, FirmwareGains
 
 _TRACE_NAME = re.compile(r"^tr_.*_\d+$")
@@ -67,6 +73,50 @@ class TorquePlantPorts(PlantSignalNames):
 
     torque_in: str = "T_m"
     torque_output: str = "torque"
+
+
+@runtime_checkable
+class FastChannel(Protocol):
+    """What the stepper needs of a fast-path channel (the firmware runs inside the FMU).
+
+    Once per bus cycle, :meth:`PlantStepper.step_cycle` calls :meth:`write_inputs` of every
+    channel, sets the disturbances, steps the FMU by the whole cycle, then calls
+    :meth:`read_outputs` of every channel (in the order of ``drives``).
+    """
+
+    def write_inputs(self) -> None:
+        """Write the command latched by the drive (and its excitation) to the FMU."""
+
+    def read_outputs(self) -> None:
+        """Read the actual values and traces of the cycle just stepped from the FMU."""
+
+
+class ChannelFactory(Protocol):
+    """Builds one drive's fast-path channel: the hook of :class:`PlantStepper`.
+
+    Called once per drive, after the FMU is initialized, with the FMU, the drive's
+    firmware prefix (a key of ``drives``), its :class:`TorquePlantPorts` and the stepper's
+    clock (``clock.ticks_per_cycle``, ``clock.cycle_ns``). Returns an object that is both a
+    :class:`drivers.firmware_api.FirmwareChannel` and a :class:`FastChannel`; it may raise
+    :class:`drivers.errors.FirmwareError` (the stepper then closes the FMU).
+    """
+
+    def __call__(
+        self, slave: FmuSlave, prefix: str, ports: TorquePlantPorts, clock: TickClock
+    ) -> FirmwareChannel:
+        """The channel of drive ``prefix``."""
+        ...
+
+
+def fmu_firmware_channel(
+    slave: FmuSlave, prefix: str, ports: TorquePlantPorts, clock: TickClock
+) -> FmuFirmwareChannel:
+    """The default :class:`ChannelFactory`: the C drive firmware of ``fmus/common`` in the
+    FMU, variables ``<prefix>*`` (:class:`cosim.firmware_channels.FmuFirmwareChannel`)."""
+    return FmuFirmwareChannel(
+        slave, prefix, ticks_per_cycle=clock.ticks_per_cycle, signals=ports,
+        torque_output=ports.torque_output,
+    )  # fmt: skip
 
 
 class PlantStepper:
@@ -96,6 +146,9 @@ class PlantStepper:
         Bus cycle and drive tick, ns; the FMU's ``tick`` parameter is set to ``tick_ns``.
     start_ns : int
         Simulation start time, ns (a whole number of ticks).
+    channel_factory : ChannelFactory, optional
+        Fast path only: builds each drive's channel (default :func:`fmu_firmware_channel`,
+        the C drive firmware). See :class:`ChannelFactory` and :class:`FastChannel`.
 
     Raises
     ------
@@ -104,7 +157,8 @@ class PlantStepper:
     cosim.errors.ScenarioError
         If the cycle is not a whole number of ticks or start_ns is not on a tick.
     drivers.errors.FirmwareError
-        If a drive's variables are missing or its gains invalid.
+        If a drive's variables are missing or its gains invalid, if ``channel_factory`` is
+        given with ``python_path``, or if it returns no FirmwareChannel and FastChannel.
     KeyError
         If a named disturbance or output does not exist.
     """
@@ -122,7 +176,11 @@ class PlantStepper:
         cycle_ns: int = BUS_CYCLE_NS,
         tick_ns: int = DRIVE_TICK_NS,
         start_ns: int = 0,
+        channel_factory: ChannelFactory | None = None,
     ) -> None:
+        if python_path and channel_factory is not None:
+            raise FirmwareError("channel_factory builds fast-path channels: not with python_path")
+        factory: ChannelFactory = channel_factory or fmu_firmware_channel
         self.clock = TickClock(tick_ns=tick_ns, cycle_ns=cycle_ns)
         if start_ns % tick_ns:
             raise ScenarioError(
@@ -140,31 +198,31 @@ class PlantStepper:
             self._initialize(drives, parameters or {}, start_ns)
             self._setup_ports(drives, disturbances, outputs)
             self._channels: dict[str, FirmwareChannel] = {}
+            self._py_channels: list[PythonFirmwareChannel] = []
+            self._fast_channels: list[FastChannel] = []
             n = self.clock.ticks_per_cycle
             tick_s = tick_ns / 1e9
             for prefix, ports in drives.items():
-                channel: FirmwareChannel
                 if python_path:
-                    channel = PythonFirmwareChannel(
+                    py = PythonFirmwareChannel(
                         gains.get(prefix),
                         ticks_per_cycle=n,
                         tick_s=tick_s,
                         has_acceleration=ports.a_load is not None,
                     )
-                else:
-                    channel = FmuFirmwareChannel(
-                        self.slave, prefix, ticks_per_cycle=n, signals=ports,
-                        torque_output=ports.torque_output,
+                    self._py_channels.append(py)
+                    self._channels[prefix] = py
+                    continue
+                channel = factory(self.slave, prefix, ports, self.clock)
+                if not (isinstance(channel, FirmwareChannel) and isinstance(channel, FastChannel)):
+                    raise FirmwareError(
+                        f"channel_factory returned {type(channel).__name__} for {prefix!r}: "
+                        "not a FirmwareChannel with write_inputs() and read_outputs()"
                     )
-                    if prefix in gains:
-                        channel.set_gains(gains[prefix])
+                if prefix in gains:
+                    channel.set_gains(gains[prefix])
+                self._fast_channels.append(channel)
                 self._channels[prefix] = channel
-            self._py_channels = [
-                c for c in self._channels.values() if isinstance(c, PythonFirmwareChannel)
-            ]
-            self._fast_channels = [
-                c for c in self._channels.values() if isinstance(c, FmuFirmwareChannel)
-            ]
             if python_path:
                 self._latch_python_actuals()
         except BaseException:
@@ -379,4 +437,10 @@ class PlantStepper:
         self.close()
 
 
-__all__ = ["PlantStepper", "TorquePlantPorts"]
+__all__ = [
+    "ChannelFactory",
+    "FastChannel",
+    "PlantStepper",
+    "TorquePlantPorts",
+    "fmu_firmware_channel",
+]

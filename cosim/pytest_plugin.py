@@ -63,19 +63,14 @@ class MachineFixture:
         with self.server.lock:
             return self.machine.plant.output(name)
 
-    def position_m(self) -> float:
-        """Load position of the first drive's axis (table, carriage or cylinder), m."""
-        from cosim.machine import PLANT_DRIVES
+    def position_m(self, drive: int = 0) -> float:
+        """Load position of a drive's axis (table, carriage or cylinder: its ``x_load`` port
+        in the machine file), m."""
+        return self.output(self.machine.scenario.axes[drive].ports.x_load)
 
-        ports = PLANT_DRIVES[self.machine.scenario.machine.fmu][0][1]
-        return self.output(ports.x_load)
-
-    def velocity_m_s(self) -> float:
-        """Load velocity of the first drive's axis, m/s."""
-        from cosim.machine import PLANT_DRIVES
-
-        ports = PLANT_DRIVES[self.machine.scenario.machine.fmu][0][1]
-        return self.output(ports.v_load)
+    def velocity_m_s(self, drive: int = 0) -> float:
+        """Load velocity of a drive's axis (its ``v_load`` port), m/s."""
+        return self.output(self.machine.scenario.axes[drive].ports.v_load)
 
     @property
     def drives(self) -> list[Any]:
@@ -106,10 +101,9 @@ class MachineFixture:
 @pytest.fixture
 def feeddrive_machine(request: pytest.FixtureRequest) -> Iterator[MachineFixture]:
     """A virtual machine served on a CAN bus for the test (see the module docstring)."""
-    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.machine import VirtualMachine, bus_spec_of
     from cosim.machine_server import MachineServer
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine
 
     marker = request.node.get_closest_marker("feeddrive_machine")
     args = marker.args if marker else ()
@@ -118,7 +112,7 @@ def feeddrive_machine(request: pytest.FixtureRequest) -> Iterator[MachineFixture
     overrides = list(kwargs.get("set", ()))
     if kwargs.get("bus"):
         overrides.append(f"bus.spec={kwargs['bus']!r}".replace("'", '"'))
-    scenario = effective_scenario(load_scenario(scenario_name, overrides))
+    scenario = load_machine(scenario_name, overrides)
     spec = bus_spec_of(scenario)
     machine = VirtualMachine(scenario, spec)
     server = MachineServer(machine)

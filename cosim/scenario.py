@@ -5,7 +5,8 @@ is configured, and which commissioning experiments to run. Every key is checked:
 key, a wrong type or a value out of range raises :class:`~cosim.errors.ScenarioError` with the
 dotted name of the offending key, e.g. ``experiments.move.v_max_m_s = -1 must be > 0``.
 
-Values can be overridden by dotted name (``cosim run ballscrew --set drive.gains.Kp=500``);
+Values can be overridden by dotted name (``cosim run ballscrew --set drive.gains.Kp=500``,
+``--set axes.0.node_id=5`` for the first ``[[axes]]`` table);
 the value is parsed as a TOML literal, so ``1e-3``, ``true`` and ``"socketcan:vcan0"`` work.
 Plant parameters (``plant.J_m``) are free-form here and are checked against the FMU's own
 variable table when the FMU is loaded.
@@ -162,8 +163,6 @@ class DriveSection:
 
     Attributes
     ----------
-    node_id : int
-        CANopen node ID, 1..127.
     encoder_counts : int
         Motor encoder increments per revolution (0x608F).
     rated_torque_Nm : float
@@ -181,13 +180,11 @@ class DriveSection:
         drive that misses the CNC for this long faults (EMCY 0x8130) and stops the axis.
     quick_stop_decel_m_s2 : float
         Quick-stop deceleration (0x6085), m/s².
-    feed_constant_m : float
-        Load travel per motor revolution, m (0x2200.2); 0: taken from the plant (screw pitch
-        ``h_p``, pinion ``2π r_pinion``). Set it for a real drive.
     eds : str
         The drive's EDS or DCF (object types and defaults for the bring-up and the PDO
-        codecs); empty: the shipped ``drivers/eds/servo_drive.eds``. A relative path is
-        taken from the scenario file's folder.
+        codecs) for every axis that names none; empty: the shipped
+        ``drivers/eds/servo_drive.eds``. A relative path is taken from the machine file's
+        folder.
     rpdo, tpdo : list of list of str
         PDO mappings, one list per PDO of objects ``"0xIIII.S:BITS"`` (e.g.
         ``["0x6041.0:16", "0x6064.0:32"]``); empty: the EDS defaults for the mode.
@@ -199,7 +196,6 @@ class DriveSection:
         Firmware gains, written by SDO at bring-up.
     """
 
-    node_id: int = field(default=1, metadata=_positive(1, 127, True))
     encoder_counts: int = field(default=1 << 20, metadata=_positive())
     rated_torque_Nm: float = field(default=5.0, metadata=_positive())
     scale_resolution_m: float = field(default=1e-7, metadata=_positive())
@@ -208,7 +204,6 @@ class DriveSection:
     heartbeat_ms: int = field(default=100, metadata=_positive(0, 65535, True))
     heartbeat_consumer_ms: int = field(default=150, metadata=_positive(0, 65535, True))
     quick_stop_decel_m_s2: float = field(default=5.0, metadata=_positive())
-    feed_constant_m: float = field(default=0.0, metadata=_positive(0.0, 10.0, True))
     eds: str = ""
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
@@ -469,11 +464,140 @@ TRACE_SUFFIXES: tuple[str, ...] = (".log", ".asc", ".blf", ".csv", ".trc")
 
 @dataclass
 class MachineSection:
-    """``[machine]``: which machine and which plant FMU."""
+    """``[machine]``: which machine, of which registered type, on which plant FMU.
 
-    name: str = "ballscrew"
-    fmu: str = "ballscrew"
+    Attributes
+    ----------
+    name : str
+        The machine's name: the entity prefix of its recording (``/{name}/{axis}/...``) and
+        of its output folder.
+    type : str
+        The registered machine type (:mod:`cosim.machines`) whose commissioning job and
+        models run it: ``torque_axes`` (any torque-in plant, one or more independent axes),
+        ``ballscrew``, ``rackpinion`` or ``pressbrake``.
+    fmu : str
+        The plant: a shipped plant name (``ballscrew``, ``rackpinion``, ``pressbrake``,
+        built on demand), or a path to an FMI 2.0 co-simulation FMU (relative to the
+        machine file's folder).
+    firmware_path : str
+        ``fast``: the drive firmware runs in C inside the FMU (``<firmware_prefix>*``
+        variables); ``python``: the Python firmware steps a bare torque-in FMU per drive tick.
+    drive_type : str
+        ``servo``: CiA 402 servo drives with current and velocity loops (torque-in plants);
+        ``hydraulic``: hydraulic axis controllers inside the FMU, on a CiA 402-like mapping
+        (linear position in encoder increments, force as torque).
+    disturbances : list of str
+        Real inputs of the FMU that the experiments set each cycle (a table force, a shaker
+        force); they are checked against the FMU.
+    """
+
+    name: str = "machine"
+    type: str = "torque_axes"
+    fmu: str = ""
     firmware_path: str = "fast"  # "fast" (C in the FMU) or "python"
+    drive_type: str = "servo"
+    disturbances: list[str] = field(default_factory=list)
+
+    @property
+    def fmu_is_path(self) -> bool:
+        """True when :attr:`fmu` names a file rather than a shipped plant."""
+        return fmu_is_path(self.fmu)
+
+
+def fmu_is_path(fmu: str) -> bool:
+    """True when ``fmu`` names an FMU file (a path or a ``.fmu`` name), not a shipped plant."""
+    return fmu.endswith(".fmu") or "/" in fmu or "\\" in fmu
+
+
+#: Port roles of a drive and whether they are FMU inputs or outputs (all Real).
+PORT_ROLES: dict[str, str] = {
+    "torque_in": "input",
+    "torque_output": "output",
+    "theta_m": "output",
+    "omega_m": "output",
+    "x_load": "output",
+    "v_load": "output",
+    "a_load": "output",
+    "x_scale": "output",
+}
+
+
+@dataclass
+class PortsSection:
+    """``[axes.ports]``: the FMU variables that are one drive's ports (empty: none).
+
+    Attributes
+    ----------
+    torque_in : str
+        Real input: the motor torque the drive applies, N m (Python firmware path).
+    torque_output : str
+        Real output: the torque the firmware in the FMU applied, N m (fast path).
+    theta_m, omega_m : str
+        Real outputs: motor angle, rad, and motor speed, rad/s.
+    x_load, v_load, a_load : str
+        Real outputs: load (table, carriage) position, m, velocity, m/s, and acceleration,
+        m/s² (``a_load`` optional: without it there is no acceleration feedback).
+    x_scale : str
+        Real output: linear-scale position, m (optional: without it the position loop
+        closes on the motor encoder).
+    """
+
+    torque_in: str = ""
+    torque_output: str = ""
+    theta_m: str = ""
+    omega_m: str = ""
+    x_load: str = ""
+    v_load: str = ""
+    a_load: str = ""
+    x_scale: str = ""
+
+    def named(self) -> dict[str, str]:
+        """The ports that are set, role -> FMU variable name."""
+        return {role: getattr(self, role) for role in PORT_ROLES if getattr(self, role)}
+
+
+@dataclass
+class AxisSection:
+    """``[[axes]]``: one drive on the bus (a CAN node) and the plant ports it drives.
+
+    Attributes
+    ----------
+    name : str
+        The axis (entity ``/{machine}/{name}``): ``x``; the two motors of a master–slave
+        axis are two entries (master first).
+    node_id : int
+        The drive's CANopen node ID, 1..127.
+    firmware_prefix : str
+        Fast path: the prefix of the firmware's variables in the FMU (``fw_`` gives
+        ``fw_enable``, ``fw_Kp``, ...).
+    feed_constant_m : float
+        Load travel per motor revolution, m (0x6092 feed over 0x6092 shaft revolutions);
+        0: from :attr:`feed_parameter`.
+    feed_parameter : str
+        The plant parameter that gives the feed (``h_p``, a screw lead in m, or
+        ``r_pinion``, a pinion radius in m with ``feed_parameter_factor = 2π``).
+    feed_parameter_factor : float
+        Metres of travel per unit of :attr:`feed_parameter` and revolution.
+    gear_ratio : float
+        Motor revolutions per revolution of the screw or pinion (the feed is divided by it).
+    encoder_counts : int
+        Motor encoder increments per revolution (0x608F); 0: ``drive.encoder_counts``.
+    eds : str
+        The drive's EDS or DCF; empty: ``drive.eds``.
+    ports : PortsSection
+        The FMU variables of this drive.
+    """
+
+    name: str = "x"
+    node_id: int = field(default=1, metadata=_positive(1, 127, True))
+    firmware_prefix: str = ""
+    feed_constant_m: float = field(default=0.0, metadata=_positive(0.0, 10.0, True))
+    feed_parameter: str = ""
+    feed_parameter_factor: float = field(default=1.0, metadata=_positive())
+    gear_ratio: float = field(default=1.0, metadata=_positive())
+    encoder_counts: int = field(default=0, metadata=_positive(0, 1 << 31, True))
+    eds: str = ""
+    ports: PortsSection = field(default_factory=PortsSection)
 
 
 @dataclass
@@ -481,6 +605,7 @@ class Scenario:
     """A whole scenario. See the module docstring."""
 
     machine: MachineSection = field(default_factory=MachineSection)
+    axes: list[AxisSection] = field(default_factory=list)
     bus: BusSection = field(default_factory=BusSection)
     timing: TimingSection = field(default_factory=TimingSection)
     plant: dict[str, PlantValue] = field(default_factory=dict)
@@ -500,13 +625,15 @@ def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
 
 
-def _coerce(value: Any, tp: Any, key: str) -> Any:
-    """Check ``value`` against the annotation ``tp``; return it (ints widen to float)."""
+def _coerce(value: Any, tp: Any, key: str, base: Any = None) -> Any:
+    """Check ``value`` against the annotation ``tp``; return it (ints widen to float). A
+    table for a section starts from ``base``, the section's default (so a partly given
+    ``[experiments.velocity_loop]`` keeps the velocity loop's defaults, not the class's)."""
     origin = typing.get_origin(tp)
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ScenarioError(f"{key} must be a table, got {value!r}")
-        return _build(tp, value, key)
+        return _build(tp, value, key, base)
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
@@ -563,7 +690,13 @@ def _check_range(value: Any, meta: dict[str, Any], key: str) -> None:
         raise ScenarioError(f"{key} = {value!r} must be {bound}{upper}")
 
 
-def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
+def _field_default(f: dataclasses.Field[Any]) -> Any:
+    if f.default_factory is not dataclasses.MISSING:
+        return f.default_factory()
+    return None if f.default is dataclasses.MISSING else f.default
+
+
+def _build(cls: type, data: dict[str, Any], prefix: str, base: Any = None) -> Any:
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
@@ -575,12 +708,14 @@ def _build(cls: type, data: dict[str, Any], prefix: str) -> Any:
     kwargs: dict[str, Any] = {}
     for name, value in data.items():
         key = f"{prefix}.{name}" if prefix else name
-        coerced = _coerce(value, hints[name], key)
+        default = getattr(base, name) if base is not None else _field_default(fields[name])
+        coerced = _coerce(value, hints[name], key,
+                          default if dataclasses.is_dataclass(default) else None)
         _check_range(coerced, dict(fields[name].metadata), key)
         kwargs[name] = coerced
-    # Nested sections given only partially keep their defaults for the rest.
-    obj = cls(**kwargs)
-    return obj
+    # Nested sections given only partially keep their defaults for the rest: those of the
+    # section where it has its own (``base``), else the class's.
+    return cls(**kwargs) if base is None else dataclasses.replace(base, **kwargs)
 
 
 def _validate(sc: Scenario) -> None:
@@ -621,10 +756,7 @@ def _validate(sc: Scenario) -> None:
         )
     parse_pdo_mappings(sc.drive.rpdo, "drive.rpdo")
     parse_pdo_mappings(sc.drive.tpdo, "drive.tpdo")
-    if sc.cnc.node_id == sc.drive.node_id:
-        raise ScenarioError(
-            f"cnc.node_id = {sc.cnc.node_id} is the node-ID of drive.node_id; they must differ"
-        )
+    _validate_machine(sc)
     if sc.drive.heartbeat_consumer_ms and not sc.cnc.heartbeat_ms:
         raise ScenarioError(
             f"drive.heartbeat_consumer_ms = {sc.drive.heartbeat_consumer_ms} needs a CNC "
@@ -642,10 +774,53 @@ def _validate(sc: Scenario) -> None:
             f"cnc.drive_heartbeat_timeout_ms = {sc.cnc.drive_heartbeat_timeout_ms} must exceed "
             f"drive.heartbeat_ms = {sc.drive.heartbeat_ms} (and that must not be 0)"
         )
-    if sc.machine.firmware_path not in ("fast", "python"):
+
+
+def _validate_machine(sc: Scenario) -> None:
+    """``[machine]`` and ``[[axes]]``: names, node IDs and ports that can be checked without
+    the FMU (the FMU itself is checked by :mod:`cosim.plant_check` when it is opened)."""
+    m = sc.machine
+    if m.firmware_path not in ("fast", "python"):
         raise ScenarioError(
-            f"machine.firmware_path = {sc.machine.firmware_path!r} must be 'fast' or 'python'"
+            f"machine.firmware_path = {m.firmware_path!r} must be 'fast' or 'python'"
         )
+    if m.drive_type not in ("servo", "hydraulic"):
+        raise ScenarioError(f"machine.drive_type = {m.drive_type!r} must be 'servo' or "
+                            "'hydraulic'")
+    if not _NAME.match(m.name):
+        raise ScenarioError(f"machine.name = {m.name!r} must be a name of letters, digits, "
+                            "'_' and '-' (it names the output folder and the entities)")
+    if not m.fmu:
+        raise ScenarioError("machine.fmu is empty: name a shipped plant or the path of an FMU")
+    if not sc.axes:
+        raise ScenarioError("the machine has no [[axes]]: give one [[axes]] table per drive "
+                            "(name, node_id and its [axes.ports])")
+    seen: dict[int, str] = {}
+    for i, ax in enumerate(sc.axes):
+        key = f"axes[{i}] ({ax.name})"
+        if not _NAME.match(ax.name):
+            raise ScenarioError(f"axes[{i}].name = {ax.name!r} must be a name of letters, "
+                                "digits, '_' and '-'")
+        if ax.node_id in seen:
+            raise ScenarioError(f"{key}.node_id = {ax.node_id} is also the node ID of "
+                                f"{seen[ax.node_id]}")
+        seen[ax.node_id] = key
+        if ax.node_id == sc.cnc.node_id:
+            raise ScenarioError(f"{key}.node_id = {ax.node_id} is cnc.node_id; they must differ")
+        if m.firmware_path == "fast" and not ax.firmware_prefix:
+            raise ScenarioError(f"{key}.firmware_prefix is empty: the fast path needs the "
+                                "prefix of the drive's firmware variables in the FMU")
+    prefixes = [ax.firmware_prefix for ax in sc.axes if ax.firmware_prefix]
+    if len(set(prefixes)) != len(prefixes):
+        raise ScenarioError(f"axes[].firmware_prefix = {prefixes}: every drive needs its own")
+    names = [ax.name for ax in sc.axes]
+    for i, name in enumerate(names):
+        if name in names[:i] and names[i - 1] != name:
+            raise ScenarioError(f"axes[{i}].name = {name!r}: the drives of one axis "
+                                "(master first) must follow each other")
+
+
+_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
 
 
 _PDO_OBJECT = re.compile(r"^0x([0-9A-Fa-f]{4})\.(\d{1,3}):(\d{1,2})$")
@@ -714,7 +889,8 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
     data : dict
         The parsed TOML document.
     overrides : list of str
-        Items like ``drive.gains.Kp=500`` or ``plant.J_m=6e-4``.
+        Items like ``drive.gains.Kp=500``, ``plant.J_m=6e-4`` or ``axes.1.node_id=5`` (a
+        number indexes a list of tables: the second ``[[axes]]``).
 
     Returns
     -------
@@ -734,16 +910,35 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
         parts = key.split(".")
         if not key or any(not p for p in parts):
             raise ScenarioError(f"--set {item!r}: empty key")
-        node = data
+        node: Any = data
         for i, part in enumerate(parts[:-1]):
-            nxt = node.setdefault(part, {})
-            if not isinstance(nxt, dict):
-                raise ScenarioError(
-                    f"--set {key}: {'.'.join(parts[: i + 1])} is a value, not a table"
-                )
-            node = nxt
-        node[parts[-1]] = _parse_literal(text.strip(), key)
+            node = _child(node, part, key, ".".join(parts[: i + 1]))
+        last = parts[-1]
+        value = _parse_literal(text.strip(), key)
+        if isinstance(node, list):
+            node[_list_index(node, last, key, ".".join(parts))] = value
+        else:
+            node[last] = value
     return data
+
+
+def _list_index(items: list[Any], part: str, key: str, where: str) -> int:
+    if not part.isdigit() or int(part) >= len(items):
+        raise ScenarioError(f"--set {key}: {where} indexes a list of {len(items)} item(s); use "
+                            f"0..{len(items) - 1}")
+    return int(part)
+
+
+def _child(node: Any, part: str, key: str, where: str) -> Any:
+    """One step of a dotted ``--set`` key: a table's key, or a list item by its index
+    (``axes.1.node_id``)."""
+    if isinstance(node, list):
+        nxt = node[_list_index(node, part, key, where)]
+    else:
+        nxt = node.setdefault(part, {})
+    if not isinstance(nxt, (dict, list)):
+        raise ScenarioError(f"--set {key}: {where} is a value, not a table")
+    return nxt
 
 
 def shipped_scenarios() -> list[str]:
@@ -804,10 +999,28 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         sc = scenario_from_dict(data)
     except ScenarioError as err:
         raise ScenarioError(f"{path.name}: {err}") from None
+    return _resolve_paths(sc, path)
+
+
+def _relative_file(value: str, key: str, path: Path) -> str:
+    """``value`` (a path relative to the machine file ``path``) as an absolute path."""
+    p = Path(value).expanduser()
+    p = p if p.is_absolute() else (path.parent / p)
+    if not p.is_file():
+        raise ScenarioError(f"{path.name}: {key} = {value!r}: no such file ({p})")
+    return str(p.resolve())
+
+
+def _resolve_paths(sc: Scenario, path: Path) -> Scenario:
+    """The files a machine file names, taken from its folder and checked to exist: the
+    plant FMU (when ``machine.fmu`` is a path), ``drive.eds`` and ``axes[i].eds``."""
+    replace = dataclasses.replace
+    if sc.machine.fmu_is_path:
+        sc = replace(sc, machine=replace(
+            sc.machine, fmu=_relative_file(sc.machine.fmu, "machine.fmu", path)))
     if sc.drive.eds:
-        eds = Path(sc.drive.eds)
-        eds = eds if eds.is_absolute() else (path.parent / eds)
-        if not eds.is_file():
-            raise ScenarioError(f"{path.name}: drive.eds = {sc.drive.eds!r}: no such file ({eds})")
-        sc = dataclasses.replace(sc, drive=dataclasses.replace(sc.drive, eds=str(eds.resolve())))
-    return sc
+        sc = replace(sc, drive=replace(
+            sc.drive, eds=_relative_file(sc.drive.eds, "drive.eds", path)))
+    axes = [replace(ax, eds=_relative_file(ax.eds, f"axes[{i}].eds", path)) if ax.eds else ax
+            for i, ax in enumerate(sc.axes)]
+    return replace(sc, axes=axes)

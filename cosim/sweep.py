@@ -134,10 +134,9 @@ class SweepResult:
 def run_point(scenario: str, overrides: list[str], out_dir: str) -> dict[str, Any]:
     """One sweep point in a worker: load the scenario, run its commissioning, return the
     fitted tool-tip mode and the FRF (module-level so process pools and Dask can send it)."""
-    from cosim.commissioning import run_commissioning
-    from cosim.scenario import load_scenario
+    from cosim.machines import load_machine, run_commissioning
 
-    sc = load_scenario(scenario, overrides)
+    sc = load_machine(scenario, overrides)
     result = run_commissioning(sc, Path(out_dir), progress=False)
     frf = result.artifacts["frf"]
     band = sc.experiments.shaker.band_Hz
@@ -226,13 +225,13 @@ def run_sweep(
     -------
     SweepResult
     """
-    from cosim.scenario import load_scenario
-    from fmus.build import ensure_fmu
+    from cosim.machines import load_machine
 
-    base = load_scenario(scenario, list(overrides))  # fail early on a bad scenario
-    for p in params:  # and on a bad key, before any worker starts
-        load_scenario(scenario, [*overrides, f"{p.key}={p.values[0]!r}"])
-    ensure_fmu(base.machine.fmu)  # build once, before the workers need it
+    # Fail early on a bad machine file or plant (this also builds a shipped plant once,
+    # before the workers need it), and on a bad key, before any worker starts.
+    load_machine(scenario, list(overrides))
+    for p in params:
+        load_machine(scenario, [*overrides, f"{p.key}={p.values[0]!r}"], check_fmu=False)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = _points(params)
     tasks = []
@@ -278,7 +277,7 @@ def run_sweep(
         result.frfs.append({"point": point, "f_Hz": out["f_Hz"], "compliance": out["compliance"],
                             "source": "simulated"})
         if P is not None:
-            pred, lft_mode = lft_prediction(P, load_scenario(scenario, task[1]))
+            pred, lft_mode = lft_prediction(P, load_machine(scenario, task[1], check_fmu=False))
             result.rows.append({**point, **lft_mode, "source": "lft"})
             result.frfs.append({"point": point, "f_Hz": pred.f_Hz,
                                 "compliance": np.asarray(pred.H).reshape(-1), "source": "lft"})

@@ -1,7 +1,7 @@
-"""The drive firmware channels: the fast path (C inside the FMU) and the Python path.
+"""The drive firmware in Python (the Python path), and the checks both paths share.
 
-Both implement :class:`drivers.firmware_api.FirmwareChannel` and run the same per-tick
-algorithm (brief A §2, ``fmus/common/drive_firmware.c``):
+The two firmware paths implement :class:`drivers.firmware_api.FirmwareChannel` and run the
+same per-tick algorithm (brief A §2, ``fmus/common/drive_firmware.c``):
 
 1. encoder: ``θq = floor(θm·counts/2π)·2π/counts``, ``v_fb = scale·(θq − θq_prev)/dt``
    (``θq_prev := θq`` on the first tick after OFF);
@@ -18,11 +18,13 @@ algorithm (brief A §2, ``fmus/common/drive_firmware.c``):
 :class:`PythonFirmware` follows the C source operation for operation, so the two paths
 agree to rounding (tests/test_firmware_paths.py checks 1e-9).
 
-* :class:`FmuFirmwareChannel` (fast path) writes the ``<prefix>*`` inputs and tunable
-  parameters of an :class:`cosim.fmu.FmuSlave` whose firmware is enabled, and after the
-  master's ``doStep`` of one bus cycle reads the outputs and the per-tick ``tr_*`` traces.
 * :class:`PythonFirmwareChannel` (Python path) holds a :class:`PythonFirmware`; the plant
-  stepper (:class:`cosim.plant.PlantStepper`) calls it once per drive tick.
+  stepper calls it once per drive tick.
+* The fast path's channel, which reads and writes the firmware variables of a plant FMU,
+  belongs to the plant layer (``cosim.firmware_channels.FmuFirmwareChannel``); it shares
+  the checks of this module (:func:`check_gains`, :func:`check_command`,
+  :func:`check_excitation`) and its :class:`ExcitationLatch`, so both paths refuse the same
+  values with the same messages.
 """
 
 from __future__ import annotations
@@ -32,8 +34,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cosim.clock import DRIVE_TICK_NS
-from cosim.fmu import FmuSlave
 from drivers.errors import FirmwareError
 from drivers.firmware_api import (
     TRACE_SIGNALS,
@@ -43,11 +43,10 @@ from drivers.firmware_api import (
     FirmwareGains,
     FirmwareMode,
 )
+from drivers.timebase import DRIVE_TICK_NS
 
 #: 2π as the same double literal as FW_TWO_PI in drive_firmware.h.
 TWO_PI = 6.283185307179586
-#: Trace slots the C firmware provides per doStep (fw_exc_1..16, tr_*_1..16).
-FMU_TRACE_SLOTS = 16
 
 _MODE_OFF = int(FirmwareMode.OFF)
 _MODE_CSP = int(FirmwareMode.CSP)
@@ -57,18 +56,6 @@ _EXC_VELOCITY = int(ExcitationPoint.VELOCITY)
 _VALID_MODES = {int(m) for m in FirmwareMode}
 _VALID_POINTS = {int(p) for p in ExcitationPoint}
 
-#: FirmwareGains field -> FMU variable suffix (after the prefix, e.g. fw_).
-GAIN_VARIABLES: dict[str, str] = {
-    "Kp": "Kp",
-    "Ki": "Ki",
-    "Ka": "Ka",
-    "Kt": "Kt",
-    "torque_limit_Nm": "torque_limit",
-    "acc_gain_s": "acc_gain",
-    "current_tau_s": "current_tau",
-    "Kv_pos": "Kv_pos",
-    "feedback_scale": "feedback_scale",
-}
 _GAIN_RULES: dict[str, tuple[str, bool]] = {  # field -> (rule text, strictly positive)
     "Kp": (">= 0", False),
     "Ki": (">= 0", False),
@@ -101,29 +88,70 @@ def check_gains(gains: FirmwareGains) -> None:
         raise FirmwareError(f"encoder_counts = {counts!r} must be an integer in 1..2**31-1")
 
 
-def _check_mode(mode: int) -> int:
+def check_command(
+    mode: FirmwareMode | int,
+    position_target: float,
+    velocity_target: float,
+    torque_target_Nm: float,
+    velocity_offset: float,
+    torque_offset_Nm: float,
+) -> int:
+    """Validate one cycle's command (the arguments of
+    :meth:`drivers.firmware_api.FirmwareChannel.set_command`).
+
+    Returns
+    -------
+    int
+        The mode as its integer value.
+
+    Raises
+    ------
+    drivers.errors.FirmwareError
+        If the mode is not a :class:`~drivers.firmware_api.FirmwareMode` or a target is not
+        finite (the message names it; a finite overflow of their sum is accepted).
+    """
     if mode not in _VALID_MODES:  # IntEnum members hash and compare as their ints
         raise FirmwareError(f"mode = {mode!r} is not a FirmwareMode (0, 8, 9, 10)")
-    return int(mode)
-
-
-def _check_finite(values: tuple[float, ...], names: tuple[str, ...]) -> None:
+    values = (position_target, velocity_target, torque_target_Nm, velocity_offset,
+              torque_offset_Nm)  # fmt: skip
     # one isfinite on the sum catches any NaN/inf (a NaN or inf term makes the sum
-    # non-finite); only then look for the culprit (a finite overflow is accepted)
-    if math.isfinite(sum(values)):
-        return
-    for name, value in zip(names, values):
-        if not math.isfinite(value):
-            raise FirmwareError(f"{name} = {value!r} must be finite")
+    # non-finite); only then look for the culprit
+    if not math.isfinite(sum(values)):
+        for name, value in zip(_TARGET_NAMES, values):
+            if not math.isfinite(value):
+                raise FirmwareError(f"{name} = {value!r} must be finite")
+    return int(mode)
 
 
 _TARGET_NAMES = ("position_target", "velocity_target", "torque_target_Nm", "velocity_offset",
                  "torque_offset_Nm")  # fmt: skip
 
 
-def _check_excitation(
-    point: ExcitationPoint, samples: np.ndarray, n: int
+def check_excitation(
+    point: ExcitationPoint | int, samples: np.ndarray, n: int
 ) -> tuple[int, np.ndarray]:
+    """Validate the excitation of one cycle (:meth:`FirmwareChannel.set_excitation`).
+
+    Parameters
+    ----------
+    point : ExcitationPoint or int
+        Injection point.
+    samples : array_like
+        One sample per drive tick (N m at the torque point, velocity unit at the velocity
+        point).
+    n : int
+        Drive ticks per bus cycle.
+
+    Returns
+    -------
+    tuple of (int, numpy.ndarray)
+        The point as its integer value and the samples as floats, shape ``(n,)``.
+
+    Raises
+    ------
+    drivers.errors.FirmwareError
+        If the point is unknown, or the samples have the wrong shape or are not finite.
+    """
     p = int(point)
     if p not in _VALID_POINTS:
         raise FirmwareError(f"excitation point {point!r} is not an ExcitationPoint (0, 1, 2)")
@@ -204,12 +232,8 @@ class PythonFirmware:
         drivers.errors.FirmwareError
             If the mode is unknown or a target is not finite.
         """
-        mode_value = _check_mode(mode)
-        _check_finite(
-            (position_target, velocity_target, torque_target_Nm, velocity_offset,
-             torque_offset_Nm), _TARGET_NAMES,
-        )  # fmt: skip
-        self.mode = mode_value
+        self.mode = check_command(mode, position_target, velocity_target, torque_target_Nm,
+                                  velocity_offset, torque_offset_Nm)  # fmt: skip
         self.position_target = float(position_target)
         self.velocity_target = float(velocity_target)
         self.torque_target_Nm = float(torque_target_Nm)
@@ -327,224 +351,38 @@ class PlantSignalNames:
     x_scale: str | None = "x_scale"
 
 
-class _ExcitationLatch:
-    """Excitation samples that apply to the next cycle only."""
+class ExcitationLatch:
+    """Excitation samples that apply to the next cycle only (both firmware paths).
+
+    Parameters
+    ----------
+    n : int
+        Drive ticks per bus cycle (the length of :attr:`samples`).
+
+    Attributes
+    ----------
+    point : int
+        Injection point of the armed samples (an :class:`ExcitationPoint` value).
+    samples : numpy.ndarray
+        The armed samples, one per drive tick.
+    armed : bool
+        :meth:`arm` was called since the last cycle began; the channel clears it when it
+        hands the samples to the firmware.
+    active : bool
+        The last cycle ran with an excitation (so the next one must clear it).
+    """
 
     def __init__(self, n: int) -> None:
         self.point = 0
         self.samples = np.zeros(n)
-        self.armed = False  # set_excitation called since the last cycle
-        self.active = False  # the last cycle ran with an excitation
+        self.armed = False
+        self.active = False
 
     def arm(self, point: int, samples: np.ndarray) -> None:
+        """Latch ``samples`` at ``point`` for the next cycle (already validated)."""
         self.point = point
         self.samples[:] = samples
         self.armed = True
-
-
-class FmuFirmwareChannel(FirmwareChannel):
-    """Fast path: the firmware runs in C inside the plant FMU.
-
-    Parameters
-    ----------
-    slave : cosim.fmu.FmuSlave
-        An initialized FMU with ``<prefix>enable`` = true.
-    prefix : str
-        Name prefix of this drive's firmware variables (``fw_``; ``fw1_``/``fw2_`` for two
-        motors).
-    ticks_per_cycle : int
-        Drive ticks per bus cycle (at most 16, the FMU's trace slots).
-    signals : PlantSignalNames
-        Output names of this drive's sensors.
-    torque_output : str
-        Output holding the torque applied during the last tick.
-    trace_prefix : str
-        Prefix of the per-tick trace outputs: ``<trace_prefix><signal>_<k>`` for the torque,
-        motor velocity, load velocity and load acceleration signals.
-
-    Notes
-    -----
-    The plant stepper calls :meth:`write_inputs` before and :meth:`read_outputs` after its
-    ``doStep`` of one bus cycle.
-    """
-
-    def __init__(
-        self,
-        slave: FmuSlave,
-        prefix: str = "fw_",
-        *,
-        ticks_per_cycle: int = 8,
-        signals: PlantSignalNames | None = None,
-        torque_output: str = "torque",
-        trace_prefix: str = "tr_",
-    ) -> None:
-        if not 0 < ticks_per_cycle <= FMU_TRACE_SLOTS:
-            raise FirmwareError(
-                f"ticks_per_cycle = {ticks_per_cycle} must be in 1..{FMU_TRACE_SLOTS} for the "
-                "FMU's trace and excitation slots"
-            )
-        signals = PlantSignalNames() if signals is None else signals
-        if signals.a_load is None:
-            raise FirmwareError("the fast path needs the load acceleration output (a_load)")
-        self.ticks_per_cycle = ticks_per_cycle
-        self.prefix = prefix
-        self._slave = slave
-        n = ticks_per_cycle
-        try:
-            if not slave.get(prefix + "enable"):
-                raise FirmwareError(
-                    f"{prefix}enable is false in {slave.path.name}: set it before "
-                    "initialization to use the fast path"
-                )
-            self._gain_port = slave.real_port([prefix + v for v in GAIN_VARIABLES.values()])
-            self._counts_port = slave.integer_port([prefix + "encoder_counts"])
-            self._cmd_port = slave.real_port(
-                [prefix + s for s in ("position_target", "velocity_target", "torque_target",
-                                      "velocity_offset", "torque_offset")]
-                + [f"{prefix}exc_{k + 1}" for k in range(n)]
-            )  # fmt: skip
-            self._cmd_int_port = slave.integer_port([prefix + "mode", prefix + "exc_point"])
-            names = [signals.theta_m, signals.omega_m, signals.x_load, signals.v_load,
-                     signals.a_load, signals.x_scale or signals.x_load, torque_output]  # fmt: skip
-            trace_signals = (torque_output, signals.omega_m, signals.v_load, signals.a_load)
-            for sig in trace_signals:  # rows in TRACE_SIGNALS order
-                names += [f"{trace_prefix}{sig}_{k + 1}" for k in range(n)]
-            self._out_port = slave.real_port(names)
-            self._limited_port = slave.boolean_port([prefix + "torque_limited"])
-        except KeyError as err:
-            raise FirmwareError(f"{slave.path.name} lacks a fast-path variable: {err}") from err
-        self._exc = _ExcitationLatch(n)
-        self._actual = Actuals()
-        self._trace = self._out_port.values[7:].reshape(len(TRACE_SIGNALS), n)
-        self._gains = FirmwareGains()
-        self._cmd = self._cmd_port.values
-        self._cmd_buf = self._cmd_port.buffer
-        self._cmd_int_buf = self._cmd_int_port.buffer
-        self._out_buf = self._out_port.buffer
-        self._limited_buf = self._limited_port.buffer
-        self._slave.get_port(self._cmd_port)
-        self._slave.get_port(self._cmd_int_port)
-        self._mode = self._cmd_int_buf[0]
-        self._int_dirty = False
-        self._read_gains()
-        self.read_outputs()
-
-    def _read_gains(self) -> None:
-        self._slave.get_port(self._gain_port)
-        self._slave.get_port(self._counts_port)
-        values = dict(zip(GAIN_VARIABLES, (float(x) for x in self._gain_port.values)))
-        self._gains = FirmwareGains(**values, encoder_counts=int(self._counts_port.values[0]))
-
-    @property
-    def gains(self) -> FirmwareGains:
-        """The gains in force (as last written)."""
-        return self._gains
-
-    def set_gains(self, gains: FirmwareGains) -> None:
-        """Write the gains to the FMU's tunable parameters (effective next tick).
-
-        Raises
-        ------
-        drivers.errors.FirmwareError
-            If a gain is invalid (checked before anything is written).
-        """
-        check_gains(gains)
-        vals = self._gain_port.values
-        for i, name in enumerate(GAIN_VARIABLES):
-            vals[i] = getattr(gains, name)
-        self._counts_port.values[0] = gains.encoder_counts
-        self._slave.set_port(self._gain_port)
-        self._slave.set_port(self._counts_port)
-        self._gains = gains
-
-    def set_command(
-        self,
-        mode: FirmwareMode,
-        position_target: float = 0.0,
-        velocity_target: float = 0.0,
-        torque_target_Nm: float = 0.0,
-        velocity_offset: float = 0.0,
-        torque_offset_Nm: float = 0.0,
-    ) -> None:
-        """Latch the targets for the next cycle (written by :meth:`write_inputs`).
-
-        Raises
-        ------
-        drivers.errors.FirmwareError
-            If the mode is unknown or a target is not finite.
-        """
-        mode_value = _check_mode(mode)
-        _check_finite(
-            (position_target, velocity_target, torque_target_Nm, velocity_offset,
-             torque_offset_Nm), _TARGET_NAMES,
-        )  # fmt: skip
-        cmd = self._cmd_buf
-        cmd[0] = position_target
-        cmd[1] = velocity_target
-        cmd[2] = torque_target_Nm
-        cmd[3] = velocity_offset
-        cmd[4] = torque_offset_Nm
-        if mode_value != self._mode:
-            self._mode = mode_value
-            self._cmd_int_buf[0] = mode_value
-            self._int_dirty = True
-
-    def set_excitation(self, point: ExcitationPoint, samples: np.ndarray) -> None:
-        """Add ``samples`` (one per drive tick) at ``point`` during the next cycle only.
-
-        Raises
-        ------
-        drivers.errors.FirmwareError
-            If the point is unknown or the samples have the wrong length or are not finite.
-        """
-        p, arr = _check_excitation(point, samples, self.ticks_per_cycle)
-        self._exc.arm(p, arr)
-
-    def write_inputs(self) -> None:
-        """Write the latched command (and this cycle's excitation) to the FMU."""
-        exc = self._exc
-        if exc.armed:
-            self._cmd[5:] = exc.samples
-            if self._cmd_int_buf[1] != exc.point:
-                self._cmd_int_buf[1] = exc.point
-                self._int_dirty = True
-            exc.armed = False
-            exc.active = True
-        elif exc.active:
-            self._cmd[5:] = 0.0
-            self._cmd_int_buf[1] = 0
-            self._int_dirty = True
-            exc.active = False
-        self._slave.set_port(self._cmd_port)
-        if self._int_dirty:  # mode and excitation point change rarely
-            self._slave.set_port(self._cmd_int_port)
-            self._int_dirty = False
-
-    def read_outputs(self) -> None:
-        """Read the actual values and traces of the cycle just stepped."""
-        self._slave.get_port(self._out_port)
-        self._slave.get_port(self._limited_port)
-        out = self._out_buf  # ctypes indexing yields Python floats, cheaper than NumPy's
-        a = self._actual
-        a.theta_m_rad = out[0]
-        a.omega_m_rad_s = out[1]
-        a.x_load_m = out[2]
-        a.v_load_m_s = out[3]
-        a.a_load_m_s2 = out[4]
-        a.x_scale_m = out[5]
-        a.torque_Nm = out[6]
-        a.torque_limited = self._limited_buf[0] != 0
-
-    @property
-    def actual(self) -> Actuals:
-        """Values at the end of the last cycle (one object, updated in place)."""
-        return self._actual
-
-    @property
-    def trace(self) -> np.ndarray:
-        """Per-tick samples of the last cycle, ``(len(TRACE_SIGNALS), ticks_per_cycle)``
-        (a view into the FMU read buffer, overwritten each cycle)."""
-        return self._trace
 
 
 class PythonFirmwareChannel(FirmwareChannel):
@@ -578,7 +416,7 @@ class PythonFirmwareChannel(FirmwareChannel):
         gains = FirmwareGains() if gains is None else gains
         self._check_acc(gains)
         self.firmware = PythonFirmware(gains, tick_s)
-        self._exc = _ExcitationLatch(ticks_per_cycle)
+        self._exc = ExcitationLatch(ticks_per_cycle)
         self._no_exc = np.zeros(0)
         self._actual = Actuals()
         self._trace = np.zeros((len(TRACE_SIGNALS), ticks_per_cycle))
@@ -631,7 +469,7 @@ class PythonFirmwareChannel(FirmwareChannel):
         drivers.errors.FirmwareError
             If the point is unknown or the samples have the wrong length or are not finite.
         """
-        p, arr = _check_excitation(point, samples, self.ticks_per_cycle)
+        p, arr = check_excitation(point, samples, self.ticks_per_cycle)
         self._exc.arm(p, arr)
 
     # -- called by the plant stepper, in this order, once per bus cycle
@@ -695,11 +533,12 @@ class PythonFirmwareChannel(FirmwareChannel):
 
 
 __all__ = [
-    "FMU_TRACE_SLOTS",
-    "GAIN_VARIABLES",
-    "FmuFirmwareChannel",
+    "TWO_PI",
+    "ExcitationLatch",
     "PlantSignalNames",
     "PythonFirmware",
     "PythonFirmwareChannel",
+    "check_command",
+    "check_excitation",
     "check_gains",
 ]

@@ -1,7 +1,8 @@
 """The seam between a virtual drive's CANopen node and its firmware.
 
 A virtual CiA 402 drive (:mod:`drivers.virtual_drive`) talks to its firmware only
-through :class:`FirmwareChannel`. Two implementations exist (:mod:`drivers.firmware`):
+through :class:`FirmwareChannel`. Two implementations of the drive firmware exist (the
+Python one in :mod:`drivers.firmware`, the in-FMU one in the plant layer):
 
 * the **fast path**: the firmware runs in C inside the plant FMU, so Python crosses into C
   once per bus cycle (one ``fmi2DoStep`` of a whole cycle);
@@ -19,6 +20,12 @@ Lifecycle, once per bus cycle (driven by the co-simulation master, never by the 
 
 Units: the firmware's *velocity unit* is ``feedback_scale`` times motor rad/s, so m/s for a
 ballscrew (feedback_scale = h_p/2π in m/rad) and rad/s when feedback_scale is 1.
+
+Linear axes: a channel whose axis has no motor angle (a hydraulic cylinder read by a linear
+encoder) sets :attr:`FirmwareChannel.linear_axis`; its :class:`Actuals` carry the position
+and velocity in m and m/s (``x_scale_m``, ``v_load_m_s``) and NaN motor angle and speed, and
+the drive's unit scaling (:mod:`drivers.unit_scaling`) takes its position feedback from the
+linear values.
 """
 
 from __future__ import annotations
@@ -96,19 +103,22 @@ class Actuals:
     Attributes
     ----------
     theta_m_rad : float
-        Motor angle (continuous, not quantised), rad.
+        Motor angle (continuous, not quantised), rad; NaN on a linear axis
+        (:attr:`FirmwareChannel.linear_axis`).
     omega_m_rad_s : float
-        Motor angular velocity, rad/s.
+        Motor angular velocity, rad/s; NaN on a linear axis.
     x_load_m : float
         Load (table) position, m.
     v_load_m_s : float
-        Load velocity, m/s.
+        Load velocity, m/s; on a linear axis the drive's velocity feedback.
     a_load_m_s2 : float
         Load acceleration, m/s².
     x_scale_m : float
-        Linear-scale reading, quantised to the scale resolution, m.
+        Linear-scale reading, quantised to the scale resolution, m; on a linear axis the
+        drive's position feedback.
     torque_Nm : float
-        Motor torque applied during the last drive tick, N m.
+        Motor torque applied during the last drive tick, N m (a cylinder's force in N on a
+        linear hydraulic axis).
     torque_limited : bool
         True when the torque limit clipped the command during the last cycle.
     """
@@ -132,6 +142,13 @@ class FirmwareChannel(ABC):
 
     #: Drive ticks per bus cycle (8 for 125 µs ticks and a 1 ms cycle).
     ticks_per_cycle: int
+
+    #: The axis is measured in m only, with no motor angle (a hydraulic cylinder with its
+    #: linear encoder). The drive then takes its position (0x6064) from
+    #: :attr:`Actuals.x_scale_m` and its velocity (0x606C) from :attr:`Actuals.v_load_m_s`,
+    #: in increments of feed constant / increments per revolution (0x2200.2 / 0x608F); the
+    #: channel reports NaN for the motor angle and speed.
+    linear_axis: bool = False
 
     @abstractmethod
     def set_gains(self, gains: FirmwareGains) -> None:

@@ -35,10 +35,10 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cosim.clock import DRIVE_TICK_NS
 from drivers.errors import FirmwareError
 from drivers.firmware import PythonFirmware
 from drivers.firmware_api import ExcitationPoint, FirmwareGains, FirmwareMode
+from drivers.timebase import DRIVE_TICK_NS
 
 __all__ = [
     "EQUALISATION_INPUTS",

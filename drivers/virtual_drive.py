@@ -40,6 +40,20 @@ Units on the bus (CiA 402 "user units" of this drive): position in motor encoder
 (mN m), 0x6080 in rpm, 0x6085 in inc/s², 0x60E4.1 in linear-scale increments (0x2200.1 nm).
 The firmware works in its velocity unit, ``feedback_scale`` × rad/s with feedback_scale =
 feed constant (0x2200.2) / 2π, i.e. m/s of the motor-side linear axis.
+
+The drive is assembled from parts, each in its own module:
+
+* :mod:`drivers.pdo_engine`: the PDOs (mappings, RPDO latch at SYNC, TPDO send);
+* :mod:`drivers.monitoring`: supervision (following error, torque limit, heartbeat
+  consumer), errors and EMCY, the fault log and the stop ramp of the fault reaction;
+* :mod:`drivers.unit_scaling`: SI <-> drive units (and the firmware gains from 0x2000);
+* :mod:`drivers.measuring`: the measuring function (0x2100);
+* :mod:`drivers.cia402`, :mod:`drivers.nmt`, :mod:`drivers.sdo`: state machine, NMT
+  slave and heartbeat producer, SDO server.
+
+This module holds the node itself: frame dispatch, SYNC handling, the CiA 402 state machine
+glue, the cyclic command path (CSP/CSV/CST with their range checks) and the OD hooks that
+tie the parts to the objects.
 """
 
 from __future__ import annotations
@@ -55,7 +69,6 @@ from pathlib import Path
 
 import can
 
-from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS
 from drivers.cia402 import (
     SW_DRIVE_FOLLOWS_COMMAND,
     SW_FOLLOWING_ERROR,
@@ -66,19 +79,14 @@ from drivers.cia402 import (
     State,
     modes_from_bits,
 )
-from drivers.emcy import REGISTER_BITS, EmcyCode, ErrorRegister, emcy_frame
+from drivers.emcy import EmcyCode
 from drivers.errors import DriversError, FirmwareError, ProtocolError
-from drivers.firmware_api import (
-    Actuals,
-    FirmwareChannel,
-    FirmwareGains,
-    FirmwareMode,
-)
+from drivers.firmware_api import Actuals, FirmwareChannel, FirmwareMode
 from drivers.measuring import Measurement, MeasuringFunction
+from drivers.monitoring import DriveMonitor, FaultRecord, StopRamp
 from drivers.nmt import (
     HEARTBEAT_BASE,
     NMT_COB_ID,
-    HeartbeatConsumer,
     HeartbeatProducer,
     NmtCommand,
     NmtSlave,
@@ -86,39 +94,20 @@ from drivers.nmt import (
     heartbeat_frame,
 )
 from drivers.od import (
-    AbortCode,
     DeviceStateError,
     EdsError,
     ObjectDictionary,
-    OdAccessError,
     OdEntry,
-    PdoMappingError,
     Value,
     ValueRangeError,
 )
-from drivers.pdo import (
-    COB_ID_EXTENDED,
-    MAX_PDO_BITS,
-    PDO_COUNT,
-    RPDO_COMM_BASE,
-    RPDO_MAP_BASE,
-    TPDO_COMM_BASE,
-    TPDO_MAP_BASE,
-    TRANSMISSION_EVENT_MANUFACTURER,
-    TRANSMISSION_EVENT_PROFILE,
-    TRANSMISSION_SYNC_MAX,
-    MappingEntry,
-    PdoCodec,
-    can_id_of,
-    cob_id_valid,
-)
+from drivers.pdo import COB_ID_EXTENDED, can_id_of
+from drivers.pdo_engine import PdoEngine, RxPdo
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoServer
+from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
+from drivers.unit_scaling import UnitScaling, wrap_int32
 
-_TWO_PI = 2.0 * math.pi
 _NS_PER_MS = 1_000_000
-_INT32_WRAP = 1 << 32
-_INT32_HALF = 1 << 31
-_FOLLOWING_ERROR_OFF = 0xFFFFFFFF  # CiA 402 0x6065: window monitoring switched off
 
 
 class DriveSetupError(DriversError, ValueError):
@@ -144,51 +133,6 @@ class DriveCounters:
     heartbeats_sent: int = 0
     emcy_sent: int = 0
     local_cycles: int = 0  # cycles run on the drive's own clock, no SYNC (real-time serving)
-
-
-@dataclass(frozen=True)
-class FaultRecord:
-    """One detected error, with a message naming the offending value."""
-
-    time_ns: int
-    code: int
-    message: str
-
-
-@dataclass
-class _RxPdo:
-    number: int
-    can_id: int
-    valid: bool
-    transmission: int
-    entries: list[OdEntry]
-    codec: PdoCodec | None
-    pending: bytes | None = None
-
-    @property
-    def synchronous(self) -> bool:
-        return self.transmission <= TRANSMISSION_SYNC_MAX
-
-
-@dataclass
-class _TxPdo:
-    number: int
-    can_id: int
-    valid: bool
-    transmission: int
-    entries: list[OdEntry]
-    codec: PdoCodec | None
-    sync_count: int = 0
-
-
-@dataclass
-class _Ramp:
-    """Quick-stop ramp (0x6085) in the firmware's velocity unit."""
-
-    velocity: float
-    deceleration: float  # velocity unit / s
-    zero_cycles: int = 0
-    still_cycles: int = 0  # consecutive cycles at standstill since the ramp reached zero
 
 
 class VirtualServoDrive:
@@ -265,23 +209,25 @@ class VirtualServoDrive:
         self.nmt = NmtSlave(node_id)
         self.state_machine = Cia402StateMachine()
         self.counters = DriveCounters()
-        self.fault_log: list[FaultRecord] = []
         self.transitions: list[tuple[int, int]] = []  # (time_ns, CiA 402 transition number)
         self._now_ns = boot_time_ns
         self._serving = False
         self._cycle_pending = False
         self._producer = HeartbeatProducer()
-        self._consumer = HeartbeatConsumer()
-        self._errors: dict[int, ErrorRegister] = {}  # active EMCY codes -> register bits
-        self._ramp: _Ramp | None = None
-        self._fe_ns = 0
-        self._torque_limited_ns = 0
-        self._fe_inc = 0
-        self._fe_exceeded = False
+        #: SI <-> drive units, cached from the objects.
+        self.units = UnitScaling(self.od, linear_axis=firmware.linear_axis)
+        #: The PDOs.
+        self.pdos = PdoEngine(
+            self.od, send=self._send, nmt_state=lambda: self.nmt.state,
+            changed=self._rebuild_dispatch,
+        )  # fmt: skip
+        #: Supervision, errors, EMCY and the fault log.
+        self.monitor = DriveMonitor(
+            self.od, self.nmt, self.units, cycle_ns=cycle_ns, send_frame=self._send_emcy
+        )
+        self._ramp: StopRamp | None = None
         self._prev_position_target: int | None = None
         self._mf = MeasuringFunction(tick_ns, firmware.ticks_per_cycle)
-        self._rpdos: list[_RxPdo] = []
-        self._tpdos: list[_TxPdo] = []
         self._dispatch: dict[int, Callable[[can.Message], bool]] = {}
         self._tx = can.Message(arbitration_id=0, is_extended_id=False, data=b"")
         self._cache_entries()
@@ -295,8 +241,6 @@ class VirtualServoDrive:
         e = self.od.entry
         self._e_controlword = e(0x6040)
         self._e_statusword = e(0x6041)
-        self._e_error_code = e(0x603F)
-        self._e_error_register = e(0x1001)
         self._e_mode = e(0x6060)
         self._e_mode_display = e(0x6061)
         self._e_position = e(0x6064)
@@ -304,29 +248,20 @@ class VirtualServoDrive:
         self._e_torque = e(0x6077)
         self._e_scale = e(0x60E4, 1)
         self._e_fe_actual = e(0x60F4)
-        self._e_fe_window = e(0x6065)
-        self._e_fe_timeout = e(0x6066)
         self._e_target_position = e(0x607A)
         self._e_target_velocity = e(0x60FF)
         self._e_target_torque = e(0x6071)
         self._e_velocity_offset = e(0x60B1)
         self._e_torque_offset = e(0x60B2)
         self._e_max_torque = e(0x6072)
-        self._e_rated_torque = e(0x6076)
         self._e_pos_min = e(0x607D, 1)
         self._e_pos_max = e(0x607D, 2)
         self._e_max_speed = e(0x6080)
         self._e_qs_decel = e(0x6085)
-        self._e_torque_limit_time = e(0x2001, 1)
-        self._e_emcy_cob = e(0x1014)
 
     def _install_hooks(self) -> None:
+        self.pdos.install_hooks()
         add = self.od.add_hooks
-        for n in range(PDO_COUNT):
-            for base, is_rx in ((RPDO_COMM_BASE, True), (TPDO_COMM_BASE, False)):
-                add(base + n, validate=self._validate_pdo_comm(is_rx), changed=self._pdo_changed)
-            for base, is_rx in ((RPDO_MAP_BASE, True), (TPDO_MAP_BASE, False)):
-                add(base + n, validate=self._validate_pdo_map(is_rx), changed=self._pdo_changed)
         add(0x1005, validate=self._validate_sync_cob, changed=lambda e, v: self._rebuild_dispatch())
         add(0x1006, validate=self._validate_cycle_period)
         add(0x1016, changed=lambda e, v: self._configure_consumer())
@@ -336,22 +271,20 @@ class VirtualServoDrive:
             changed=lambda e, v: setattr(self.state_machine, "quick_stop_option_code", int(v)))
         add(0x6060, validate=self._validate_mode, changed=self._mode_changed)
         for index in (0x2000, 0x6072, 0x6076, 0x608F, 0x2200):
-            add(index, validate=self._validate_gains, changed=self._refresh_scaling)
-        add(0x6080, changed=self._refresh_scaling)
+            add(index, validate=self._validate_gains, changed=self.units.refresh)
+        add(0x6080, changed=self.units.refresh)
         add(0x2100, validate=self._validate_measuring)
 
     def _apply_configuration(self) -> None:
         """Derive all run-time state from the object dictionary (after boot or reset)."""
-        self._refresh_scaling()
+        self.units.refresh()
         self.state_machine.quick_stop_option_code = int(self.od.get(0x605A))
         self._e_mode_display.value = self._e_mode.value
         try:
-            self.firmware.set_gains(self._gains())
+            self.firmware.set_gains(self.units.gains())
         except FirmwareError as err:
             raise EdsError(f"EDS default gains are refused by the firmware: {err}") from err
-        for n in range(1, PDO_COUNT + 1):
-            self._build_pdo(n, rx=True)
-            self._build_pdo(n, rx=False)
+        self.pdos.build_all()
         self._producer.configure(int(self.od.get(0x1017)), self._now_ns)
         self._configure_consumer()
         self._rebuild_dispatch()
@@ -377,6 +310,11 @@ class VirtualServoDrive:
     def statusword(self) -> int:
         """Last statusword (0x6041)."""
         return int(self._e_statusword.value)
+
+    @property
+    def fault_log(self) -> list[FaultRecord]:
+        """Every error detected, in order, with a message naming the offending value."""
+        return self.monitor.fault_log
 
     def poll(self, time_ns: int, wait_s: float = 0.0) -> bool:
         """Process the frames received since the last call, up to and including one SYNC.
@@ -440,19 +378,13 @@ class VirtualServoDrive:
         self._now_ns = time_ns
         actual = self.firmware.actual
         self._capture_trace()
-        if self.state_machine.state is State.OPERATION_ENABLED:
-            self._check_following_error(actual)
-            self._check_torque_limit(actual)
-        else:
-            self._fe_ns = 0
-            self._torque_limited_ns = 0
-            self._fe_exceeded = False
-        for node in self._consumer.check(time_ns):
-            self._fault(
-                EmcyCode.HEARTBEAT,
-                f"heartbeat of node {node} missing for longer than its consumer time",
-                bytes((node,)),
-            )
+        faults = self.monitor.supervise(
+            actual, time_ns,
+            operation_enabled=self.state_machine.state is State.OPERATION_ENABLED,
+            csp=int(self._e_mode.value) == OperationMode.CSP,
+        )  # fmt: skip
+        for fault in faults:
+            self._fault(fault.code, fault.message, fault.manufacturer)
 
     def _produce_heartbeat(self, time_ns: int) -> None:
         """Send the heartbeat (0x1017) when it is due at ``time_ns``."""
@@ -555,6 +487,10 @@ class VirtualServoDrive:
         msg.timestamp = self._now_ns * 1e-9
         self.bus.send(msg)
 
+    def _send_emcy(self, msg: can.Message) -> None:
+        self._send_frame(msg)
+        self.counters.emcy_sent += 1
+
     def _send(self, can_id: int, data: bytes) -> None:
         # One reusable frame: every python-can backend copies or serialises the frame inside
         # send(), so refilling it saves building a Message (validation included) per TPDO.
@@ -583,10 +519,10 @@ class VirtualServoDrive:
             SDO_RX_BASE + self.node_id: self._on_sdo,
             can_id_of(int(self.od.get(0x1005))): self._on_sync,
         }
-        for pdo in self._rpdos:
+        for pdo in self.pdos.rpdos:
             if pdo.valid:
                 table[pdo.can_id] = functools.partial(self._on_rpdo, pdo)
-        for node in self._consumer.monitored:
+        for node in self.monitor.consumer.monitored:
             table[HEARTBEAT_BASE + node] = functools.partial(self._on_heartbeat, node)
         self._dispatch = table
 
@@ -607,12 +543,13 @@ class VirtualServoDrive:
         elif command is NmtCommand.START and not self._interpolation_period_ok():
             self.nmt.state = before
             value, index = int(self.od.get(0x60C2, 1)), int(self.od.get(0x60C2, 2))
-            self._record(
+            self.monitor.record(
+                self._now_ns,
                 EmcyCode.PARAMETER_ERROR,
                 f"NMT start refused: 0x60C2 interpolation period {value}e{index} s does not "
                 f"match the bus cycle {self.cycle_ns} ns",
             )
-            self._emcy(EmcyCode.PARAMETER_ERROR, struct.pack("<HB", 0x60C2, 1))
+            self.monitor.emcy(EmcyCode.PARAMETER_ERROR, struct.pack("<HB", 0x60C2, 1))
         elif (
             before is NmtState.OPERATIONAL
             and self.nmt.state is not NmtState.OPERATIONAL
@@ -642,41 +579,29 @@ class VirtualServoDrive:
         if len(msg.data) != 1:  # CiA 301 heartbeat: exactly the NMT state byte
             self.counters.malformed += 1
             return False
-        self._consumer.on_heartbeat(node, self._now_ns)
+        self.monitor.consumer.on_heartbeat(node, self._now_ns)
         return False
 
-    def _on_rpdo(self, pdo: _RxPdo, msg: can.Message) -> bool:
+    def _on_rpdo(self, pdo: RxPdo, msg: can.Message) -> bool:
         if self.nmt.state is not NmtState.OPERATIONAL:
             self.counters.rpdo_not_operational += 1
             return False
-        codec = pdo.codec
-        size = 0 if codec is None else codec.size
+        monitor = self.monitor
+        size = pdo.size
         n = len(msg.data)
         if n < size:
             self.counters.rpdo_too_short += 1
-            if EmcyCode.PDO_LENGTH not in self._errors:
-                self._set_error(EmcyCode.PDO_LENGTH, struct.pack("<BB", pdo.number, n))
+            if not monitor.has_error(EmcyCode.PDO_LENGTH):
+                monitor.set_error(EmcyCode.PDO_LENGTH, struct.pack("<BB", pdo.number, n))
             return False
         if n > size:
             self.counters.rpdo_too_long += 1
         self.counters.rpdos += 1
-        if EmcyCode.PDO_LENGTH in self._errors:
-            self._clear_error(EmcyCode.PDO_LENGTH)
-        if codec is None:
-            return False
-        if pdo.synchronous:
-            pdo.pending = bytes(msg.data[:size])
-        else:
-            self._apply_rpdo(pdo, bytes(msg.data[:size]))
-            if self._e_controlword in pdo.entries:
-                self._process_controlword(int(self._e_controlword.value))
+        if monitor.has_error(EmcyCode.PDO_LENGTH):
+            monitor.clear_error(EmcyCode.PDO_LENGTH)
+        if self.pdos.receive(pdo, msg.data) and self._e_controlword in pdo.entries:
+            self._process_controlword(int(self._e_controlword.value))
         return False
-
-    @staticmethod
-    def _apply_rpdo(pdo: _RxPdo, data: bytes) -> None:
-        assert pdo.codec is not None
-        for entry, value in zip(pdo.entries, pdo.codec.unpack(data), strict=True):
-            entry.value = value
 
     def _on_sync(self, msg: can.Message) -> bool:
         self.counters.syncs += 1
@@ -688,13 +613,10 @@ class VirtualServoDrive:
         # (a) TPDOs with the values latched at SYNC.
         self._latch_actuals(actual)
         if operational:
-            self._send_tpdos()
+            self.counters.tpdos += self.pdos.send_tpdos()
         # (b) targets received before this SYNC.
         if operational:
-            for pdo in self._rpdos:
-                if pdo.pending is not None:
-                    self._apply_rpdo(pdo, pdo.pending)
-                    pdo.pending = None
+            self.pdos.apply_pending()
         self._process_controlword(int(self._e_controlword.value))
         # (c) hand them to the firmware.
         self._command_firmware(actual)
@@ -702,68 +624,17 @@ class VirtualServoDrive:
         self._cycle_pending = True
         return True
 
-    def _send_tpdos(self) -> None:
-        for pdo in self._tpdos:
-            if not pdo.valid or pdo.codec is None:
-                continue
-            pdo.sync_count += 1
-            if pdo.sync_count < pdo.transmission:
-                continue
-            pdo.sync_count = 0
-            data = pdo.codec.pack(*[entry.value for entry in pdo.entries])
-            self._send(pdo.can_id, data)
-            self.counters.tpdos += 1
-
-    # ------------------------------------------------------------------ scaling
-
-    def _refresh_scaling(self, *_: object) -> None:
-        """Cache the unit conversions (0x608F, 0x2200, 0x6076, 0x6080): the cyclic path reads
-        them every SYNC. Runs after every write to those objects."""
-        counts = int(self.od.get(0x608F, 1)) // int(self.od.get(0x608F, 2))
-        feed_m = int(self.od.get(0x2200, 2)) * 1e-9  # feed constant, nm/rev -> m/rev
-        self._counts = counts
-        self._feedback_scale = feed_m / _TWO_PI  # firmware velocity unit per rad/s
-        self._m_per_inc = feed_m / counts  # motor-side linear travel per increment, m
-        self._scale_res_m = int(self.od.get(0x2200, 1)) * 1e-9
-        self._rated_Nm = int(self._e_rated_torque.value) * 1e-3  # 0x6076 is in mN m
-        self._max_speed_inc_s = int(self._e_max_speed.value) / 60.0 * counts  # 0x6080 rpm
-
-    def _gains(self, override: tuple[int, int, Value] | None = None) -> FirmwareGains:
-        """Firmware gains from the objects, with one pending write ``(index, sub, value)``."""
-
-        def get(index: int, sub: int) -> Value:
-            if override is not None and override[:2] == (index, sub):
-                return override[2]
-            return self.od.get(index, sub)
-
-        counts_num, counts_den = int(get(0x608F, 1)), int(get(0x608F, 2))
-        if counts_num % counts_den:
-            raise ValueRangeError(
-                f"0x608F: {counts_num} increments per {counts_den} revolutions is not a whole "
-                "number of increments per revolution"
-            )
-        feed_m = int(get(0x2200, 2)) * 1e-9
-        return FirmwareGains(
-            Kp=float(get(0x2000, 1)),
-            Ki=float(get(0x2000, 2)),
-            Ka=float(get(0x2000, 3)),
-            Kt=float(get(0x2000, 4)),
-            torque_limit_Nm=int(get(0x6072, 0)) * 1e-3 * int(get(0x6076, 0)) * 1e-3,
-            acc_gain_s=float(get(0x2000, 5)),
-            current_tau_s=float(get(0x2000, 6)),
-            Kv_pos=float(get(0x2000, 7)),
-            feedback_scale=feed_m / _TWO_PI,
-            encoder_counts=counts_num // counts_den,
-        )
+    # ------------------------------------------------------------------ actual values
 
     def _latch_actuals(self, actual: Actuals) -> None:
-        counts = self._counts
-        position = math.floor(actual.theta_m_rad * counts / _TWO_PI)
-        self._e_position.value = _wrap_int32(position)
-        self._e_velocity.value = _wrap_int32(round(actual.omega_m_rad_s * counts / _TWO_PI))
-        self._e_torque.value = _clip_int16(round(actual.torque_Nm / self._rated_Nm * 1000.0))
-        self._e_scale.value = _wrap_int32(round(actual.x_scale_m / self._scale_res_m))
-        self._e_fe_actual.value = _wrap_int32(self._fe_inc)
+        """The actual values into their objects (0x6064, 0x606C, 0x6077, 0x60E4.1, 0x60F4)
+        and the statusword, for the TPDOs of this SYNC."""
+        units = self.units
+        self._e_position.value = wrap_int32(units.position_inc(actual))
+        self._e_velocity.value = wrap_int32(units.velocity_inc_s(actual))
+        self._e_torque.value = units.torque_per_mille(actual.torque_Nm)
+        self._e_scale.value = wrap_int32(units.scale_inc(actual))
+        self._e_fe_actual.value = wrap_int32(self.monitor.following_error_inc)
         self._statusword_update(actual)
 
     def _statusword_update(self, actual: Actuals | None = None) -> None:
@@ -773,7 +644,8 @@ class VirtualServoDrive:
         extra = 0
         if state is State.OPERATION_ENABLED:
             extra |= SW_DRIVE_FOLLOWS_COMMAND
-            if self._fe_exceeded and int(self._e_mode.value) == OperationMode.CSP:
+            exceeded = self.monitor.following_error_exceeded
+            if exceeded and int(self._e_mode.value) == OperationMode.CSP:
                 extra |= SW_FOLLOWING_ERROR
         if actual.torque_limited and self.state_machine.power_enabled:
             extra |= SW_INTERNAL_LIMIT_ACTIVE
@@ -795,8 +667,7 @@ class VirtualServoDrive:
         if after is State.OPERATION_ENABLED and before is not State.OPERATION_ENABLED:
             self._ramp = None  # transition 16 leaves a quick stop's ramp behind
             self._prev_position_target = None
-            self._fe_ns = 0
-            self._torque_limited_ns = 0
+            self.monitor.restart_timers()
         self._statusword_update()
 
     def _event(self, event: Event) -> None:
@@ -807,9 +678,14 @@ class VirtualServoDrive:
     def _start_ramp(self) -> None:
         if self._ramp is not None:
             return  # a fault during a quick stop continues the running ramp
-        velocity = self.firmware.actual.omega_m_rad_s * self._feedback_scale
-        decel = int(self._e_qs_decel.value) * self._m_per_inc
-        self._ramp = _Ramp(velocity=velocity, deceleration=decel)
+        units = self.units
+        self._ramp = StopRamp(
+            velocity=units.speed(self.firmware.actual),
+            deceleration=units.m_of_inc(int(self._e_qs_decel.value)),
+            cycle_s=self._cycle_s,
+            hold_cycles=self._stop_hold_cycles,
+            standstill_cycles=self._standstill_cycles,
+        )
 
     def _command_firmware(self, actual: Actuals) -> None:
         sm = self.state_machine
@@ -841,22 +717,8 @@ class VirtualServoDrive:
         """Command the next ramp velocity; True when the ramp has ended at standstill."""
         ramp = self._ramp
         assert ramp is not None
-        if ramp.velocity == 0.0:
-            ramp.zero_cycles += 1
-            standstill = self._standstill_rpm / 60.0 * _TWO_PI
-            # Standstill must persist (the structure rings after the ramp and passes through
-            # zero speed twice a period); the hold time bounds the wait.
-            if abs(actual.omega_m_rad_s) <= standstill:
-                ramp.still_cycles += 1
-            else:
-                ramp.still_cycles = 0
-            held = ramp.zero_cycles >= self._stop_hold_cycles
-            if ramp.still_cycles >= self._standstill_cycles or held:
-                return True
-        else:
-            step = ramp.deceleration * self._cycle_s
-            magnitude = max(abs(ramp.velocity) - step, 0.0)
-            ramp.velocity = math.copysign(magnitude, ramp.velocity) if magnitude else 0.0
+        if ramp.advance(self.units.at_standstill(actual, self._standstill_rpm)):
+            return True
         self.firmware.set_command(FirmwareMode.CSV, velocity_target=ramp.velocity)
         return False
 
@@ -864,12 +726,12 @@ class VirtualServoDrive:
         """Range-check the targets and command them; False if a check faulted the drive."""
         mode = int(self._e_mode.value)
         self._e_mode_display.value = mode
-        m_per_inc = self._m_per_inc
-        counts = self._counts
-        max_speed = self._max_speed_inc_s
+        units = self.units
+        m_of_inc = units.m_of_inc
+        torque_of = units.torque_of_per_mille
+        max_speed = units.max_speed_inc_s
         velocity_offset = int(self._e_velocity_offset.value)
         torque_offset = int(self._e_torque_offset.value)
-        rated = self._rated_Nm
         if mode == OperationMode.CSP:
             target = int(self._e_target_position.value)
             low, high = int(self._e_pos_min.value), int(self._e_pos_max.value)
@@ -879,7 +741,7 @@ class VirtualServoDrive:
                 )
             previous = self._prev_position_target
             if previous is None:
-                previous = math.floor(actual.theta_m_rad * counts / _TWO_PI)
+                previous = units.position_inc(actual)
             speed = abs(target - previous) / self._cycle_s
             if speed > max_speed:
                 return self._target_fault(
@@ -890,9 +752,9 @@ class VirtualServoDrive:
             self._prev_position_target = target
             self.firmware.set_command(
                 FirmwareMode.CSP,
-                position_target=target * m_per_inc,
-                velocity_offset=velocity_offset * m_per_inc,
-                torque_offset_Nm=torque_offset * 1e-3 * rated,
+                position_target=m_of_inc(target),
+                velocity_offset=m_of_inc(velocity_offset),
+                torque_offset_Nm=torque_of(torque_offset),
             )
         elif mode == OperationMode.CSV:
             target = int(self._e_target_velocity.value)
@@ -905,9 +767,9 @@ class VirtualServoDrive:
             self._prev_position_target = None
             self.firmware.set_command(
                 FirmwareMode.CSV,
-                velocity_target=target * m_per_inc,
-                velocity_offset=velocity_offset * m_per_inc,
-                torque_offset_Nm=torque_offset * 1e-3 * rated,
+                velocity_target=m_of_inc(target),
+                velocity_offset=m_of_inc(velocity_offset),
+                torque_offset_Nm=torque_of(torque_offset),
             )
         elif mode == OperationMode.CST:
             target = int(self._e_target_torque.value)
@@ -920,8 +782,8 @@ class VirtualServoDrive:
             self._prev_position_target = None
             self.firmware.set_command(
                 FirmwareMode.CST,
-                torque_target_Nm=target * 1e-3 * rated,
-                torque_offset_Nm=torque_offset * 1e-3 * rated,
+                torque_target_Nm=torque_of(target),
+                torque_offset_Nm=torque_of(torque_offset),
             )
         else:
             # An SDO write of 0x6060 is range-checked; an RPDO that maps 0x6060 is not.
@@ -934,59 +796,16 @@ class VirtualServoDrive:
         self._fault(EmcyCode.PARAMETER_ERROR, message, struct.pack("<HB", index, 0))
         return False
 
-    # ------------------------------------------------------------------ faults
-
-    def _check_following_error(self, actual: Actuals) -> None:
-        if int(self._e_mode.value) != OperationMode.CSP:
-            self._fe_inc = 0
-            self._fe_ns = 0
-            self._fe_exceeded = False
-            return
-        position = math.floor(actual.theta_m_rad * self._counts / _TWO_PI)
-        self._fe_inc = int(self._e_target_position.value) - position
-        window = int(self._e_fe_window.value)
-        self._fe_exceeded = window != _FOLLOWING_ERROR_OFF and abs(self._fe_inc) > window
-        if not self._fe_exceeded:
-            self._fe_ns = 0
-            return
-        self._fe_ns += self.cycle_ns
-        timeout_ns = int(self._e_fe_timeout.value) * _NS_PER_MS
-        if self._fe_ns > timeout_ns:
-            self._fault(
-                EmcyCode.FOLLOWING_ERROR,
-                f"following error {self._fe_inc} inc exceeds 0x6065 = {window} inc for "
-                f"{self._fe_ns / _NS_PER_MS:.0f} ms (0x6066 = {timeout_ns // _NS_PER_MS} ms)",
-                struct.pack("<i", _wrap_int32(self._fe_inc)),
-            )
-
-    def _check_torque_limit(self, actual: Actuals) -> None:
-        limit_ms = int(self._e_torque_limit_time.value)
-        if not actual.torque_limited or limit_ms == 0:
-            self._torque_limited_ns = 0
-            return
-        self._torque_limited_ns += self.cycle_ns
-        if self._torque_limited_ns > limit_ms * _NS_PER_MS:
-            per_mille = 1000.0 / self._rated_Nm
-            self._fault(
-                EmcyCode.EXCESS_TORQUE,
-                f"torque limited at {actual.torque_Nm:.3f} N m for "
-                f"{self._torque_limited_ns / _NS_PER_MS:.0f} ms (0x2001.1 = {limit_ms} ms)",
-                struct.pack("<h", _clip_int16(round(actual.torque_Nm * per_mille))),
-            )
-
-    def _record(self, code: int, message: str) -> None:
-        record = FaultRecord(self._now_ns, int(code), f"node {self.node_id}: {message}")
-        self.fault_log.append(record)
+    # ------------------------------------------------------------------ fault reaction
 
     def _fault(self, code: EmcyCode, message: str, manufacturer: bytes = b"") -> None:
-        """Transition 13: record, EMCY, fault reaction (quick-stop ramp when powered)."""
-        self._record(code, message)
+        """Transition 13: record, EMCY, fault reaction (stop ramp when powered)."""
+        self.monitor.record(self._now_ns, code, message)
         state = self.state_machine.state
         if state in (State.FAULT_REACTION_ACTIVE, State.FAULT):
             return  # one fault reaction at a time; the error is logged
         powered = self.state_machine.power_enabled
-        self._e_error_code.value = int(code)
-        self._set_error(code, manufacturer)
+        self.monitor.enter_fault(code, manufacturer)
         self._event(Event.FAULT)
         if powered:
             self._start_ramp()
@@ -995,47 +814,8 @@ class VirtualServoDrive:
 
     def _fault_reset(self) -> None:
         """After transition 15: clear the drive errors, restart the monitors."""
-        self._e_error_code.value = 0
-        for code in list(self._errors):
-            if code != EmcyCode.PDO_LENGTH:
-                self._clear_error(code)
+        self.monitor.reset_faults()
         self._ramp = None
-        self._fe_ns = 0
-        self._fe_inc = 0
-        self._fe_exceeded = False
-        self._torque_limited_ns = 0
-        self._consumer.restart()
-
-    def _set_error(self, code: EmcyCode, manufacturer: bytes = b"") -> None:
-        self._errors[int(code)] = REGISTER_BITS.get(code, ErrorRegister.GENERIC)
-        self._update_error_register()
-        self._emcy(code, manufacturer)
-
-    def _clear_error(self, code: int) -> None:
-        if self._errors.pop(int(code), None) is not None:
-            self._update_error_register()
-            self._emcy(EmcyCode.NO_ERROR)
-
-    def _update_error_register(self) -> None:
-        register = ErrorRegister.NONE
-        for bits in self._errors.values():
-            register |= bits
-        self._e_error_register.value = int(register)
-
-    def _emcy(self, code: int, manufacturer: bytes = b"") -> None:
-        cob_id = int(self._e_emcy_cob.value)
-        if not cob_id_valid(cob_id) or self.nmt.state is NmtState.STOPPED:
-            return  # EMCY disabled (0x1014 bit 31) or not allowed in stopped (CiA 301)
-        self._send_frame(
-            emcy_frame(
-                self.node_id,
-                int(code),
-                int(self._e_error_register.value),
-                manufacturer,
-                cob_id=can_id_of(cob_id),
-            )
-        )
-        self.counters.emcy_sent += 1
 
     # ------------------------------------------------------------------ measuring function
 
@@ -1082,7 +862,7 @@ class VirtualServoDrive:
     def _validate_gains(self, entry: OdEntry, value: Value) -> None:
         if entry.index in (0x608F, 0x2200) and self.state_machine.power_enabled:
             raise DeviceStateError(f"{entry.where()}: scaling cannot change while powered")
-        gains = self._gains((entry.index, entry.subindex, value))
+        gains = self.units.gains((entry.index, entry.subindex, value))
         try:
             self.firmware.set_gains(gains)
         except FirmwareError as err:
@@ -1121,141 +901,22 @@ class VirtualServoDrive:
 
     def _configure_consumer(self) -> None:
         count = int(self.od.get(0x1016, 0))
-        self._consumer.configure([int(self.od.get(0x1016, s)) for s in range(1, count + 1)])
+        consumer = self.monitor.consumer
+        consumer.configure([int(self.od.get(0x1016, s)) for s in range(1, count + 1)])
         self._rebuild_dispatch()
-
-    def _require_pre_operational(self, entry: OdEntry) -> None:
-        if self.nmt.state is not NmtState.PRE_OPERATIONAL:
-            raise DeviceStateError(
-                f"{entry.where()}: PDO configuration is writable in pre-operational only "
-                f"(NMT state {self.nmt.state.name})"
-            )
-
-    def _validate_pdo_comm(self, is_rx: bool) -> Callable[[OdEntry, Value], None]:
-        def validate(entry: OdEntry, value: Value) -> None:
-            self._require_pre_operational(entry)
-            value = int(value)
-            if entry.subindex == 1:
-                if value & COB_ID_EXTENDED:
-                    raise ValueRangeError(
-                        f"{entry.where()} = 0x{value:08X}: 29-bit CAN-IDs are not supported"
-                    )
-                can_id = can_id_of(value)
-                if can_id == 0 or value & 0x1FFFF800:
-                    raise ValueRangeError(f"{entry.where()} = 0x{value:08X}: invalid CAN-ID")
-                old = int(entry.value)
-                if cob_id_valid(old) and cob_id_valid(value) and can_id_of(old) != can_id:
-                    # CiA 301 §7.5.2.35: the CAN-ID may change only while the PDO is invalid.
-                    raise ValueRangeError(
-                        f"{entry.where()}: CAN-ID change 0x{can_id_of(old):03X} -> "
-                        f"0x{can_id:03X} while the PDO is valid"
-                    )
-            elif entry.subindex == 2:
-                allowed = value <= TRANSMISSION_SYNC_MAX if is_rx else 1 <= value <= 240
-                if is_rx and value in (TRANSMISSION_EVENT_MANUFACTURER, TRANSMISSION_EVENT_PROFILE):
-                    allowed = True
-                if not allowed:
-                    kinds = "0..240, 254, 255" if is_rx else "1..240 (synchronous)"
-                    raise ValueRangeError(
-                        f"{entry.where()} = {value}: supported transmission types are {kinds}"
-                    )
-
-        return validate
-
-    def _validate_pdo_map(self, is_rx: bool) -> Callable[[OdEntry, Value], None]:
-        def validate(entry: OdEntry, value: Value) -> None:
-            self._require_pre_operational(entry)
-            comm = (RPDO_COMM_BASE if is_rx else TPDO_COMM_BASE) + (entry.index & 0xFF)
-            if cob_id_valid(int(self.od.get(comm, 1))):
-                raise DeviceStateError(
-                    f"{entry.where()}: mapping writable only while the PDO is invalid "
-                    f"(0x{comm:04X}:01 bit 31 set)"
-                )
-            if entry.subindex == 0:
-                raws = [int(self.od.get(entry.index, s)) for s in range(1, int(value) + 1)]
-                entries = [self._mappable(MappingEntry.from_raw(r), is_rx) for r in raws]
-                total = sum(e.bits or 0 for e in entries)
-                if total > MAX_PDO_BITS:
-                    raise PdoMappingError(
-                        f"{entry.where()} = {value!r}: {total} mapped bits exceed {MAX_PDO_BITS}",
-                        AbortCode.PDO_LENGTH_EXCEEDED,
-                    )
-            else:
-                if int(self.od.get(entry.index, 0)) != 0:
-                    raise DeviceStateError(
-                        f"{entry.where()}: set sub-index 0 to 0 before changing the mapping"
-                    )
-                if int(value) != 0:
-                    self._mappable(MappingEntry.from_raw(int(value)), is_rx)
-
-        return validate
-
-    def _mappable(self, mapping: MappingEntry, is_rx: bool) -> OdEntry:
-        try:
-            target = self.od.entry(mapping.index, mapping.subindex)
-        except OdAccessError as err:
-            raise PdoMappingError(f"cannot map 0x{mapping.raw:08X}: {err.message}") from err
-        direction_ok = target.writable if is_rx else target.readable
-        if not target.pdo_mappable or not direction_ok or target.bits != mapping.bits:
-            raise PdoMappingError(
-                f"cannot map {target.where()} with {mapping.bits} bits into an "
-                f"{'RPDO' if is_rx else 'TPDO'} (PDOMapping={int(target.pdo_mappable)}, "
-                f"access {target.access}, {target.bits} bits)"
-            )
-        return target
-
-    def _pdo_changed(self, entry: OdEntry, value: Value) -> None:
-        index = entry.index
-        rx = index < TPDO_COMM_BASE
-        self._build_pdo((index & 0xFF) + 1, rx=rx)
-        self._rebuild_dispatch()
-
-    def _build_pdo(self, number: int, *, rx: bool) -> None:
-        comm = (RPDO_COMM_BASE if rx else TPDO_COMM_BASE) + number - 1
-        mapping = (RPDO_MAP_BASE if rx else TPDO_MAP_BASE) + number - 1
-        cob_id = int(self.od.get(comm, 1))
-        transmission = int(self.od.get(comm, 2))
-        count = int(self.od.get(mapping, 0))
-        entries: list[OdEntry] = []
-        maps: list[MappingEntry] = []
-        try:
-            for sub in range(1, count + 1):
-                m = MappingEntry.from_raw(int(self.od.get(mapping, sub)))
-                entries.append(self._mappable(m, rx))
-                maps.append(m)
-            codec = PdoCodec(maps, [e.data_type for e in entries]) if maps else None
-        except PdoMappingError as err:
-            raise EdsError(f"0x{mapping:04X}: invalid PDO mapping: {err}") from err
-        valid = cob_id_valid(cob_id)
-        if rx:
-            pdos_rx = self._rpdos
-            pdo = _RxPdo(number, can_id_of(cob_id), valid, transmission, entries, codec)
-            if number <= len(pdos_rx):
-                pdos_rx[number - 1] = pdo
-            else:
-                pdos_rx.append(pdo)
-        else:
-            pdos_tx = self._tpdos
-            tpdo = _TxPdo(number, can_id_of(cob_id), valid, transmission, entries, codec)
-            if number <= len(pdos_tx):
-                pdos_tx[number - 1] = tpdo
-            else:
-                pdos_tx.append(tpdo)
 
     def _reset(self, *, application: bool) -> None:
         """NMT reset node (application=True) or reset communication, then boot-up."""
         if application:
             self.od.reset()
             self.state_machine = Cia402StateMachine()
-            self._errors.clear()
+            self.monitor.reset()
             self._ramp = None
             self._mf = MeasuringFunction(self.tick_ns, self.firmware.ticks_per_cycle)
-            self._fe_ns = self._fe_inc = self._torque_limited_ns = 0
-            self._fe_exceeded = False
             self._prev_position_target = None
         else:
             self.od.reset(0x1000, 0x1FFF)
-        self._update_error_register()
+        self.monitor.update_error_register()
         self._apply_configuration()
         if application:
             self._boot()
@@ -1263,10 +924,4 @@ class VirtualServoDrive:
             self._send_frame(self.nmt.boot())
 
 
-def _wrap_int32(value: int) -> int:
-    """Two's-complement wrap into INTEGER32 (position counters roll over like a real drive)."""
-    return (value + _INT32_HALF) % _INT32_WRAP - _INT32_HALF
-
-
-def _clip_int16(value: int) -> int:
-    return max(-32768, min(32767, value))
+__all__ = ["DriveCounters", "DriveSetupError", "FaultRecord", "VirtualServoDrive"]

@@ -7,11 +7,18 @@ from the variable table.
 """
 
 from fmus.build import available_plants, build_all, build_fmu, ensure_fmu
-from fmus.errors import CompilerNotFoundError, FmuBuildError, FmusError, VariableTableError
+from fmus.errors import (
+    CompilerNotFoundError,
+    FmuBuildError,
+    FmuMismatchError,
+    FmusError,
+    VariableTableError,
+)
 
 __all__ = [
     "CompilerNotFoundError",
     "FmuBuildError",
+    "FmuMismatchError",
     "FmusError",
     "VariableTableError",
     "available_plants",

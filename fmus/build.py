@@ -13,8 +13,19 @@ glue and the drive firmware live in ``fmus/common/``. A build
 4. zips a standard FMI 2.0 co-simulation FMU that carries its sources, so other tools can
    rebuild it.
 
-No built binary is committed: :func:`ensure_fmu` builds on demand into ``<repo>/build/fmus``
-(or ``$COSIM_FMU_DIR``) and rebuilds when the content hash changes.
+No built binary is committed or installed: :func:`ensure_fmu` builds on demand into
+
+* ``$COSIM_FMU_DIR`` when set: the user's folder. A missing FMU is built there, one whose GUID
+  matches the current content hash is used, and any other file (another GUID, truncated, not
+  a zip) is refused with :class:`fmus.errors.FmuMismatchError` and never overwritten;
+* else the per-user cache, ``platformdirs.user_cache_dir("feeddrive-cosim")/fmus/<plant>-<hash>``
+  (``~/.cache/feeddrive-cosim/fmus/ballscrew-0123456789abcdef/ballscrew.fmu`` on Linux), one
+  folder per content hash, so checkouts and installed versions never overwrite each other's
+  FMUs; a damaged file there is rebuilt.
+
+Every FMU is zipped into a temporary file next to its target and moved into place with
+:func:`os.replace` (with no-clobber :func:`os.link` in the user's folder), so processes
+building the same FMU at once never see a partial file.
 """
 
 from __future__ import annotations
@@ -31,20 +42,28 @@ import zipfile
 from pathlib import Path
 
 import fmpy
+import platformdirs
 
-from fmus.errors import CompilerNotFoundError, FmuBuildError, UnknownPlantError
-from fmus.variables import VariableTable, c_header, c_source, load_table, model_description_xml
+from fmus.errors import CompilerNotFoundError, FmuBuildError, FmuMismatchError, UnknownPlantError
+from fmus.variables import (
+    GENERATOR_FILES,
+    VariableTable,
+    c_header,
+    c_source,
+    load_table,
+    model_description_xml,
+)
 
 #: The ``fmus/`` package folder: one sub-folder per plant, plus ``common/``.
 FMUS_DIR = Path(__file__).resolve().parent
 #: Shared FMI glue and drive firmware.
 COMMON_DIR = FMUS_DIR / "common"
-#: Repository root (parent of ``fmus/``).
-REPO_ROOT = FMUS_DIR.parent
-#: Where :func:`ensure_fmu` builds unless told otherwise (or ``$COSIM_FMU_DIR``).
-DEFAULT_BUILD_DIR = REPO_ROOT / "build" / "fmus"
-#: Environment variable overriding :data:`DEFAULT_BUILD_DIR`.
+#: Application name of the per-user cache folder (:func:`platformdirs.user_cache_dir`).
+CACHE_APP_NAME = "feeddrive-cosim"
+#: Environment variable naming the user's FMU folder, overriding the per-user cache.
 BUILD_DIR_ENV = "COSIM_FMU_DIR"
+#: Hex digits of the content hash in a cache folder's name.
+_CACHE_HASH_DIGITS = 16
 #: Compiler flags (the brief's; -std=c99 also implies -ffp-contract=off, so no FMA
 #: contraction and the C firmware rounds like its Python twin).
 CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
@@ -184,7 +203,7 @@ def content_hash(plant: str, plants_dir: Path | None = None) -> str:
         feed(f"src/{path.name}", path.read_bytes())
     for name in FMI2_HEADERS:
         feed(f"fmi/{name}", (_fmi_header_dir() / name).read_bytes())
-    for gen in ("variables.py", "build.py"):
+    for gen in (*GENERATOR_FILES, "build.py"):
         feed(f"gen/{gen}", (FMUS_DIR / gen).read_bytes())
     return digest.hexdigest()
 
@@ -233,7 +252,12 @@ def _zip_fmu(staging: Path, fmu: Path) -> None:
 
 
 def build_fmu(
-    plant: str, out_dir: Path, *, cc: str | None = None, plants_dir: Path | None = None
+    plant: str,
+    out_dir: Path,
+    *,
+    cc: str | None = None,
+    plants_dir: Path | None = None,
+    replace: bool = True,
 ) -> Path:
     """Build one plant FMU.
 
@@ -248,6 +272,10 @@ def build_fmu(
     plants_dir : pathlib.Path, optional
         Folder holding the plant folder (for plants outside the package); the glue in
         ``fmus/common`` is used either way.
+    replace : bool, optional
+        True (default): an existing ``<plant>.fmu`` is replaced atomically. False: it is never
+        overwritten; if one appears while building (a concurrent build of the same plant) it
+        is kept when its GUID matches, else :class:`fmus.errors.FmuMismatchError` is raised.
 
     Returns
     -------
@@ -262,6 +290,8 @@ def build_fmu(
         If the variable table is malformed.
     fmus.errors.FmuBuildError
         If compiling fails (the message holds the compiler's stderr).
+    fmus.errors.FmuMismatchError
+        With ``replace=False``, if ``<out_dir>/<plant>.fmu`` exists and is another FMU.
     """
     folder = _plant_dir(plant, plants_dir)
     compiler = find_compiler(cc)
@@ -282,9 +312,33 @@ def build_fmu(
         _compile(compiler, staging / "sources", c_files, library)
         partial = Path(tmp) / f"{plant}.fmu"
         _zip_fmu(staging, partial)
-        # atomic on one file system: a concurrent reader sees the old or the new FMU
-        os.replace(partial, fmu)
+        _publish(partial, fmu, guid, replace=replace)
     return fmu
+
+
+def _publish(partial: Path, fmu: Path, guid: str, *, replace: bool) -> None:
+    """Move a finished FMU into place without ever exposing a partial file.
+
+    With ``replace`` the move is :func:`os.replace` (atomic on one file system: a concurrent
+    reader sees the old or the new FMU). Without it, :func:`os.link` publishes the file only
+    if the name is free; an FMU that got there first is kept when its GUID is ``guid``.
+    """
+    if replace:
+        os.replace(partial, fmu)
+        return
+    try:
+        os.link(partial, fmu)
+    except FileExistsError:
+        pass
+    except OSError:  # no hard links on this file system: check, then move
+        if not (fmu.exists() or fmu.is_symlink()):
+            os.replace(partial, fmu)
+            return
+    else:
+        return
+    found, problem = _inspect_fmu(fmu)
+    if found != guid or problem is not None:
+        raise FmuMismatchError(fmu, found, guid, problem, env_var=BUILD_DIR_ENV)
 
 
 def build_all(out_dir: Path) -> list[Path]:
@@ -303,46 +357,111 @@ def build_all(out_dir: Path) -> list[Path]:
     return [build_fmu(plant, out_dir) for plant in available_plants()]
 
 
-def _fmu_guid(fmu: Path) -> str | None:
+def _inspect_fmu(fmu: Path) -> tuple[str | None, str | None]:
+    """GUID of an FMU file and what makes it unusable here.
+
+    Returns
+    -------
+    tuple[str or None, str or None]
+        ``(guid, None)`` for a readable co-simulation FMU with a binary for this platform;
+        otherwise the GUID if one could be read (else None) and the problem in words.
+    """
+    if not fmu.is_file():
+        return None, "not a regular file"
+    size_bytes = fmu.stat().st_size
     try:
         with zipfile.ZipFile(fmu) as zf:
-            root = ET.fromstring(zf.read("modelDescription.xml"))
             names = set(zf.namelist())
-    except (OSError, KeyError, zipfile.BadZipFile, ET.ParseError):
-        return None
+            if "modelDescription.xml" not in names:
+                return None, "a zip archive without modelDescription.xml"
+            root = ET.fromstring(zf.read("modelDescription.xml"))
+    except zipfile.BadZipFile:
+        return None, f"not a zip archive: {size_bytes} bytes, truncated or not an FMU"
+    except (OSError, EOFError, zipfile.LargeZipFile, ValueError) as err:
+        return None, f"unreadable zip archive ({size_bytes} bytes): {err}"
+    except ET.ParseError as err:
+        return None, f"modelDescription.xml is not valid XML: {err}"
+    guid = root.get("guid")
     ident = root.find("CoSimulation")
     if ident is None:
-        return None
+        return guid, "not a co-simulation FMU (no <CoSimulation> element)"
     lib = f"binaries/{fmpy.platform}/{ident.get('modelIdentifier')}{fmpy.sharedLibraryExtension}"
-    return root.get("guid") if lib in names else None
+    if lib not in names:
+        return guid, f"no binary {lib}"
+    return guid, None
+
+
+def cache_root() -> Path:
+    """Per-user cache folder of built FMUs.
+
+    Returns
+    -------
+    pathlib.Path
+        ``platformdirs.user_cache_dir("feeddrive-cosim")/fmus``, e.g.
+        ``~/.cache/feeddrive-cosim/fmus`` on Linux (``$XDG_CACHE_HOME`` is honoured).
+    """
+    return Path(platformdirs.user_cache_dir(CACHE_APP_NAME)) / "fmus"
+
+
+def cache_dir(plant: str, digest: str | None = None) -> Path:
+    """Cache folder of one build of a plant: ``<cache_root>/<plant>-<first 16 hex of hash>``.
+
+    Parameters
+    ----------
+    plant : str
+        Plant name.
+    digest : str, optional
+        Its :func:`content_hash`; computed when omitted.
+
+    Returns
+    -------
+    pathlib.Path
+        The folder (not created).
+    """
+    if digest is None:
+        digest = content_hash(plant)
+    return cache_root() / f"{plant}-{digest[:_CACHE_HASH_DIGITS]}"
 
 
 def ensure_fmu(plant: str, build_dir: Path | None = None) -> Path:
-    """Return an up-to-date FMU of ``plant``, building it when missing or stale.
+    """Return an up-to-date FMU of ``plant``, building it when missing.
 
     Parameters
     ----------
     plant : str
         Plant name.
     build_dir : pathlib.Path, optional
-        Build folder; default ``$COSIM_FMU_DIR``, else ``<repo>/build/fmus``.
+        Build folder, ours to manage: a stale or damaged ``<plant>.fmu`` there is rebuilt.
+        Default: ``$COSIM_FMU_DIR`` when set, else the per-user cache (:func:`cache_dir`).
 
     Returns
     -------
     pathlib.Path
-        Path of ``<build_dir>/<plant>.fmu`` whose GUID matches the current content hash.
+        Path of ``<folder>/<plant>.fmu`` whose GUID matches the current content hash.
 
     Raises
     ------
+    fmus.errors.FmuMismatchError
+        If ``$COSIM_FMU_DIR`` (with no ``build_dir``) holds a ``<plant>.fmu`` of another GUID,
+        or one that is truncated or not an FMU; the file is left unchanged.
     fmus.errors.FmuBuildError
         As :func:`build_fmu`.
     """
-    if build_dir is None:
-        env = os.environ.get(BUILD_DIR_ENV)
-        build_dir = Path(env) if env else DEFAULT_BUILD_DIR
-    build_dir = Path(build_dir)
-    fmu = build_dir / f"{plant}.fmu"
-    expected = guid_for(content_hash(plant))
-    if fmu.is_file() and _fmu_guid(fmu) == expected:
-        return fmu
-    return build_fmu(plant, build_dir)
+    digest = content_hash(plant)
+    expected = guid_for(digest)
+    env = os.environ.get(BUILD_DIR_ENV)
+    users_folder = build_dir is None and bool(env)
+    if build_dir is not None:
+        folder = Path(build_dir)
+    elif env:
+        folder = Path(env)
+    else:
+        folder = cache_dir(plant, digest)
+    fmu = folder / f"{plant}.fmu"
+    if fmu.exists() or fmu.is_symlink():
+        found, problem = _inspect_fmu(fmu)
+        if found == expected and problem is None:
+            return fmu
+        if users_folder:
+            raise FmuMismatchError(fmu, found, expected, problem, env_var=BUILD_DIR_ENV)
+    return build_fmu(plant, folder, replace=not users_folder)

@@ -14,7 +14,8 @@ import can
 import numpy as np
 import pytest
 
-from cosim.commissioning import CommissioningResult, run_commissioning
+from cosim.commissioning import CommissioningResult
+from cosim.machines import run_commissioning
 from cosim.rerun_read import list_entities, read_recording, read_text_log
 from cosim.scenario import load_scenario
 

@@ -15,8 +15,13 @@ import numpy as np
 import pytest
 
 from cosim.analysis.ballscrew_model import (
+    CONTROLLER_PARAMETER_PREFIXES,
+    IRRELEVANT_PARAMETERS,
+    MODELLED_PARAMETERS,
+    NONLINEAR_PARAMETERS,
     BallscrewParameters,
     analytic_summary,
+    ballscrew_parameters_from_plant,
     closed_loop_poles,
     motor_tf,
     open_loop_discrete_ss,
@@ -29,6 +34,9 @@ from cosim.analysis.ballscrew_model import (
 from cosim.analysis.frf import frf_from_model
 from cosim.analysis.modal import fit_dominant_mode, modes_from_roots
 from cosim.errors import AnalysisError
+from cosim.fmu import FmuSlave
+from fmus.build import FMUS_DIR, ensure_fmu
+from fmus.variables import load_table
 
 P = BallscrewParameters()
 TICK_S = 125e-6
@@ -220,3 +228,129 @@ def test_bad_parameters_are_named(field: str, value: float) -> None:
         BallscrewParameters(**{field: value})
     with pytest.raises(AnalysisError, match="tick_s"):
         velocity_loop_discrete_ss(P, 0.0)
+
+
+# ====================================================================== from the plant's values
+
+_GAINS = {"Ka": P.Ka, "Kt": P.Kt, "Kp": P.Kp, "Ki": P.Ki, "omega0": P.omega0}
+
+
+def _table_parameters() -> dict[str, float | int | bool]:
+    """Every parameter of the ballscrew FMU's variable table at its start value."""
+    table = load_table(FMUS_DIR / "ballscrew" / "variables.toml")
+    return {v.name: v.start for v in table.variables if v.causality == "parameter"}
+
+
+def test_every_parameter_of_the_variable_table_is_accounted_for() -> None:
+    """Each parameter of fmus/ballscrew/variables.toml is used by the model, checked as
+    nonlinear, without effect on the linear dynamics, or a firmware parameter; the lists
+    name no parameter the table does not have. At the start values the model is
+    physics.md's and nothing is reported."""
+    values = _table_parameters()
+    groups = [set(MODELLED_PARAMETERS), set(NONLINEAR_PARAMETERS), set(IRRELEVANT_PARAMETERS)]
+    assert sum(len(g) for g in groups) == len(set().union(*groups))  # disjoint
+    for name in values:
+        known = any(name in g for g in groups) or name.startswith(CONTROLLER_PARAMETER_PREFIXES)
+        assert known, f"{name}: neither modelled, nonlinear, irrelevant nor firmware"
+    assert set().union(*groups) <= set(values)
+    p, unmodelled = ballscrew_parameters_from_plant(values, **_GAINS)
+    assert unmodelled == []
+    assert p == P
+
+
+def test_a_new_plant_parameter_is_reported_by_default() -> None:
+    values = {**_table_parameters(), "k_guideway": 2.5e3}
+    _, unmodelled = ballscrew_parameters_from_plant(values, **_GAINS)
+    assert len(unmodelled) == 1
+    assert unmodelled[0].startswith("k_guideway = 2500 ") and "not modelled" in unmodelled[0]
+
+
+def test_coulomb_friction_is_reported_and_viscous_friction_modelled() -> None:
+    values = {**_table_parameters(), "T_c_m": 0.05, "F_c_L": 3.0, "B_m": 2e-3, "b_L": 50.0}
+    p, unmodelled = ballscrew_parameters_from_plant(values, **_GAINS)
+    assert (p.B_m, p.b_L) == (2e-3, 50.0)
+    assert len(unmodelled) == 2
+    assert unmodelled[0].startswith("T_c_m = 0.05 N m (motor Coulomb friction")
+    assert unmodelled[1].startswith("F_c_L = 3 N (table Coulomb friction")
+    assert all("nonlinear, not modelled" in u for u in unmodelled)
+
+
+def test_missing_or_bad_plant_values_are_named() -> None:
+    values = _table_parameters()
+    del values["J_L"]
+    with pytest.raises(AnalysisError, match="J_L"):
+        ballscrew_parameters_from_plant(values, **_GAINS)
+    with pytest.raises(AnalysisError, match="stiffness_model = 2"):
+        ballscrew_parameters_from_plant({**_table_parameters(), "stiffness_model": 2}, **_GAINS)
+    with pytest.raises(AnalysisError, match="outside the screw"):
+        ballscrew_parameters_from_plant({**_table_parameters(), "stiffness_model": 1},
+                                        x_table_m=0.5, **_GAINS)  # fmt: skip
+
+
+def test_friction_to_ground_in_the_model() -> None:
+    """B_m and b_L (reflected b_L·r_g²) brake the rigid body: DC gain of ω_m/T_m is
+    1/(B_m + b_L·r_g²), the transfer functions still equal the state space, and the
+    anti-resonance zeros are those of J_L s² + (c + b_L·r_g²) s + k."""
+    p = replace(P, B_m=2e-3, b_L=50.0)
+    b = p.B_m + p.b_L * p.r_g**2
+    assert motor_tf(p).dcgain() == pytest.approx(1.0 / b, rel=1e-12)
+    f = np.array([0.5, 5.0, 150.0, 200.78, 247.27, 600.0])
+    ss = frf_from_model(open_loop_ss(p), f)
+    np.testing.assert_allclose(frf_from_model(motor_tf(p), f).H, ss.output("omega_m").H,
+                               rtol=1e-9)
+    np.testing.assert_allclose(frf_from_model(table_tf(p), f).H,
+                               ss.output("omega_L").H / ss.output("omega_m").H, rtol=1e-9)
+    ev = np.linalg.eigvals(open_loop_ss(p).A)
+    rigid = ev[np.argmin(np.abs(ev))]
+    assert rigid.imag == 0 and rigid.real == pytest.approx(-b / (p.J_m + p.J_L), rel=0.01)
+    zeros = analytic_summary(p)["continuous"]["open_loop"]["table_antiresonance"]
+    wn = np.sqrt(p.k / p.J_L)
+    assert zeros["wn_rad_s"] == pytest.approx(wn, rel=1e-12)
+    assert zeros["zeta"] == pytest.approx((p.c + p.b_L * p.r_g**2) / (2 * p.J_L * wn), rel=1e-9)
+
+
+def test_model_from_the_fmus_values_is_the_fmus_linear_dynamics() -> None:
+    """The model built from the values read back from the FMU (viscous friction on both
+    sides, position-dependent stiffness) against the FMU in open loop: a torque multisine
+    held over each tick, ZOH model vs RK4 FMU within 1e-5 of each signal's peak. This
+    fixes the units and signs of B_m and b_L against model.c, and the stiffness formula
+    (the stiffness entry is reported with the FMU's own k_eff)."""
+    overrides = {"B_m": 2e-3, "b_L": 50.0, "stiffness_model": 1, "x_nut0": 0.41}
+    n = 2400
+    t = np.arange(n) * TICK_S
+    lines = np.array([30.0, 110.0, 190.0, 247.0, 300.0, 480.0, 900.0])
+    ph = np.random.default_rng(3).uniform(0, 2 * np.pi, lines.size)
+    u = 0.015 * np.sin(2 * np.pi * lines[:, None] * t + ph[:, None]).sum(axis=0)
+    with FmuSlave(ensure_fmu("ballscrew")) as fmu:
+        fmu.initialize(parameters=overrides)
+        values = {name: fmu.get(name) for name in _table_parameters()}
+        k_eff = fmu.get("k_eff")
+        pin, pout = fmu.real_port(["T_m"]), fmu.real_port(["omega_m", "v_table"])
+        got = np.empty((n, 2))
+        for k in range(n):
+            pin.values[0] = u[k]
+            fmu.set_port(pin)
+            fmu.do_step(125_000)
+            got[k] = fmu.get_port(pout)
+    p, unmodelled = ballscrew_parameters_from_plant(values, **_GAINS)
+    assert p.k == pytest.approx(k_eff, rel=1e-12)
+    assert len(unmodelled) == 1 and unmodelled[0].startswith("stiffness_model = 1")
+    assert f"k = {k_eff:.6g} N m/rad" in unmodelled[0]
+    sysd = open_loop_discrete_ss(p, TICK_S)
+    x = np.zeros(3)
+    want = np.empty((n, 2))
+    for k in range(n):
+        x = sysd.A @ x + sysd.B[:, 0] * u[k]
+        want[k] = sysd.C @ x
+    want[:, 1] *= p.r_g  # omega_L -> v_table
+    for j in range(2):
+        peak = np.abs(want[:, j]).max()
+        np.testing.assert_allclose(got[:, j], want[:, j], rtol=0, atol=1e-5 * peak)
+    # the same run without the friction in the model misses by far more
+    bare = open_loop_discrete_ss(replace(p, B_m=0.0, b_L=0.0), TICK_S)
+    x = np.zeros(3)
+    err = 0.0
+    for k in range(n):
+        x = bare.A @ x + bare.B[:, 0] * u[k]
+        err = max(err, abs((bare.C @ x)[0] - got[k, 0]))
+    assert err > 1e-2 * np.abs(got[:, 0]).max()

@@ -30,6 +30,7 @@ from cosim.busload_report import (
 )
 from cosim.cnc.drive_config import DriveConfig
 from cosim.errors import ScenarioError
+from cosim.machines import load_machine
 from cosim.scenario import load_scenario
 from drivers.busload import (
     LOAD_TABLE_HEADER,
@@ -136,7 +137,7 @@ def test_shipped_ballscrew_table() -> None:
 
 def _args(*argv: str) -> argparse.Namespace:
     parser = argparse.ArgumentParser(prog="cosim")
-    register(parser.add_subparsers(dest="command", required=True))
+    register(parser.add_subparsers(dest="command", required=True), load_machine)
     return parser.parse_args(["busload", *argv])
 
 
@@ -221,7 +222,7 @@ def test_run_entry_is_quiet_when_the_configured_bus_fits() -> None:
 def test_pressbrake_run_writes_the_table_into_summary_and_report(tmp_path: Path) -> None:
     # The shortest of the three runs (about 5 s); the ballscrew and rackpinion runs call the
     # same run_entry / report_section (see their commissioning tests for the run itself).
-    from cosim.commissioning import run_commissioning
+    from cosim.machines import run_commissioning
 
     sc = load_scenario("pressbrake", ["output.rerun=false", "output.bus_log=false"])
     with pytest.warns(BusCycleWarning, match=r"classic 1 Mbit/s \(per PDO\)"):

@@ -16,8 +16,9 @@ import numpy as np
 import pytest
 
 from cosim.cli import main
-from cosim.cnc.job import CncJobResult, run_cnc_job
-from cosim.cnc.scenario_drives import effective_scenario
+from cosim.cnc.job import CncJobResult
+from cosim.machines import load_machine
+from cosim.machines import run_cnc as run_cnc_job
 from cosim.errors import ScenarioError
 from cosim.machine import VirtualMachine
 from cosim.machine_server import MachineServer
@@ -29,7 +30,7 @@ _QUIET = ["output.rerun=false"]
 
 def _scenario(name: str = "ballscrew", extra: tuple[str, ...] = ()) -> Scenario:
     channel = f"cnc-job-{next(_channel)}-{time.monotonic_ns()}"
-    return load_scenario(name, [f'bus.spec="virtual:{channel}"', *_QUIET, *extra])
+    return load_machine(name, [f'bus.spec="virtual:{channel}"', *_QUIET, *extra])
 
 
 def _same(a: CncJobResult, b: CncJobResult) -> list[str]:
@@ -49,7 +50,7 @@ def test_cnc_over_the_bus_is_bit_identical_to_in_process(
 ) -> None:
     sc = _scenario(machine, ("experiments.move.dwell_s=0.05",))
     ref = run_cnc_job(sc, tmp_path / "ref", in_process=True, moves=moves)
-    with VirtualMachine(effective_scenario(sc)) as vm, MachineServer(vm):
+    with VirtualMachine(sc) as vm, MachineServer(vm):
         remote = run_cnc_job(sc, tmp_path / "remote", moves=moves)
     assert ref.ok and remote.ok, (ref.summary["error"], remote.summary["error"])
     assert remote.summary["cycles"] == ref.summary["cycles"] > 500
@@ -68,7 +69,7 @@ def test_a_changed_plant_is_not_identical(tmp_path: Path) -> None:
     """The identity check can fail: a 10 % heavier motor changes the recorded signals."""
     sc = _scenario(extra=("experiments.move.dwell_s=0.05",))
     ref = run_cnc_job(sc, tmp_path / "ref", in_process=True, moves=1)
-    heavier = load_scenario("ballscrew", [f'bus.spec="{sc.bus.spec}"', *_QUIET,
+    heavier = load_machine("ballscrew", [f'bus.spec="{sc.bus.spec}"', *_QUIET,
                                           "experiments.move.dwell_s=0.05", "plant.J_m=5.6e-4"])
     with VirtualMachine(heavier) as vm, MachineServer(vm):
         remote = run_cnc_job(sc, tmp_path / "remote", moves=1)
@@ -89,7 +90,7 @@ def test_a_machine_that_stops_answering_stops_the_lockstep_cnc(tmp_path: Path) -
     """Lockstep: the machine stops serving mid-run; the CNC reports the silent node by its
     TPDO time-out instead of hanging, and keeps what it recorded."""
     sc = _scenario(extra=("cnc.tpdo_timeout_ms=300",))
-    vm = VirtualMachine(effective_scenario(sc))
+    vm = VirtualMachine(sc)
     server = MachineServer(vm).start()
 
     import threading
@@ -120,7 +121,7 @@ def test_realtime_machine_faults_when_the_cnc_falls_silent(tmp_path: Path) -> No
     from drivers.emcy import EmcyCode
 
     sc = _scenario()
-    vm = VirtualMachine(effective_scenario(sc))
+    vm = VirtualMachine(sc)
     with MachineServer(vm, realtime=True) as server:
         result = run_cnc_job(sc, tmp_path / "rt", realtime=True, moves=1)
         assert result.ok, result.summary["error"]
@@ -150,7 +151,7 @@ def test_realtime_cnc_stops_the_axis_when_a_drive_falls_silent(tmp_path: Path) -
     import threading
 
     sc = _scenario(extra=("experiments.move.dwell_s=2.0",))
-    vm = VirtualMachine(effective_scenario(sc))
+    vm = VirtualMachine(sc)
     server = MachineServer(vm, realtime=True).start()
 
     def stop_later() -> None:
@@ -236,13 +237,17 @@ def test_scenario_file_with_its_own_eds(tmp_path: Path) -> None:
     shutil.copy(SERVO_DRIVE_EDS, tmp_path / "axis3.dcf")
     channel = f"cnc-job-eds-{time.monotonic_ns()}"
     (tmp_path / "axis.toml").write_text(
-        '[machine]\nname = "ballscrew"\nfmu = "ballscrew"\n'
+        '[machine]\nname = "ballscrew"\ntype = "ballscrew"\nfmu = "ballscrew"\n'
+        'disturbances = ["F_load"]\n'
         f'[bus]\nspec = "virtual:{channel}"\n'
-        '[drive]\neds = "axis3.dcf"\nfeed_constant_m = 0.020\n'
+        '[[axes]]\nname = "x"\nnode_id = 1\nfirmware_prefix = "fw_"\n'
+        'feed_constant_m = 0.020\neds = "axis3.dcf"\n'
+        '[axes.ports]\ntorque_output = "torque"\ntheta_m = "theta_m"\nomega_m = "omega_m"\n'
+        'x_load = "x_table"\nv_load = "v_table"\na_load = "a_table"\nx_scale = "x_scale"\n'
         '[experiments.move]\ndwell_s = 0.05\n[output]\nrerun = false\n'
     )
-    sc = load_scenario(str(tmp_path / "axis.toml"))
-    assert Path(sc.drive.eds) == (tmp_path / "axis3.dcf").resolve()
+    sc = load_machine(str(tmp_path / "axis.toml"))
+    assert Path(sc.axes[0].eds) == (tmp_path / "axis3.dcf").resolve()
     result = run_cnc_job(sc, tmp_path / "out", in_process=True, moves=1)
     assert result.ok, result.summary["error"]
     assert result.summary["max_following_error_m"] < 5e-4

@@ -70,8 +70,8 @@ def _run(out: Path, tpdo: tuple | None = None) -> Run:
     sc = load_scenario("ballscrew", QUIET)
 
     class Session(CommissioningSession):
-        def drive_config(self, mode, acc_gain_s=0.0, node_id=None):  # type: ignore[override]
-            config = super().drive_config(mode, acc_gain_s, node_id)
+        def drive_config(self, mode, acc_gain_s=0.0, axis=0):  # type: ignore[override]
+            config = super().drive_config(mode, acc_gain_s, axis)
             return config if tpdo is None else dataclasses.replace(config, tpdo=tpdo)
 
     session = Session(sc, out, entity="/ballscrew/x", blueprint_images=[], total_sim_s=1.0,
@@ -305,8 +305,8 @@ def test_cli_dbc_writes_the_scenario_mapping(tmp_path: Path, capsys) -> None:
     pos = db.get_message_by_frame_id(0x181).get_signal_by_name("Position_actual_value")
     assert pos.scale == pytest.approx(PITCH_M / COUNTS, rel=1e-12)
     # a scenario override reaches the DBC (the drive node-ID moves every COB-ID)
-    assert main(["dbc", "ballscrew", "--out", str(out), "--set", "drive.node_id=5"]) == EXIT_OK
+    assert main(["dbc", "ballscrew", "--out", str(out), "--set", "axes.0.node_id=5"]) == EXIT_OK
     assert cantools.database.load_file(str(out)).get_message_by_frame_id(0x185)
     with pytest.raises(SystemExit):  # argparse refuses a non-cyclic mode
         main(["dbc", "ballscrew", "--mode", "PP"])
-    assert main(["dbc", "ballscrew", "--set", "drive.node_id=300"]) == EXIT_USAGE
+    assert main(["dbc", "ballscrew", "--set", "axes.0.node_id=300"]) == EXIT_USAGE

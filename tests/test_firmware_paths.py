@@ -12,10 +12,11 @@ import pytest
 from numpy.testing import assert_allclose
 
 from cosim.errors import FmuCallError
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave
 from cosim.plant import PlantStepper, TorquePlantPorts
 from drivers.errors import DriversError, FirmwareError
-from drivers.firmware import FmuFirmwareChannel, PythonFirmware, PythonFirmwareChannel
+from drivers.firmware import PythonFirmware, PythonFirmwareChannel
 from drivers.firmware_api import ExcitationPoint, FirmwareGains, FirmwareMode
 from fmus.build import ensure_fmu
 

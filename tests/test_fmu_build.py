@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import pickle
 import re
 import shutil
 import subprocess
+import threading
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -13,16 +15,26 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
+import fmus.build
+from cosim.cli import EXIT_BUILD, main
 from fmus.build import (
     FMUS_DIR,
+    _publish,
     available_plants,
     build_fmu,
+    cache_dir,
     content_hash,
     ensure_fmu,
     find_compiler,
     guid_for,
 )
-from fmus.errors import CompilerNotFoundError, FmuBuildError, FmusError, VariableTableError
+from fmus.errors import (
+    CompilerNotFoundError,
+    FmuBuildError,
+    FmuMismatchError,
+    FmusError,
+    VariableTableError,
+)
 from fmus.variables import load_table
 
 BALLSCREW = FMUS_DIR / "ballscrew"
@@ -256,7 +268,7 @@ def test_xml_of_generated_description_parses(built: Path) -> None:
 
 
 def test_build_into_a_relative_folder(tmp_path, monkeypatch) -> None:
-    """`cosim build-fmus --out build/fmus` passes a relative path (the README command)."""
+    """`cosim build-fmus --out rel/fmus` passes a relative path: it is built there."""
     from fmpy.validation import validate_fmu
 
     from fmus.build import build_fmu
@@ -265,3 +277,158 @@ def test_build_into_a_relative_folder(tmp_path, monkeypatch) -> None:
     path = build_fmu("ballscrew", Path("rel/fmus"))
     assert path.is_absolute() and path.is_file()
     assert validate_fmu(str(path)) == []
+
+
+# ------------------------------------------------ where FMUs go: the cache and $COSIM_FMU_DIR
+
+
+@pytest.fixture
+def user_cache(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """The per-user cache redirected into tmp_path (never the real home); env override unset."""
+    root = tmp_path / "user-cache"
+    monkeypatch.setattr(fmus.build.platformdirs, "user_cache_dir", lambda app: str(root / app))
+    monkeypatch.setenv("XDG_CACHE_HOME", str(root))
+    monkeypatch.delenv("COSIM_FMU_DIR", raising=False)
+    return root
+
+
+def _files(folder: Path) -> list[str]:
+    return sorted(p.relative_to(folder).as_posix() for p in folder.rglob("*"))
+
+
+def _with_guid(fmu: Path, guid: str, dest: Path) -> Path:
+    """A copy of ``fmu`` whose modelDescription.xml carries another GUID."""
+    with zipfile.ZipFile(fmu) as src, zipfile.ZipFile(dest, "w") as out:
+        for info in src.infolist():
+            data = src.read(info)
+            if info.filename == "modelDescription.xml":
+                root = ET.fromstring(data)
+                root.set("guid", guid)
+                data = ET.tostring(root, xml_declaration=True, encoding="UTF-8")
+            out.writestr(info, data)
+    return dest
+
+
+def test_ensure_fmu_builds_into_user_cache_when_env_unset(user_cache: Path) -> None:
+    digest = content_hash("ballscrew")
+    fmu = ensure_fmu("ballscrew")
+    folder = user_cache / "feeddrive-cosim" / "fmus" / f"ballscrew-{digest[:16]}"
+    assert fmu == folder / "ballscrew.fmu" == cache_dir("ballscrew") / "ballscrew.fmu"
+    assert read_model_description(str(fmu)).guid == guid_for(digest)
+    assert _files(folder) == ["ballscrew.fmu"]  # no temporary left behind
+    # the cache is ours: a damaged file there is rebuilt
+    fmu.write_bytes(b"PK\x03\x04 truncated")
+    assert ensure_fmu("ballscrew") == fmu
+    assert validate_fmu(str(fmu)) == []
+
+
+def test_env_folder_uses_matching_fmu_without_rebuilding(
+    built: Path, tmp_path: Path, user_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    fmu = mine / "ballscrew.fmu"
+    shutil.copy2(built, fmu)
+    before = (fmu.read_bytes(), fmu.stat().st_mtime_ns, fmu.stat().st_ino)
+    monkeypatch.setenv("COSIM_FMU_DIR", str(mine))
+    assert ensure_fmu("ballscrew") == fmu
+    assert (fmu.read_bytes(), fmu.stat().st_mtime_ns, fmu.stat().st_ino) == before
+    assert not user_cache.exists()  # nothing built into the cache either
+
+
+def test_env_folder_builds_a_missing_fmu_there(
+    tmp_path: Path, user_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mine = tmp_path / "mine"
+    monkeypatch.setenv("COSIM_FMU_DIR", str(mine))
+    assert ensure_fmu("ballscrew") == mine / "ballscrew.fmu"
+    assert _files(mine) == ["ballscrew.fmu"]
+    assert not user_cache.exists()
+
+
+@pytest.mark.parametrize("kind", ["foreign_guid", "truncated", "not_a_zip"])
+def test_env_folder_refuses_a_foreign_fmu_and_leaves_it(
+    kind: str, built: Path, tmp_path: Path, user_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    fmu = mine / "ballscrew.fmu"
+    foreign = "{00000000-0000-4000-8000-000000000000}"
+    if kind == "foreign_guid":
+        _with_guid(built, foreign, fmu)
+    elif kind == "truncated":
+        fmu.write_bytes(built.read_bytes()[: built.stat().st_size // 2])
+    else:
+        fmu.write_bytes(b"my own notes, not a zip")
+    before = (fmu.read_bytes(), fmu.stat().st_mtime_ns)
+    monkeypatch.setenv("COSIM_FMU_DIR", str(mine))
+    expected = guid_for(content_hash("ballscrew"))
+    with pytest.raises(FmuMismatchError) as info:
+        ensure_fmu("ballscrew")
+    err = info.value
+    assert isinstance(err, FmuBuildError)
+    message = str(err)
+    assert str(fmu) in message and expected in message
+    assert "delete" in message and "unset COSIM_FMU_DIR" in message
+    if kind == "foreign_guid":
+        assert err.found_guid == foreign and f"found GUID {foreign}" in message
+    else:
+        assert err.found_guid is None and "not a zip archive" in message
+    assert (fmu.read_bytes(), fmu.stat().st_mtime_ns) == before  # byte for byte, untouched
+    assert _files(mine) == ["ballscrew.fmu"]
+    assert not user_cache.exists()
+    # the CLI reports it as a build failure (exit 3) naming the file
+    assert main(["validate"]) == EXIT_BUILD
+    assert fmu.read_bytes() == before[0]
+
+
+def test_mismatch_error_survives_pickling(tmp_path: Path) -> None:
+    """Raised in a sweep worker process, it must reach the parent intact."""
+    err = FmuMismatchError(tmp_path / "x.fmu", None, "{guid}", "not a zip archive (3 bytes)")
+    again = pickle.loads(pickle.dumps(err))
+    assert str(again) == str(err) and again.path == err.path and again.found_guid is None
+
+
+def test_no_clobber_publish_keeps_an_fmu_that_got_there_first(built: Path, tmp_path: Path) -> None:
+    """The race of two builds into the user's folder: the loser keeps the winner's file."""
+    guid = read_model_description(str(built)).guid
+    winner = tmp_path / "ballscrew.fmu"
+    shutil.copy2(built, winner)
+    inode = winner.stat().st_ino
+    partial = tmp_path / "partial.fmu"
+    shutil.copy2(built, partial)
+    _publish(partial, winner, guid, replace=False)
+    assert winner.stat().st_ino == inode
+    # a foreign file that appeared meanwhile is refused, not replaced
+    _with_guid(built, "{00000000-0000-4000-8000-000000000001}", winner)
+    foreign = winner.read_bytes()
+    with pytest.raises(FmuMismatchError, match="00000000-0000-4000-8000-000000000001"):
+        _publish(partial, winner, guid, replace=False)
+    assert winner.read_bytes() == foreign
+
+
+@pytest.mark.parametrize("where", ["cache", "env"])
+def test_concurrent_builds_of_one_fmu(
+    where: str, tmp_path: Path, user_cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    if where == "env":
+        monkeypatch.setenv("COSIM_FMU_DIR", str(tmp_path / "mine"))
+    results: list[Path] = []
+    errors: list[BaseException] = []
+
+    def build() -> None:
+        try:
+            results.append(ensure_fmu("ballscrew"))
+        except BaseException as err:  # noqa: BLE001 - reported by the assertion below
+            errors.append(err)
+
+    threads = [threading.Thread(target=build) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == []
+    assert len(set(results)) == 1
+    fmu = results[0]
+    assert validate_fmu(str(fmu)) == []
+    assert _files(fmu.parent) == ["ballscrew.fmu"]

@@ -14,8 +14,9 @@ from numpy.testing import assert_allclose
 
 from cosim.analysis.rackpinion_model import PLANT_OUTPUTS, ModeRow, RackPinionParameters, plant_ss
 from cosim.errors import FmuCallError
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave
-from drivers.firmware import FmuFirmwareChannel, PlantSignalNames
+from drivers.firmware import PlantSignalNames
 from drivers.firmware_api import FirmwareGains, FirmwareMode
 from fmus.build import FMUS_DIR, ensure_fmu
 

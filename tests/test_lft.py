@@ -32,8 +32,9 @@ from cosim.analysis.lft import (
     predict_compliance,
 )
 from cosim.errors import AnalysisError, CosimError
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave
-from drivers.firmware import FmuFirmwareChannel, PlantSignalNames
+from drivers.firmware import PlantSignalNames
 from drivers.firmware_api import ExcitationPoint, FirmwareGains, FirmwareMode
 from drivers.preload import PreloadGains
 from fmus.build import ensure_fmu

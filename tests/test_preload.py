@@ -11,9 +11,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave
 from drivers.errors import DriversError, FirmwareError
-from drivers.firmware import TWO_PI, FmuFirmwareChannel, PlantSignalNames
+from drivers.firmware import TWO_PI, PlantSignalNames
 from drivers.firmware_api import ExcitationPoint, FirmwareGains, FirmwareMode
 from drivers.preload import (
     MasterSlaveFirmware,

@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from cosim.analysis import hydraulics as hyd
-from cosim.commissioning import run_commissioning
+from cosim.machines import run_commissioning
 from cosim.commissioning.pressbrake import (
     ENTITY,
     BendCycle,
@@ -34,12 +34,12 @@ from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
+from cosim.hydraulic_plant import HydraulicChannel
 from cosim.rerun_read import read_transform_3d
 from cosim.scenario import load_scenario
 from drivers.cia402 import State
 from drivers.errors import FirmwareError
 from drivers.firmware_api import ExcitationPoint, FirmwareGains, FirmwareMode
-from drivers.hydraulic_channel import HydraulicChannel
 from fmus.build import ensure_fmu
 
 ENC_M = 5e-6
@@ -228,9 +228,13 @@ def test_channel_maps_encoder_counts_csv_ramp_and_refusals() -> None:
         ch = HydraulicChannel(fmu, "hy1_", ticks_per_cycle=8, cycle_s=1e-3)
         ch.set_gains(FirmwareGains(feedback_scale=ENC_M / (2 * math.pi), encoder_counts=1,
                                    torque_limit_Nm=600e3))
+        assert ch.force_limit_N == 600e3
         a = ch.actual
-        counts = math.floor(a.theta_m_rad / (2 * math.pi))  # the drive's 0x6064 (1 inc/rev)
-        assert counts == round(fmu.get("y1_enc") / ENC_M) == 20000
+        # a linear axis: position in m, no motor angle; the drive's 0x6064 (1 inc per 5 µm
+        # "revolution") is the nearest increment of the encoder reading
+        assert ch.linear_axis and math.isnan(a.theta_m_rad) and math.isnan(a.omega_m_rad_s)
+        assert a.x_scale_m == fmu.get("y1_enc")
+        assert math.floor(a.x_scale_m / ENC_M + 0.5) == 20000
         assert a.torque_Nm == pytest.approx(fmu.get("F_hyd1"))  # "torque" = force in N
         # + down: at rest the cylinder pushes up with the weight of its half of the ram
         assert a.torque_Nm == pytest.approx(-1200 * 9.81, rel=0.02)
@@ -243,8 +247,7 @@ def test_channel_maps_encoder_counts_csv_ramp_and_refusals() -> None:
         assert ch.position_target_m == pytest.approx(0.101, abs=1e-9)
         assert ch.actual.x_load_m == pytest.approx(0.101, abs=0.1e-3)
         assert ch.actual.v_load_m_s == pytest.approx(0.010, rel=0.1)
-        assert ch.actual.omega_m_rad_s * ENC_M / (2 * math.pi) == pytest.approx(
-            ch.actual.v_load_m_s, rel=1e-12)
+        assert math.isnan(ch.actual.omega_m_rad_s)  # the velocity is v_load_m_s, m/s
         with pytest.raises(FirmwareError, match="CST"):
             ch.set_command(FirmwareMode.CST, torque_target_Nm=1.0)
         with pytest.raises(FirmwareError, match="position_target = nan"):
@@ -256,11 +259,10 @@ def test_channel_maps_encoder_counts_csv_ramp_and_refusals() -> None:
 
 
 def test_python_firmware_path_refused() -> None:
-    sc = load_scenario("pressbrake", [*QUIET, 'machine.firmware_path="python"'])
-    from cosim.machine import VirtualMachine
+    from cosim.machines import load_machine
 
-    with pytest.raises(ScenarioError, match="firmware_path = 'python'"):
-        VirtualMachine(sc)
+    with pytest.raises(ScenarioError, match="firmware_path = 'python'.*in the FMU only"):
+        load_machine("pressbrake", [*QUIET, 'machine.firmware_path="python"'])
 
 
 def test_lost_supply_ends_with_the_ram_held(tmp_path: Path) -> None:

@@ -17,10 +17,12 @@ from numpy.testing import assert_allclose
 from cosim.analysis import rackpinion_model as rm
 from cosim.analysis.modal import Mode
 from cosim.errors import AnalysisError, CosimError
+from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave
-from drivers.firmware import FmuFirmwareChannel, PlantSignalNames
+from drivers.firmware import PlantSignalNames
 from drivers.firmware_api import FirmwareGains, FirmwareMode
 from fmus.build import FMUS_DIR, ensure_fmu
+from fmus.variables import load_table
 
 REF = tomllib.loads((FMUS_DIR / "rackpinion" / "reference" / "modes.toml").read_text())
 TOL = REF["tolerance"]
@@ -265,3 +267,81 @@ def test_backlash_needs_a_tension_torque() -> None:
 def test_bad_model_inputs_are_named(make: object, message: str) -> None:
     with pytest.raises(AnalysisError, match=message):
         make()  # type: ignore[operator]
+
+
+# ====================================================================== from the plant's values
+
+
+def _table_parameters() -> dict[str, float | int | bool]:
+    """Every parameter of the rack-and-pinion FMU's variable table at its start value."""
+    table = load_table(FMUS_DIR / "rackpinion" / "variables.toml")
+    return {v.name: v.start for v in table.variables if v.causality == "parameter"}
+
+
+def _is_mode_column(name: str) -> bool:
+    head, _, field = name.partition("_")
+    return (head.startswith("mode") and head[4:].isdigit()
+            and 1 <= int(head[4:]) <= rm.MAX_MODES and field in rm.MODE_FIELDS)  # fmt: skip
+
+
+def test_every_parameter_of_the_variable_table_is_accounted_for() -> None:
+    """Each parameter of fmus/rackpinion/variables.toml is used by the model (a scalar or a
+    modal-table column), checked as nonlinear, without effect on the linear dynamics, or a
+    controller parameter; the lists name no parameter the table does not have. At the
+    start values the model is physics.md's and nothing is reported."""
+    values = _table_parameters()
+    groups = [set(rm.MODELLED_PARAMETERS), set(rm.NONLINEAR_PARAMETERS),
+              set(rm.IRRELEVANT_PARAMETERS)]  # fmt: skip
+    assert sum(len(g) for g in groups) == len(set().union(*groups))  # disjoint
+    for name in values:
+        known = (any(name in g for g in groups) or _is_mode_column(name)
+                 or name.startswith(rm.CONTROLLER_PARAMETER_PREFIXES))  # fmt: skip
+        assert known, f"{name}: neither modelled, nonlinear, irrelevant nor a controller's"
+    assert set().union(*groups) <= set(values)
+    assert sum(_is_mode_column(n) for n in values) == rm.MAX_MODES * len(rm.MODE_FIELDS)
+    p, unmodelled = rm.rackpinion_parameters_from_plant(values)
+    assert unmodelled == []
+    assert p == rm.RackPinionParameters()
+
+
+def test_a_mode_table_override_moves_the_tool_tip_mode() -> None:
+    """mode1_k and mode1_zeta reach the model: the ram row changes, the 35.7 Hz tool-tip
+    mode moves up by about sqrt(1.2) (39.1 Hz) and is the mode of the same table built by
+    hand; the rows beyond n_modes are ignored, as the FMU ignores them."""
+    k1 = 1.2 * rm.DEFAULT_MODES[0].k
+    values = {**_table_parameters(), "mode1_k": k1, "mode1_zeta": 0.03, "mode5_k": 1.0}
+    p, unmodelled = rm.rackpinion_parameters_from_plant(values)
+    assert unmodelled == []
+    ram = rm.ModeRow(448.0, k1, 0.03, 1.0, 1.0)
+    assert p.modes == (ram, rm.DEFAULT_MODES[1])
+
+    def ram_mode(modes: list[Mode]) -> Mode:
+        (m,) = [m for m in modes if 33.5 < m.f_Hz < 45.0]
+        return m
+
+    before = ram_mode(rm.tool_tip_modes())
+    after = ram_mode(rm.tool_tip_modes(p))
+    assert after.f_Hz / before.f_Hz == pytest.approx(math.sqrt(1.2), rel=2e-3)
+    assert after.f_Hz == pytest.approx(39.12, abs=0.01)
+    assert after.zeta > before.zeta
+    by_hand = ram_mode(rm.tool_tip_modes(rm.RackPinionParameters(modes=(ram, rm.DEFAULT_MODES[1]))))
+    assert after.f_Hz == by_hand.f_Hz and after.zeta == by_hand.zeta
+    # n_modes selects the rows in use
+    p1, _ = rm.rackpinion_parameters_from_plant({**values, "n_modes": 1})
+    assert p1.modes == (ram,)
+    p3, _ = rm.rackpinion_parameters_from_plant({**values, "n_modes": 3, "mode3_phi_tip": 0.5})
+    assert p3.modes[2] == rm.ModeRow(1000.0, 1e7, 0.02, 0.5, 0.0)
+
+
+def test_backlash_and_unknown_parameters_are_reported() -> None:
+    values = {**_table_parameters(), "backlash1": 2e-5, "k_rack_new": 5.0}
+    p, unmodelled = rm.rackpinion_parameters_from_plant(values)
+    assert p.backlash1 == 2e-5  # kept: closed_loop_frf checks the operating point with it
+    assert len(unmodelled) == 2
+    assert unmodelled[0].startswith("backlash1 = 2e-05 m (dead zone of pinion 1: nonlinear")
+    assert unmodelled[1].startswith("k_rack_new = 5 ") and "not modelled" in unmodelled[1]
+    del values["k_mesh2"]
+    with pytest.raises(AnalysisError, match="k_mesh2"):
+        rm.rackpinion_parameters_from_plant(values)
+    with pytest.raises(AnalysisError, match="n_modes = 9"):
+        rm.rackpinion_parameters_from_plant({**_table_parameters(), "n_modes": 9})

@@ -26,6 +26,7 @@ from cosim.commissioning.session import CommissioningSession
 from cosim.errors import CommissioningError, CosimError
 from cosim.machine import VirtualMachine
 from cosim.machine_server import MachineServer
+from cosim.machines import load_machine
 from cosim.observers import BusTrace
 from cosim.replay import (
     ReplayError,
@@ -97,7 +98,7 @@ def _drive_keys(path: Path) -> list[tuple[int, tuple]]:
 def _cli(argv: list[str]) -> int:
     """``cosim replay ...`` through the subcommand's own parser (as cosim.cli wires it)."""
     parser = argparse.ArgumentParser(prog="cosim")
-    register(parser.add_subparsers(dest="command", required=True))
+    register(parser.add_subparsers(dest="command", required=True), load_machine)
     args = parser.parse_args(argv)
     return int(args.func(args))
 

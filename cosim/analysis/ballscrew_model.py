@@ -1,10 +1,15 @@
 """Analytic (python-control) model of the textbook ballscrew drive, physics.md §1.
 
-Two-inertia plant (text eqs. 6.88–6.93), with damping c *between* the inertias and no
-viscous friction to ground::
+Two-inertia plant (text eqs. 6.88–6.93), with damping c *between* the inertias and the
+linear viscous friction to ground of the FMU (``fmus/ballscrew/model.c``): B_m at the motor
+(N m s/rad) and b_L at the table (N s/m, reflected to the motor side as b_L·r_g²)::
 
-    J_m θm'' + c(θm' − θL') + k(θm − θL) = T_m
-    J_L θL'' + c(θL' − θm') + k(θL − θm) = 0
+    J_m θm'' + c(θm' − θL') + k(θm − θL) + B_m θm' = T_m
+    J_L θL'' + c(θL' − θm') + k(θL − θm) + b_L r_g² θL' = 0
+
+Both friction terms are 0 by default (physics.md §1). The FMU's Coulomb friction and its
+position-dependent stiffness are not linear: :func:`ballscrew_parameters_from_plant` maps
+the plant's parameter values onto this model and lists what it does not represent.
 
 The state is ``[twist = θm − θL, ω_m, ω_L]``: the rigid-body angle is not a state, so the
 velocity loops have no spurious pole at 0 and every pole comes from one eigenvalue
@@ -24,6 +29,8 @@ during tick k (no extra computation delay).
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -37,17 +44,23 @@ from cosim.clock import DRIVE_TICK_NS
 from cosim.errors import AnalysisError
 
 __all__ = [
+    "CONTROLLER_PARAMETER_PREFIXES",
+    "IRRELEVANT_PARAMETERS",
+    "MODELLED_PARAMETERS",
+    "NONLINEAR_PARAMETERS",
     "BallscrewParameters",
-    "open_loop_ss",
-    "motor_tf",
-    "table_tf",
-    "open_loop_discrete_ss",
-    "velocity_loop_ss",
-    "velocity_loop_discrete_ss",
-    "closed_loop_poles",
-    "peak_gain",
-    "peak_attenuation_dB",
     "analytic_summary",
+    "ballscrew_parameters_from_plant",
+    "closed_loop_poles",
+    "motor_tf",
+    "open_loop_discrete_ss",
+    "open_loop_ss",
+    "peak_attenuation_dB",
+    "peak_gain",
+    "stiffness_at",
+    "table_tf",
+    "velocity_loop_discrete_ss",
+    "velocity_loop_ss",
 ]
 
 
@@ -77,6 +90,11 @@ class BallscrewParameters:
         Velocity PI integral gain, V/m.
     omega0 : float
         Scaling of the acceleration feedback s/ω0, rad/s.
+    B_m : float
+        Viscous friction of the motor to ground, N m s/rad.
+    b_L : float
+        Viscous friction of the table to ground (guideways), N s/m; b_L·r_g² N m s/rad at
+        the motor side.
     """
 
     J_m: float = 5.0853e-4
@@ -89,6 +107,8 @@ class BallscrewParameters:
     Kp: float = 700.0
     Ki: float = 500.0
     omega0: float = 1553.6
+    B_m: float = 0.0
+    b_L: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in asdict(self).items():
@@ -96,8 +116,8 @@ class BallscrewParameters:
                 raise AnalysisError(f"{name} = {value} must be finite")
             if name in ("J_m", "J_L", "k", "h_p", "omega0") and value <= 0:
                 raise AnalysisError(f"{name} = {value} must be > 0")
-            if name == "c" and value < 0:
-                raise AnalysisError(f"c = {value} must be >= 0")
+            if name in ("c", "B_m", "b_L") and value < 0:
+                raise AnalysisError(f"{name} = {value} must be >= 0")
 
     @property
     def r_g(self) -> float:
@@ -109,17 +129,203 @@ class BallscrewParameters:
         """Torque per unit PI output K_a·K_t, N m/V."""
         return self.Ka * self.Kt
 
+    @property
+    def b_L_motor_side(self) -> float:
+        """Table viscous friction reflected to the motor side b_L·r_g², N m s/rad."""
+        return self.b_L * self.r_g**2
+
 
 _DEFAULT = BallscrewParameters()
 
 
+# ------------------------------------------------------------------ from the plant's values
+
+#: Plant parameters of ``fmus/ballscrew/variables.toml`` the model takes over: inertias,
+#: stiffness (``k_t``, or the position-dependent formula of ``stiffness_model`` 1 with its
+#: bearing/screw/nut/coupling values), damping, pitch and the viscous friction.
+MODELLED_PARAMETERS: tuple[str, ...] = (
+    "J_m", "J_L", "k_t", "c", "h_p", "B_m", "b_L", "stiffness_model", "k_bearing_left",
+    "k_bearing_right", "k_screw", "L_screw", "k_nut", "k_coupling", "x_nut0",
+    "bearing_right_preloaded",
+)  # fmt: skip
+#: Nonlinear plant parameters: reported as not modelled when the friction is not 0
+#: (``w_s``, the tanh smoothing velocity, only matters with Coulomb friction).
+NONLINEAR_PARAMETERS: tuple[str, ...] = ("T_c_m", "F_c_L", "w_s")
+#: Plant parameters without effect on the linear dynamics the model describes, and why.
+IRRELEVANT_PARAMETERS: Mapping[str, str] = {
+    "scale_resolution": "quantisation of the linear scale (a sensor, not the dynamics)",
+    "max_substep": "sub-step of the FMU's RK4 integrator",
+    "tick": "drive tick (the discrete model takes it as tick_s)",
+}
+#: Prefixes of the drive firmware's parameters in the FMU: the controller, which the
+#: model takes from its gains (Ka, Kt, Kp, Ki, ω0), not from the plant.
+CONTROLLER_PARAMETER_PREFIXES: tuple[str, ...] = ("fw_",)
+
+_MIN_SEGMENT_M = 1e-3  # model.c MIN_SEGMENT_M: shorter screw segments are clamped
+_STIFFNESS_PARAMETERS = ("k_bearing_left", "k_bearing_right", "k_screw", "L_screw", "k_nut",
+                         "k_coupling", "x_nut0", "bearing_right_preloaded")  # fmt: skip
+
+
+def _value_text(value: object) -> str:
+    if isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, int):
+        return str(value)
+    return f"{float(value):g}"  # type: ignore[arg-type]
+
+
+def stiffness_at(values: Mapping[str, float], x_table_m: float = 0.0) -> float:
+    """Torsional stiffness of the FMU's ``stiffness_model`` 1 at a table position, N m/rad.
+
+    The formula of ``fmus/ballscrew/model.c``: the screw between a bearing and the nut is a
+    segment of length l (clamped to 1 mm) with stiffness ``k_screw·L_screw/l``; each bearing
+    is in series with its segment, the two paths act in parallel when the right bearing is
+    preloaded (else the left path alone), and nut and coupling are in series with them.
+
+    Parameters
+    ----------
+    values : mapping
+        Plant parameter values by name: ``k_bearing_left``, ``k_bearing_right``,
+        ``k_screw`` (N m/rad), ``L_screw`` (m), ``k_nut``, ``k_coupling`` (N m/rad),
+        ``x_nut0`` (m, nut distance from the left bearing at x_table = 0) and
+        ``bearing_right_preloaded``.
+    x_table_m : float
+        Table position, m.
+
+    Returns
+    -------
+    float
+        The effective stiffness between motor and table, N m/rad (the FMU's ``k_eff``).
+
+    Raises
+    ------
+    AnalysisError
+        If a value is missing, or the nut lies outside the screw at that position.
+    """
+    missing = [n for n in _STIFFNESS_PARAMETERS if n not in values]
+    if missing:
+        raise AnalysisError(f"the position-dependent stiffness needs {missing}")
+    length = float(values["L_screw"])
+    x_nut = float(values["x_nut0"]) + float(x_table_m)
+    if not 0.0 < x_nut < length:
+        raise AnalysisError(f"x_nut = x_nut0 + x_table = {x_nut} m lies outside the screw "
+                            f"(0, L_screw = {length} m)")  # fmt: skip
+
+    def series(a: float, b: float) -> float:
+        return 1.0 / (1.0 / a + 1.0 / b)
+
+    k_screw = float(values["k_screw"])
+    left = series(float(values["k_bearing_left"]), k_screw * length / max(x_nut, _MIN_SEGMENT_M))
+    right = series(float(values["k_bearing_right"]),
+                   k_screw * length / max(length - x_nut, _MIN_SEGMENT_M))  # fmt: skip
+    paths = left + right if bool(values["bearing_right_preloaded"]) else left
+    return 1.0 / (1.0 / paths + 1.0 / float(values["k_nut"]) + 1.0 / float(values["k_coupling"]))
+
+
+def ballscrew_parameters_from_plant(
+    values: Mapping[str, float],
+    *,
+    Ka: float,
+    Kt: float,
+    Kp: float,
+    Ki: float,
+    omega0: float,
+    x_table_m: float = 0.0,
+) -> tuple[BallscrewParameters, list[str]]:
+    """The model of the plant as it runs, and what of the plant the model does not represent.
+
+    Every name of ``values`` is accounted for: taken over (:data:`MODELLED_PARAMETERS`),
+    checked (:data:`NONLINEAR_PARAMETERS`), without effect on the linear dynamics
+    (:data:`IRRELEVANT_PARAMETERS`), or a firmware parameter
+    (:data:`CONTROLLER_PARAMETER_PREFIXES`: the controller is given by the gains). Any
+    other name, e.g. a parameter added to the FMU's variable table later, is reported as
+    not modelled.
+
+    * ``B_m`` (N m s/rad) and ``b_L`` (N s/m) are linear and part of the model.
+    * ``T_c_m`` (N m) and ``F_c_L`` (N), Coulomb friction, are nonlinear: reported when
+      not 0.
+    * ``stiffness_model`` 0: ``k = k_t``. ``stiffness_model`` 1: k is the FMU's
+      position-dependent stiffness (:func:`stiffness_at`) at ``x_table_m``, where the FRFs
+      are measured; reported, with that value, because its change with the position is
+      not modelled.
+
+    Parameters
+    ----------
+    values : mapping
+        Every plant parameter of the FMU by name, as read from the running FMU (e.g.
+        ``{n: slave.get(n) for n in parameter_names}``); firmware parameters may be
+        included.
+    Ka, Kt, Kp, Ki, omega0 : float
+        Controller: current amplifier gain (A/V), torque constant (N m/A), velocity PI
+        gains (V/(m/s), V/m) and the acceleration-feedback scaling ω0 (rad/s).
+    x_table_m : float
+        Table position of the measurement, m (the commissioning measures from rest at 0).
+
+    Returns
+    -------
+    (BallscrewParameters, list of str)
+        The parameters, and one sentence per plant parameter the model does not represent
+        at its current value (empty when the model is the plant's linear dynamics).
+
+    Raises
+    ------
+    AnalysisError
+        If ``J_m``, ``J_L``, ``k_t``, ``c`` or ``h_p`` is missing, ``stiffness_model`` is
+        neither 0 nor 1, or a value is invalid for the model.
+    """
+    required = ("J_m", "J_L", "k_t", "c", "h_p")
+    missing = [n for n in required if n not in values]
+    if missing:
+        raise AnalysisError(f"the plant values lack {missing}")
+
+    def get(name: str, default: float = 0.0) -> float:
+        return float(values.get(name, default))
+
+    unmodelled: list[str] = []
+    w_s = get("w_s", math.nan)
+    k = get("k_t")
+    for name, value in values.items():
+        if name in MODELLED_PARAMETERS or name in IRRELEVANT_PARAMETERS or name == "w_s":
+            if name == "stiffness_model":
+                model = int(value)
+                if model not in (0, 1):
+                    raise AnalysisError(f"stiffness_model = {value} is neither 0 nor 1")
+                if model == 1:
+                    k = stiffness_at(values, x_table_m)
+                    unmodelled.append(
+                        f"stiffness_model = 1 (position-dependent stiffness): modelled by its "
+                        f"value at the measuring position x_table = {x_table_m:g} m, "
+                        f"k = {k:.6g} N m/rad (the FMU's formula; k_t is not used); its "
+                        "change with the table position is not modelled"
+                    )
+            continue
+        if name.startswith(CONTROLLER_PARAMETER_PREFIXES):
+            continue
+        if name in ("T_c_m", "F_c_L"):
+            if float(value) != 0.0:
+                what, unit = (("motor", "N m") if name == "T_c_m" else ("table", "N"))
+                unmodelled.append(
+                    f"{name} = {_value_text(value)} {unit} ({what} Coulomb friction, "
+                    f"tanh-smoothed over w_s = {w_s:g} rad/s: nonlinear, not modelled)"
+                )
+            continue
+        unmodelled.append(f"{name} = {_value_text(value)} (a plant parameter the analytic "
+                          "model does not know: not modelled)")  # fmt: skip
+    p = BallscrewParameters(
+        J_m=get("J_m"), J_L=get("J_L"), k=k, c=get("c"), h_p=get("h_p"), Ka=Ka, Kt=Kt,
+        Kp=Kp, Ki=Ki, omega0=omega0, B_m=get("B_m"), b_L=get("b_L"),
+    )  # fmt: skip
+    return p, unmodelled
+
+
 def _plant_matrices(p: BallscrewParameters) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """A, B of the state [twist, ω_m, ω_L] with input T_m (N m)."""
+    b_l = p.b_L_motor_side
     A = np.array(
         [
             [0.0, 1.0, -1.0],
-            [-p.k / p.J_m, -p.c / p.J_m, p.c / p.J_m],
-            [p.k / p.J_L, p.c / p.J_L, -p.c / p.J_L],
+            [-p.k / p.J_m, -(p.c + p.B_m) / p.J_m, p.c / p.J_m],
+            [p.k / p.J_L, p.c / p.J_L, -(p.c + b_l) / p.J_L],
         ]
     )
     B = np.array([[0.0], [1.0 / p.J_m], [0.0]])
@@ -130,8 +336,9 @@ def open_loop_ss(p: BallscrewParameters = _DEFAULT) -> ct.StateSpace:
     """Open-loop plant, input ``T_m`` (N m), outputs ``omega_m``, ``omega_L`` (rad/s).
 
     States ``twist`` (θm − θL, rad), ``omega_m``, ``omega_L`` (rad/s). Its eigenvalues are
-    0 (rigid body) and the motor-mode pair; the zeros of the ``omega_m`` output are the
-    table anti-resonance.
+    the rigid-body pole (0 without viscous friction to ground, about
+    −(B_m + b_L·r_g²)/(J_m + J_L) with it) and the motor-mode pair; the zeros of the
+    ``omega_m`` output are the table anti-resonance.
     """
     A, B = _plant_matrices(p)
     C = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
@@ -140,15 +347,27 @@ def open_loop_ss(p: BallscrewParameters = _DEFAULT) -> ct.StateSpace:
 
 
 def motor_tf(p: BallscrewParameters = _DEFAULT) -> ct.TransferFunction:
-    """G_m(s) = ω_m/T_m = (J_L s² + c s + k)/(s·[J_m J_L s² + c(J_m+J_L) s + k(J_m+J_L)])."""
-    num = [p.J_L, p.c, p.k]
-    den = [p.J_m * p.J_L, p.c * (p.J_m + p.J_L), p.k * (p.J_m + p.J_L), 0.0]
+    """G_m(s) = ω_m/T_m = (J_L s² + (c + b) s + k)/D(s), b = b_L·r_g².
+
+    ``D(s) = J_m J_L s³ + [c(J_m+J_L) + J_m b + J_L B_m] s² + [k(J_m+J_L) + c(B_m + b) +
+    B_m b] s + k(B_m + b)``; without friction to ground (B_m = b = 0) it is
+    ``s·[J_m J_L s² + c(J_m+J_L) s + k(J_m+J_L)]``.
+    """
+    b = p.b_L_motor_side
+    num = [p.J_L, p.c + b, p.k]
+    den = [
+        p.J_m * p.J_L,
+        p.c * (p.J_m + p.J_L) + p.J_m * b + p.J_L * p.B_m,
+        p.k * (p.J_m + p.J_L) + p.c * (p.B_m + b) + p.B_m * b,
+        p.k * (p.B_m + b),
+    ]
     return ct.tf(num, den, inputs=["T_m"], outputs=["omega_m"])
 
 
 def table_tf(p: BallscrewParameters = _DEFAULT) -> ct.TransferFunction:
-    """G_t(s) = ω_L/ω_m = (c s + k)/(J_L s² + c s + k)."""
-    return ct.tf([p.c, p.k], [p.J_L, p.c, p.k], inputs=["omega_m"], outputs=["omega_L"])
+    """G_t(s) = ω_L/ω_m = (c s + k)/(J_L s² + (c + b_L·r_g²) s + k)."""
+    return ct.tf([p.c, p.k], [p.J_L, p.c + p.b_L_motor_side, p.k], inputs=["omega_m"],
+                 outputs=["omega_L"])  # fmt: skip
 
 
 def _check_tick(tick_s: float) -> float:
@@ -376,7 +595,7 @@ def _summary(p: BallscrewParameters, tick_s: float | None) -> dict[str, Any]:
     if tick_s is None:
         ol = open_loop_ss(p)
         ol_poles = np.linalg.eigvals(ol.A).astype(complex)
-        zeros = np.roots([p.J_L, p.c, p.k]).astype(complex)
+        zeros = np.roots([p.J_L, p.c + p.b_L_motor_side, p.k]).astype(complex)
     else:
         ol = open_loop_discrete_ss(p, tick_s)
         ol_poles = _s_domain_poles(ol)

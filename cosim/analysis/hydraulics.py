@@ -30,7 +30,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields, replace
 from functools import lru_cache
-from pathlib import Path
 from typing import Any
 
 import control as ct
@@ -40,6 +39,7 @@ from scipy import optimize
 
 from cosim.analysis.modal import Mode, modes_from_roots
 from cosim.errors import AnalysisError
+from fmus.build import FMUS_DIR
 
 __all__ = [
     "PressBrakeParameters",
@@ -60,7 +60,7 @@ __all__ = [
 ]
 
 #: The press-brake variable table (defaults of :class:`PressBrakeParameters`).
-VARIABLE_TABLE = Path(__file__).resolve().parents[2] / "fmus" / "pressbrake" / "variables.toml"
+VARIABLE_TABLE = FMUS_DIR / "pressbrake" / "variables.toml"
 
 
 @dataclass(frozen=True)

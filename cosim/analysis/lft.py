@@ -7,12 +7,14 @@ lower linear fractional transformation (paper eq. 3)::
     [z; y] = P [w; u],  u = K y   =>   z/w = F_l(P, K) = P11 + P12·K·(I − P22·K)⁻¹·P21
 
 :func:`lower_lft` evaluates it batched over frequency. The controller is the P-PI cascade of
-:mod:`cosim.analysis.rackpinion_model` (the eight corrected transfer functions of
+:mod:`cosim.analysis.rackpinion_controller` (the eight corrected transfer functions of
 physics.md §2, Tustin at the 8 kHz tick, the position P loop at 1 kHz with its transport
 delay), so any (Kp, Ti, Kv, M_T) can be predicted from one measured ``P``:
 
 * :func:`predict_closed_loop` / :func:`predict_compliance` close the velocity loop first
-  (paper eq. 15) and then the position loop on the result (eq. 16).
+  (paper eq. 15) and then the position loop on the result (eq. 16). The linear model's
+  closed loop (:func:`cosim.analysis.rackpinion_model.closed_loop_frf`) is this
+  prediction of the model's own P.
 * :func:`identify_open_loop` recovers ``P`` from closed-loop FRFs measured at low gains
   (paper §3.2: Kv 1, Ti 50 ms, Kp 0.05, preload 10 %), with the tool-tip force and
   torque chirps added to the drives' torque commands as inputs.
@@ -21,32 +23,44 @@ delay), so any (Kp, Ti, Kv, M_T) can be predicted from one measured ``P``:
   brings FRFs estimated from the FMU's per-tick traces to the same conventions.
 
 Where P ends and K begins is a :class:`PlantInterface`: P from the linear model
-(:func:`cosim.analysis.rackpinion_model.plant_frf`) has the torque applied to the motor as
-input and the true motor velocity as output, so the torque hold and the encoder difference
-belong to K; P estimated from a drive's traces (commanded torque, velocity actual) holds
-them already, and K must then leave them out.
+(:func:`plant_mimo_frf` of :func:`cosim.analysis.rackpinion_plant.plant_frf`) has the
+torque applied to the motor as input and the true motor velocity as output, so the torque
+hold and the encoder difference belong to K; P estimated from a drive's traces (commanded
+torque, velocity actual) holds them already, and K must then leave them out.
 
 :class:`MimoFrf` is the container for such matrices; :mod:`cosim.analysis.uff` writes and
 reads it as UFF type 58 files, so FRFs measured on a real machine can stand in for the
 simulated P.
+
+This module holds the method (prediction, experiment, identification). Its building blocks
+live in modules of their own and are importable from here as well: the container
+(:mod:`cosim.analysis.mimo_frf`: :class:`Dof`, :class:`MimoFrf`), the LFT algebra
+(:mod:`cosim.analysis.lft_algebra`: :func:`lower_lft`) and the controller blocks
+(:mod:`cosim.analysis.rackpinion_controller`: :class:`PlantInterface` and the ``*_frf``
+controllers).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cosim.analysis import rackpinion_model as rm
+from cosim.analysis import rackpinion_plant as rp
 from cosim.analysis.frf import Frf
-from cosim.analysis.rackpinion_model import (
+from cosim.analysis.lft_algebra import first_singular_index, lower_lft, zoh_factor
+from cosim.analysis.mimo_frf import Dof, MimoFrf
+from cosim.analysis.rackpinion_controller import (
     ControllerSettings,
-    RackPinionParameters,
-    velocity_controller_frf,
+    PlantInterface,
+    cascade_controller_frf,
+    excitation_gain_frf,
+    position_controller_frf,
+    velocity_loop_controller_frf,
 )
+from cosim.analysis.rackpinion_plant import RackPinionParameters
 from cosim.clock import DRIVE_TICK_NS
 from cosim.errors import AnalysisError
 
@@ -74,7 +88,7 @@ __all__ = [
 ]
 
 #: Inputs of the open-loop P: tool-tip force (N) and the two motor torques (N m); the
-#: exogenous input first, as the LFT partition wants (rackpinion_model.plant_frf orders
+#: exogenous input first, as the LFT partition wants (rackpinion_plant.plant_frf orders
 #: its columns T_m1, T_m2, F_tool).
 PLANT_INPUTS: tuple[str, ...] = ("F_tool", "T_m1", "T_m2")
 PLANT_INPUT_UNITS: tuple[str, ...] = ("N", "N m", "N m")
@@ -90,248 +104,10 @@ _PREDICTION_UNITS: tuple[str, ...] = ("N", "m", "N m")
 #: Torque outputs appended to closed-loop results: the torques at P's torque inputs.
 TORQUE_OUTPUTS: tuple[str, ...] = ("T_m1", "T_m2")
 
-_DEFAULT_R_PINION = RackPinionParameters().r_pinion
+_DEFAULT_INTERFACE = PlantInterface()
 
 
-# ============================================================================ container
-
-
-class Dof(NamedTuple):
-    """A measurement degree of freedom, as UFF records it.
-
-    Attributes
-    ----------
-    node : int
-        Node (point) number, >= 0.
-    direction : int
-        UFF direction code: 0 scalar, ±1/±2/±3 translation along X/Y/Z, ±4/±5/±6 rotation
-        about X/Y/Z.
-    """
-
-    node: int
-    direction: int
-
-
-def _check_dofs(dofs: Sequence[Dof] | None, n: int, what: str) -> tuple[Dof, ...] | None:
-    if dofs is None:
-        return None
-    out = tuple(Dof(int(d[0]), int(d[1])) for d in dofs)
-    if len(out) != n:
-        raise AnalysisError(f"{len(out)} {what} DOFs for {n} {what}s")
-    for d in out:
-        if d.node < 0 or not -6 <= d.direction <= 6:
-            raise AnalysisError(f"{what} DOF {d}: node must be >= 0 and direction in -6..6")
-    return out
-
-
-@dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
-class MimoFrf:
-    """A multi-input, multi-output FRF matrix on one frequency grid.
-
-    Attributes
-    ----------
-    f_Hz : ndarray, shape (n_f,)
-        Frequencies, Hz, finite, >= 0 and strictly increasing.
-    H : ndarray of complex, shape (n_f, n_out, n_in)
-        ``H[k, i, j]`` is output ``i`` per unit input ``j`` at ``f_Hz[k]`` (unit
-        ``output_units[i]/input_units[j]``). May hold NaN where an estimate is undefined
-        (e.g. DC of an H1 estimate); the LFT functions reject non-finite values.
-    input_names, output_names : tuple of str
-        Signal names, unique within each tuple (e.g. :data:`PLANT_INPUTS`).
-    input_units, output_units : tuple of str
-        Units ("N", "N m", "m", "rad/s"); empty strings by default.
-    coherence : ndarray or None
-        Ordinary coherence γ² (0..1) of each element, same shape as ``H``; None for a model.
-    input_dofs, output_dofs : tuple of Dof or None
-        Reference and response DOFs (UFF node and direction); None: not assigned
-        (:mod:`cosim.analysis.uff` then numbers them).
-    """
-
-    f_Hz: NDArray[np.float64]
-    H: NDArray[np.complex128]
-    input_names: tuple[str, ...]
-    output_names: tuple[str, ...]
-    input_units: tuple[str, ...] = field(default_factory=tuple)
-    output_units: tuple[str, ...] = field(default_factory=tuple)
-    coherence: NDArray[np.float64] | None = None
-    input_dofs: tuple[Dof, ...] | None = None
-    output_dofs: tuple[Dof, ...] | None = None
-
-    def __post_init__(self) -> None:
-        f = np.asarray(self.f_Hz, dtype=float)
-        H = np.asarray(self.H, dtype=complex)
-        if f.ndim != 1 or f.size == 0:
-            raise AnalysisError(f"f_Hz must be a non-empty 1-D array, got shape {f.shape}")
-        if not np.all(np.isfinite(f)) or np.any(f < 0) or np.any(np.diff(f) <= 0):
-            raise AnalysisError("f_Hz must be finite, >= 0 and strictly increasing")
-        if H.ndim != 3 or H.shape[0] != f.size:
-            raise AnalysisError(
-                f"H has shape {H.shape}; expected ({f.size}, n_out, n_in) for {f.size} frequencies"
-            )
-        n_out, n_in = H.shape[1], H.shape[2]
-        ins, outs = tuple(self.input_names), tuple(self.output_names)
-        if len(ins) != n_in or len(outs) != n_out:
-            raise AnalysisError(
-                f"H is {n_out} x {n_in} but there are {len(outs)} output_names and "
-                f"{len(ins)} input_names"
-            )
-        for what, names in (("input", ins), ("output", outs)):
-            dup = sorted({n for n in names if names.count(n) > 1})
-            if dup:
-                raise AnalysisError(f"duplicate {what} names {dup}")
-        in_units = tuple(self.input_units) or ("",) * n_in
-        out_units = tuple(self.output_units) or ("",) * n_out
-        if len(in_units) != n_in or len(out_units) != n_out:
-            raise AnalysisError(
-                f"{len(out_units)} output_units and {len(in_units)} input_units for a "
-                f"{n_out} x {n_in} FRF"
-            )
-        coh = self.coherence
-        if coh is not None:
-            coh = np.asarray(coh, dtype=float)
-            if coh.shape != H.shape:
-                raise AnalysisError(f"coherence shape {coh.shape} differs from H shape {H.shape}")
-        # frozen dataclass: normalise the stored values through object.__setattr__
-        object.__setattr__(self, "f_Hz", f)
-        object.__setattr__(self, "H", H)
-        object.__setattr__(self, "input_names", ins)
-        object.__setattr__(self, "output_names", outs)
-        object.__setattr__(self, "input_units", in_units)
-        object.__setattr__(self, "output_units", out_units)
-        object.__setattr__(self, "coherence", coh)
-        object.__setattr__(self, "input_dofs", _check_dofs(self.input_dofs, n_in, "input"))
-        object.__setattr__(self, "output_dofs", _check_dofs(self.output_dofs, n_out, "output"))
-
-    @property
-    def n_inputs(self) -> int:
-        """Number of inputs (columns)."""
-        return int(self.H.shape[2])
-
-    @property
-    def n_outputs(self) -> int:
-        """Number of outputs (rows)."""
-        return int(self.H.shape[1])
-
-    def _index(self, names: tuple[str, ...], which: int | str, what: str) -> int:
-        if isinstance(which, str):
-            if which not in names:
-                raise AnalysisError(f"no {what} {which!r}; {what}s are {names}")
-            return names.index(which)
-        idx = int(which)
-        if not -len(names) <= idx < len(names):
-            raise AnalysisError(f"{what} index {which} out of range for {len(names)} {what}s")
-        return idx % len(names)
-
-    def select(
-        self,
-        outputs: Sequence[int | str] | None = None,
-        inputs: Sequence[int | str] | None = None,
-    ) -> MimoFrf:
-        """The sub-matrix of some outputs and inputs (by name or index), in the given order.
-
-        Raises
-        ------
-        AnalysisError
-            If a name or index does not exist.
-        """
-        oi = (list(range(self.n_outputs)) if outputs is None
-              else [self._index(self.output_names, o, "output") for o in outputs])  # fmt: skip
-        ii = (list(range(self.n_inputs)) if inputs is None
-              else [self._index(self.input_names, i, "input") for i in inputs])  # fmt: skip
-        return MimoFrf(
-            self.f_Hz,
-            self.H[:, oi][:, :, ii],
-            tuple(self.input_names[i] for i in ii),
-            tuple(self.output_names[o] for o in oi),
-            tuple(self.input_units[i] for i in ii),
-            tuple(self.output_units[o] for o in oi),
-            None if self.coherence is None else self.coherence[:, oi][:, :, ii],
-            None if self.input_dofs is None else tuple(self.input_dofs[i] for i in ii),
-            None if self.output_dofs is None else tuple(self.output_dofs[o] for o in oi),
-        )
-
-    def column(self, which: int | str) -> Frf:
-        """The single-input FRF of one input, all outputs (a :class:`Frf` with 2-D ``H``)."""
-        j = self._index(self.input_names, which, "input")
-        return Frf(
-            self.f_Hz,
-            self.H[:, :, j],
-            None if self.coherence is None else self.coherence[:, :, j],
-            self.input_names[j],
-            self.output_names,
-            self.input_units[j],
-            self.output_units,
-        )
-
-    def element(self, output: int | str, input: int | str) -> Frf:
-        """One element ``output/input`` as a single-output :class:`Frf`."""
-        return self.column(input).output(output)
-
-    def band(self, f_lo_Hz: float, f_hi_Hz: float) -> MimoFrf:
-        """The part with ``f_lo_Hz <= f <= f_hi_Hz``.
-
-        Raises
-        ------
-        AnalysisError
-            If the band is not finite and increasing, or holds no frequency of the grid.
-        """
-        if not (np.isfinite(f_lo_Hz) and np.isfinite(f_hi_Hz)) or f_hi_Hz <= f_lo_Hz:
-            raise AnalysisError(f"band ({f_lo_Hz}, {f_hi_Hz}) Hz must be finite and increasing")
-        sel = (self.f_Hz >= f_lo_Hz) & (self.f_Hz <= f_hi_Hz)
-        if not np.any(sel):
-            raise AnalysisError(
-                f"band ({f_lo_Hz}, {f_hi_Hz}) Hz holds no frequency of the grid "
-                f"[{self.f_Hz[0]:.4g}, {self.f_Hz[-1]:.4g}] Hz"
-            )
-        return replace(
-            self,
-            f_Hz=self.f_Hz[sel],
-            H=self.H[sel],
-            coherence=None if self.coherence is None else self.coherence[sel],
-        )
-
-    @classmethod
-    def from_columns(cls, columns: Sequence[Frf]) -> MimoFrf:
-        """Stack single-input FRFs (one experiment per input) into a matrix.
-
-        Parameters
-        ----------
-        columns : sequence of Frf
-            One per input, each with the same grid and the same outputs (labels and units),
-            e.g. :func:`cosim.analysis.frf.h1_frf` of each excitation run. Their
-            ``input_label`` and ``input_unit`` become the input names and units.
-
-        Raises
-        ------
-        AnalysisError
-            If there are no columns, or their grids or outputs differ.
-        """
-        if len(columns) == 0:
-            raise AnalysisError("from_columns needs at least one Frf")
-        first = columns[0]
-        for c in columns[1:]:
-            if c.f_Hz.shape != first.f_Hz.shape or not np.array_equal(c.f_Hz, first.f_Hz):
-                raise AnalysisError(f"column {c.input_label!r} is on another frequency grid")
-            if c.output_labels != first.output_labels or c.output_units != first.output_units:
-                raise AnalysisError(
-                    f"column {c.input_label!r} has outputs {c.output_labels} "
-                    f"{c.output_units}, the first has {first.output_labels} {first.output_units}"
-                )
-        H = np.stack([c.H if c.H.ndim == 2 else c.H[:, None] for c in columns], axis=2)
-        cohs = [c.coherence for c in columns]
-        coh = None
-        if all(x is not None for x in cohs):
-            coh = np.stack([x if x.ndim == 2 else x[:, None] for x in cohs if x is not None],
-                           axis=2)  # fmt: skip
-        return cls(
-            first.f_Hz,
-            H,
-            tuple(c.input_label for c in columns),
-            first.output_labels,
-            tuple(c.input_unit for c in columns),
-            first.output_units,
-            coh,
-        )
+# ============================================================================ model P
 
 
 def plant_mimo_frf(
@@ -339,10 +115,10 @@ def plant_mimo_frf(
     f_Hz: ArrayLike,
     outputs: Sequence[str] = ("x_tool", *MEASURED_OUTPUTS),
 ) -> MimoFrf:
-    """The open-loop P of the linear model (:func:`rackpinion_model.plant_frf`) as a MimoFrf.
+    """The open-loop P of the linear model (:func:`rackpinion_plant.plant_frf`) as a MimoFrf.
 
     Inputs :data:`PLANT_INPUTS` (torques applied to the motors: :class:`PlantInterface`
-    defaults), outputs chosen among :data:`rackpinion_model.PLANT_OUTPUTS` (default
+    defaults), outputs chosen among :data:`rackpinion_plant.PLANT_OUTPUTS` (default
     ``x_tool`` and the measured outputs: the 4 x 3 P of the paper's Fig. 2b, with
     displacement in place of acceleration at the tool tip).
 
@@ -356,227 +132,14 @@ def plant_mimo_frf(
              "x_tool": "m", "v_tool": "m/s", "a_tool": "m/s2", "F_mesh1": "N",
              "F_mesh2": "N"}  # fmt: skip
     for name in outputs:
-        if name not in rm.PLANT_OUTPUTS:
-            raise AnalysisError(f"no plant output {name!r}; outputs are {rm.PLANT_OUTPUTS}")
+        if name not in rp.PLANT_OUTPUTS:
+            raise AnalysisError(f"no plant output {name!r}; outputs are {rp.PLANT_OUTPUTS}")
     f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-    G = rm.plant_frf(p, f)
-    rows = [rm.PLANT_OUTPUTS.index(n) for n in outputs]
-    cols = [rm.PLANT_INPUTS.index(n) for n in PLANT_INPUTS]
+    G = rp.plant_frf(p, f)
+    rows = [rp.PLANT_OUTPUTS.index(n) for n in outputs]
+    cols = [rp.PLANT_INPUTS.index(n) for n in PLANT_INPUTS]
     return MimoFrf(f, G[:, rows][:, :, cols], PLANT_INPUTS, tuple(outputs),
                    PLANT_INPUT_UNITS, tuple(units[n] for n in outputs))  # fmt: skip
-
-
-# ============================================================================ lower LFT
-
-
-def _first_singular(A: NDArray[np.complex128]) -> int:
-    with np.errstate(all="ignore"):
-        cond = np.linalg.cond(A)
-    bad = np.flatnonzero(~np.isfinite(cond) | (cond > 1e14))
-    return int(bad[0]) if bad.size else -1
-
-
-def lower_lft(P: ArrayLike, K: ArrayLike, n_u: int, n_y: int) -> NDArray[np.complex128]:
-    """Lower LFT ``F_l(P, K) = P11 + P12·K·(I − P22·K)⁻¹·P21``, batched over frequency.
-
-    ``P`` maps ``[w; u]`` to ``[z; y]`` with the controlled inputs ``u`` in its last
-    ``n_u`` columns and the measured outputs ``y`` in its last ``n_y`` rows; the controller
-    closes ``u = K·y``.
-
-    Parameters
-    ----------
-    P : array_like of complex, shape (n_f, n_z + n_y, n_w + n_u)
-        Generalised plant per frequency.
-    K : array_like of complex, shape (n_f, n_u, n_y) or (n_u, n_y)
-        Controller per frequency (or constant).
-    n_u, n_y : int
-        Number of controlled inputs and measured outputs (> 0).
-
-    Returns
-    -------
-    ndarray of complex, shape (n_f, n_z, n_w)
-        The closed loop from ``w`` to ``z``.
-
-    Raises
-    ------
-    AnalysisError
-        If the shapes do not fit, or ``I − P22·K`` is singular at some frequency (the
-        loop is not well posed there; the message gives the frequency index).
-    """
-    P_ = np.asarray(P, dtype=complex)
-    K_ = np.asarray(K, dtype=complex)
-    if P_.ndim != 3:
-        raise AnalysisError(f"P must have shape (n_f, n_out, n_in), got {P_.shape}")
-    nf, n_out, n_in = P_.shape
-    if not (0 < n_u < n_in + 1 and 0 < n_y < n_out + 1):
-        raise AnalysisError(
-            f"n_u = {n_u}, n_y = {n_y} do not fit P of {n_out} outputs x {n_in} inputs"
-        )
-    if K_.ndim == 2:
-        K_ = np.broadcast_to(K_, (nf, *K_.shape))
-    if K_.shape != (nf, n_u, n_y):
-        raise AnalysisError(f"K has shape {K_.shape}; expected ({nf}, {n_u}, {n_y})")
-    nz, nw = n_out - n_y, n_in - n_u
-    P11, P12 = P_[:, :nz, :nw], P_[:, :nz, nw:]
-    P21, P22 = P_[:, nz:, :nw], P_[:, nz:, nw:]
-    A = np.eye(n_y) - P22 @ K_
-    bad = _first_singular(A)
-    if bad >= 0:
-        raise AnalysisError(f"I − P22·K is singular at frequency index {bad}: the loop is "
-                            "not well posed there")  # fmt: skip
-    return np.asarray(P11 + P12 @ K_ @ np.linalg.solve(A, P21), dtype=complex)
-
-
-# ============================================================================ controllers
-
-
-@dataclass(frozen=True)
-class PlantInterface:
-    """Where the measured P ends and the controller begins.
-
-    Attributes
-    ----------
-    r_pinion_m_per_rad : float
-        Rack travel per motor radian, m/rad: the CNC's conversion of the position loop's
-        velocity command to a motor speed (``φ̇set = Kv·(x_set − x_scale)/r``).
-    torque_hold_in_plant : bool
-        False: P's torque inputs are the torques applied to the motors (the linear model);
-        the drive's hold of its torque command over each tick ``H_zoh`` is part of K.
-        True: P's torque inputs are the drives' torque commands (traced torque), so P holds
-        it already.
-    velocity_difference_in_plant : bool
-        False: P's velocity outputs are the true motor velocities; the firmware's backward
-        difference of the sampled encoder (``H_zoh`` again) is part of K. True: they are the
-        drives' velocity actual values.
-
-    Only meaningful with ``ControllerSettings.sampled`` (continuous controllers hold no
-    sampler). :meth:`drive_traces` is the interface of P measured from drive traces.
-    """
-
-    r_pinion_m_per_rad: float = _DEFAULT_R_PINION
-    torque_hold_in_plant: bool = False
-    velocity_difference_in_plant: bool = False
-
-    def __post_init__(self) -> None:
-        r = self.r_pinion_m_per_rad
-        if not (np.isfinite(r) and r > 0):
-            raise AnalysisError(f"r_pinion_m_per_rad = {r} must be finite and > 0")
-
-    @classmethod
-    def drive_traces(cls, r_pinion_m_per_rad: float = _DEFAULT_R_PINION) -> PlantInterface:
-        """P estimated from the drives' commanded-torque and velocity-actual traces."""
-        return cls(r_pinion_m_per_rad, True, True)
-
-
-def _hold(f: NDArray[np.float64], T: float) -> NDArray[np.complex128]:
-    """ZOH factor (1 − e^{−jωT})/(jωT) (1 at DC)."""
-    x = 1j * 2.0 * np.pi * f * T
-    out = np.ones_like(x)
-    nz = x != 0
-    out[nz] = (1.0 - np.exp(-x[nz])) / x[nz]
-    return out
-
-
-def velocity_loop_controller_frf(
-    c: ControllerSettings, f_Hz: ArrayLike, interface: PlantInterface = PlantInterface()
-) -> NDArray[np.complex128]:
-    """The velocity controller with torque equalisation, as K of the velocity-loop LFT.
-
-    :func:`rackpinion_model.velocity_controller_frf` (rows τ1, τ2; columns φ̇set, M_T,
-    ω1, ω2), without the torque hold and/or the encoder difference when P already holds
-    them (:class:`PlantInterface`).
-
-    Returns
-    -------
-    ndarray of complex, shape (n_f, 2, 4)
-    """
-    f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-    K = velocity_controller_frf(c, f)
-    if c.sampled:
-        h = _hold(f, c.velocity_tick_s)[:, None, None]
-        if interface.torque_hold_in_plant:
-            K = K / h
-        if interface.velocity_difference_in_plant:
-            K[:, :, 2:] = K[:, :, 2:] / h
-    return K
-
-
-def position_controller_frf(
-    c: ControllerSettings, f_Hz: ArrayLike, interface: PlantInterface = PlantInterface()
-) -> NDArray[np.complex128]:
-    """The CNC's position P loop from ``x_set − x_scale`` (m) to ``φ̇set`` (rad/s).
-
-    ``Kv/r`` continuous; sampled at the bus cycle ``T``: the command is computed from the
-    scale value latched ``d`` cycles earlier and held over the cycle,
-    ``Kv/r·e^{−jω·d·T}·H_zoh(jω, T)`` (DESIGN.md "One bus cycle"; as in
-    :func:`rackpinion_model.closed_loop_frf`).
-
-    Returns
-    -------
-    ndarray of complex, shape (n_f,)
-    """
-    f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-    k = np.full(f.size, c.Kv / interface.r_pinion_m_per_rad, dtype=complex)
-    if c.sampled:
-        T = c.position_cycle_s
-        k = k * np.exp(-1j * 2.0 * np.pi * f * c.position_delay_cycles * T) * _hold(f, T)
-    return k
-
-
-def cascade_controller_frf(
-    c: ControllerSettings, f_Hz: ArrayLike, interface: PlantInterface = PlantInterface()
-) -> NDArray[np.complex128]:
-    """The whole P-PI cascade as one controller on the measured outputs.
-
-    With ``x_set = 0`` and ``M_T`` constant (as during the identification experiment),
-    ``φ̇set = −K_pos·x_scale`` and ``τ = K_φ·φ̇set + K_ω1·ω1 + K_ω2·ω2``, so
-
-        K_c = [K_ω1, K_ω2, −K_φ·K_pos]   on  y = :data:`MEASURED_OUTPUTS`.
-
-    Returns
-    -------
-    ndarray of complex, shape (n_f, 2, 3)
-        Rows T_m1, T_m2 (N m, at P's torque inputs).
-    """
-    f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-    Kv = velocity_loop_controller_frf(c, f, interface)
-    kp = position_controller_frf(c, f, interface)
-    out = np.empty((f.size, 2, 3), dtype=complex)
-    out[:, :, 0:2] = Kv[:, :, 2:4]
-    out[:, :, 2] = -Kv[:, :, 0] * kp[:, None]
-    return out
-
-
-def excitation_gain_frf(
-    c: ControllerSettings, f_Hz: ArrayLike, interface: PlantInterface = PlantInterface()
-) -> NDArray[np.complex128]:
-    """How the torque chirps reach P's torque inputs, ``E`` in ``u = K_c·y + E·e``.
-
-    The chirp ``e_i`` is added to drive i's torque command, which the equalisation
-    controller feeds back (as the firmware does: ``fmus/common/drive_firmware.c`` adds the
-    torque excitation before the preload probes it). It therefore enters like a change of
-    the tension torque by ``−K_TM·e1 + K_TS·e2`` besides its direct path (physics.md §2,
-    ``e_Q = M_T − (K_TM·τ1 − K_TS·τ2)``)::
-
-        τ_cmd = K_core·y + (I + K_MT,core·[−K_TM, K_TS])·e,    u = H_u·τ_cmd
-
-    with ``K_MT`` the τ/M_T column of the velocity controller and ``H_u`` the torque hold
-    when it lies outside P.
-
-    Returns
-    -------
-    ndarray of complex, shape (n_f, 2, 2)
-    """
-    f = np.atleast_1d(np.asarray(f_Hz, dtype=float))
-    K = velocity_loop_controller_frf(c, f, interface)  # its M_T column holds H_u already
-    hu = np.ones(f.size, dtype=complex)
-    if c.sampled and not interface.torque_hold_in_plant:
-        hu = _hold(f, c.velocity_tick_s)
-    weights = np.array([-c.preload.K_TM, c.preload.K_TS])
-    E = K[:, :, 1][:, :, None] * weights[None, None, :]
-    E[:, 0, 0] += hu
-    E[:, 1, 1] += hu
-    return E
 
 
 # ============================================================================ prediction
@@ -601,7 +164,7 @@ def _require(m: MimoFrf, inputs: Sequence[str], outputs: Sequence[str], what: st
 def predict_closed_loop(
     P: MimoFrf,
     settings: ControllerSettings,
-    interface: PlantInterface = PlantInterface(),
+    interface: PlantInterface = _DEFAULT_INTERFACE,
 ) -> MimoFrf:
     """The closed loop for the given gains from an open-loop P, velocity loop first.
 
@@ -670,7 +233,7 @@ def predict_closed_loop(
 def predict_compliance(
     P: MimoFrf,
     settings: ControllerSettings,
-    interface: PlantInterface = PlantInterface(),
+    interface: PlantInterface = _DEFAULT_INTERFACE,
 ) -> Frf:
     """Predicted closed-loop tool-tip compliance x_tool/F_tool (m/N) for ``settings``.
 
@@ -691,7 +254,7 @@ def predict_compliance(
 def closed_loop_experiment(
     P: MimoFrf,
     settings: ControllerSettings,
-    interface: PlantInterface = PlantInterface(),
+    interface: PlantInterface = _DEFAULT_INTERFACE,
 ) -> MimoFrf:
     """The closed-loop FRFs the identification experiment measures, from a P.
 
@@ -741,7 +304,7 @@ def from_tick_traces(
     measured: MimoFrf,
     tick_s: float = DRIVE_TICK_NS * 1e-9,
     *,
-    interface: PlantInterface = PlantInterface(),
+    interface: PlantInterface = _DEFAULT_INTERFACE,
     force_inputs: Sequence[str] = ("F_tool",),
     torque_outputs: Sequence[str] = TORQUE_OUTPUTS,
 ) -> MimoFrf:
@@ -792,7 +355,7 @@ def from_tick_traces(
         raise AnalysisError("the FMU traces true motor velocities (tr_omega_m*); use an "
                             "interface with velocity_difference_in_plant=False")  # fmt: skip
     f = measured.f_Hz
-    h = _hold(f, tick_s)
+    h = zoh_factor(f, tick_s)
     advance = np.exp(1j * 2.0 * np.pi * f * tick_s)
     held = interface.torque_hold_in_plant
     H = measured.H.copy()
@@ -812,7 +375,7 @@ def from_tick_traces(
 def _solve_right(T: NDArray[np.complex128], U: NDArray[np.complex128],
                  f: NDArray[np.float64]) -> NDArray[np.complex128]:  # fmt: skip
     """``T·U⁻¹`` per frequency (``U^T·X^T = T^T``)."""
-    bad = _first_singular(U)
+    bad = first_singular_index(U)
     if bad >= 0:
         raise AnalysisError(
             f"the plant-input FRF matrix is singular at {f[bad]} Hz: the experiment does "
@@ -825,7 +388,7 @@ def _solve_right(T: NDArray[np.complex128], U: NDArray[np.complex128],
 def identify_open_loop(
     closed_loop: MimoFrf,
     settings: ControllerSettings | None,
-    interface: PlantInterface = PlantInterface(),
+    interface: PlantInterface = _DEFAULT_INTERFACE,
 ) -> MimoFrf:
     """Recover the open-loop P from closed-loop FRFs of the low-gain experiment.
 

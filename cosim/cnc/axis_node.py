@@ -76,6 +76,8 @@ class CncAxisNode:
         self.goal = State.OPERATION_ENABLED
         self.program: Program | None = None
         self.target = 0.0
+        #: The target sent to each drive in the last cycle (SI units), master first.
+        self.targets: list[float] = [0.0] * len(self.axes)
         self.error: CommissioningError | None = None
         self._queued: list[can.Message] = []
         self._sync = sync_frame()
@@ -162,6 +164,7 @@ class CncAxisNode:
             cw = 0x0000 if self.fault_latched else ax.next_controlword(self.goal)
             try:
                 frame = ax.rpdo_frame(cw, target, timestamp_s=ts)
+                self.targets[i] = target
                 if i == 0:
                     self.target = target
             except CommissioningError as err:
@@ -220,6 +223,8 @@ class CncAxisNode:
     def set_axes(self, axes: list[CyclicAxis]) -> None:
         """Replace the drives' codecs (after a new bring-up), keeping heartbeat watching."""
         self.axes = list(axes)
+        if len(self.targets) != len(self.axes):
+            self.targets = [0.0] * len(self.axes)
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
 
     @property

@@ -37,6 +37,7 @@ from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
 from cosim.cnc.drive_config import DriveConfig, Mapping
+from cosim.cnc.scenario_drives import drive_config_of, feed_constants_of
 from cosim.errors import ScenarioError
 from drivers.cia402 import OperationMode
 from drivers.od import DataType, ObjectDictionary, OdAccessError
@@ -280,22 +281,15 @@ def write_dbc(path: Path | str, configs: Sequence[DriveConfig]) -> Path:
 def scenario_drive_configs(
     scenario: Scenario, mode: OperationMode = OperationMode.CSV
 ) -> list[DriveConfig]:
-    """The DriveConfig of each of the scenario's drives, as the CNC brings them up for
+    """The DriveConfig of each of the machine's drives, as the CNC brings them up for
     ``mode`` (the effective mapping, node IDs and scaling of that run; nothing is simulated).
+    ``scenario`` is the machine as it runs (:func:`cosim.machines.load_machine`).
 
     Raises
     ------
     cosim.errors.ScenarioError
         If ``mode`` is not CSP, CSV or CST, or the scenario does not give a feed constant.
     """
-    from cosim.cnc.scenario_drives import (
-        drive_config_of,
-        drive_node_ids,
-        effective_scenario,
-        feed_constant_of,
-    )
-
-    sc = effective_scenario(scenario)
-    feed = feed_constant_of(sc)
-    return [drive_config_of(sc, mode, feed_m_per_rev=feed, node_id=n)
-            for n in drive_node_ids(sc)]
+    feeds = feed_constants_of(scenario)
+    return [drive_config_of(scenario, mode, i, feed_m_per_rev=feed)
+            for i, feed in enumerate(feeds)]

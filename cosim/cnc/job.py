@@ -42,15 +42,8 @@ from cosim.cnc.bus_master import BusMaster
 from cosim.cnc.controller import CncController
 from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.drive_config import DriveConfig
-from cosim.cnc.position_loop import PositionLoop
-from cosim.cnc.profile import JerkLimitedProfile
-from cosim.cnc.scenario_drives import (
-    cnc_node_for,
-    drive_config_of,
-    drive_node_ids,
-    effective_scenario,
-    feed_constant_of,
-)
+from cosim.cnc.plan import CncPlan, CncProgram, ReversingMoves
+from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of, feed_constants_of
 from cosim.errors import CommissioningError, CosimError, ScenarioError
 from cosim.master import CycleLoop, LockstepMaster
 from cosim.observers import BusTrace, Progress, SignalRecorder
@@ -74,9 +67,6 @@ SIGNALS: tuple[tuple[str, str], ...] = (
     ("torque", "N m"),
     ("statusword", ""),
 )
-#: Plants ``cosim cnc`` runs: electric CSV axes with ``[experiments.move]``, and the press
-#: brake's bending cycle (``[pressbrake]``, the two cylinders in CSP).
-SUPPORTED_PLANTS = ("ballscrew", "rackpinion", "pressbrake")
 
 
 @dataclass
@@ -134,151 +124,8 @@ class CncJobResult:
         return "\n".join(lines)
 
 
-class ReversingMoves:
-    """The move program: forward and back over ``distance_m``, each move a jerk-limited
-    profile under a :class:`PositionLoop`, each followed by a dwell.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        ``[experiments.move]`` gives the profile, the gains and the dwell.
-    start_m : float
-        Position of the axis when the program starts, m.
-    t0_ns : int
-        Simulation time of the program's first cycle, ns.
-    cycle_ns : int
-        Bus cycle, ns.
-    """
-
-    def __init__(self, scenario: Scenario, start_m: float, t0_ns: int, cycle_ns: int) -> None:
-        mv = scenario.experiments.move
-        self._mv = mv
-        self.cycle_ns = cycle_ns
-        self.demand_m = start_m
-        self.moves_done = 0
-        profile = JerkLimitedProfile(start_m, start_m + mv.distance_m, mv.v_max_m_s,
-                                     mv.a_max_m_s2, mv.j_max_m_s3)
-        self.move_ns = math.ceil((profile.duration_s + mv.dwell_s) * 1e9 / cycle_ns) * cycle_ns
-        self._profiles = (
-            profile,
-            JerkLimitedProfile(start_m + mv.distance_m, start_m, mv.v_max_m_s, mv.a_max_m_s2,
-                               mv.j_max_m_s3),
-        )
-        self._t0_ns = t0_ns
-        self._k = -1
-        self._loop: PositionLoop | None = None
-
-    def cycles_for(self, moves: int) -> int:
-        """Bus cycles that ``moves`` moves with their dwells take."""
-        return moves * self.move_ns // self.cycle_ns
-
-    def __call__(self, t_ns: int, actual: AxisActuals) -> float:
-        k = (t_ns - self._t0_ns) // self.move_ns
-        if k != self._k:
-            self.moves_done = max(self.moves_done, k)
-            mv = self._mv
-            self._k = k
-            self._loop = PositionLoop(
-                self._profiles[k % 2], self._t0_ns + k * self.move_ns, mv.Kv_1_s,
-                mv.feedforward, lead_s=1.5 * self.cycle_ns * 1e-9, feedback=mv.position_feedback,
-            )
-        assert self._loop is not None
-        v = self._loop(t_ns, actual)
-        self.demand_m = self._loop.demand_m
-        return v
-
-    def demand_at(self, t_s: float) -> float:
-        """The demand of the move in progress at simulation time ``t_s`` (e.g. the latch time
-        of the actual position just received), m."""
-        loop = self._loop
-        if loop is None or not math.isfinite(t_s):
-            return self.demand_m
-        return loop.profile.at(t_s - loop.t0_ns * 1e-9)[0]
-
-    @property
-    def target_m(self) -> float:
-        """The end position of the move in progress, m."""
-        return float(self._profiles[max(self._k, 0) % 2].end_m)
-
-
-class BendPrograms:
-    """The press brake's program: ``moves`` bending cycles back to back (each a
-    :class:`~cosim.commissioning.pressbrake.BendCycle` from the ram's position at its start,
-    with the Y1/Y2 parallelism watch), on the CNC's actual values only.
-
-    Parameters
-    ----------
-    scenario : Scenario
-        The (effective) press-brake scenario.
-    cnc : CncAxisNode
-        The CNC node with the two drives enabled in CSP.
-    t0_ns, cycle_ns : int
-        Simulation time of the first cycle and the bus cycle, ns.
-    """
-
-    def __init__(self, scenario: Scenario, cnc: CncAxisNode, t0_ns: int, cycle_ns: int) -> None:
-        from cosim.commissioning.pressbrake import bend_targets, plant_value
-
-        self._targets = bend_targets(scenario.pressbrake, plant_value(scenario, "sheet_top"),
-                                     cnc.axes[0].actual.position_m)
-        self._sc = scenario
-        self._cnc = cnc
-        self.t0_ns = t0_ns
-        self.cycle_ns = cycle_ns
-        self.cycle_len = self._targets.y1_m.size
-        self.move_ns = self.cycle_len * cycle_ns
-        self.moves_done = 0
-        self.demand_m = float(self._targets.y1_m[0])
-        self._i = 0
-        self._bend = self._new_bend()
-
-    def _new_bend(self) -> object:
-        from cosim.commissioning.pressbrake import BendCycle
-
-        return BendCycle(self._cnc, self._targets, self._sc.pressbrake.deviation_limit_m)
-
-    def cycles_for(self, moves: int) -> int:
-        """Bus cycles of ``moves`` bending cycles."""
-        return moves * self.cycle_len
-
-    def __call__(self, t_ns: int, actual: AxisActuals) -> tuple[float, float]:
-        i = (t_ns - self.t0_ns) // self.move_ns
-        if i != self._i:  # the next bending cycle, with a fresh parallelism watch
-            self._i = i
-            self.moves_done = i
-            self._bend = self._new_bend()
-        y1, y2 = self._bend(t_ns, actual)  # type: ignore[operator]
-        self.demand_m = y1
-        return y1, y2
-
-    def demand_at(self, t_s: float) -> float:
-        """Y1's target at simulation time ``t_s`` (the latch time of the actual value), m."""
-        if not math.isfinite(t_s):
-            return self.demand_m
-        k = round((t_s * 1e9 - self.t0_ns) / self.cycle_ns) - 1  # the target it answers
-        return float(self._targets.y1_m[min(max(k, 0) % self.cycle_len, self.cycle_len - 1)])
-
-    @property
-    def target_m(self) -> float:
-        """Y1's end position of the bending cycle, m."""
-        return float(self._targets.y1_m[-1])
-
-    @property
-    def tripped(self) -> str | None:
-        """The parallelism watch's stop message, if it stopped the axes."""
-        return self._bend.tripped  # type: ignore[attr-defined]
-
-
-def _check(scenario: Scenario, moves: int, duration_s: float | None) -> None:
-    if scenario.machine.fmu not in SUPPORTED_PLANTS:
-        raise ScenarioError(
-            f"machine.fmu = {scenario.machine.fmu!r}: cosim cnc runs the jobs of "
-            f"{', '.join(SUPPORTED_PLANTS)} only"
-        )
-    if scenario.machine.fmu == "pressbrake":
-        from cosim.commissioning.pressbrake import check_pressbrake
-
-        check_pressbrake(scenario)
+def _check(scenario: Scenario, plan: CncPlan, moves: int, duration_s: float | None) -> None:
+    plan.check(scenario)
     if moves < 1:
         raise ScenarioError(f"moves = {moves!r} must be >= 1")
     if duration_s is not None and not (math.isfinite(duration_s) and duration_s > 0):
@@ -300,13 +147,17 @@ class CncJob:
         Pace the cycles to the wall clock.
     progress : bool
         Show a progress bar.
+    plan : CncPlan, optional
+        What the job does on this machine type (default :class:`CncPlan`: CSV moves);
+        :func:`cosim.machines.machine_type` gives each type's.
     """
 
     def __init__(self, scenario: Scenario, out_dir: Path, *, in_process: bool = False,
-                 realtime: bool = False, progress: bool = False) -> None:
+                 realtime: bool = False, progress: bool = False,
+                 plan: CncPlan | None = None) -> None:
         from cosim.machine import bus_spec_of, scenario_clock
 
-        scenario = effective_scenario(scenario)
+        self.plan = plan or CncPlan()
         self.scenario = scenario
         self.out_dir = out_dir
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -324,15 +175,11 @@ class CncJob:
 
                 self.machine = VirtualMachine(scenario, self.spec)
                 self._closers.append(self.machine.close)
-                feed = self.machine.pitch_m
+                self._feeds_m = self.machine.feeds_m
             else:
-                feed = feed_constant_of(scenario)
-            # A ballscrew axis runs with its active damping on, as it was commissioned.
-            self._acc_gain_s = (1.0 / scenario.experiments.active_damping.omega0_rad_s
-                                if scenario.machine.fmu == "ballscrew" else 0.0)
-            self._feed_m = feed
-            self.mode = (OperationMode.CSP if scenario.machine.fmu == "pressbrake"
-                         else OperationMode.CSV)
+                self._feeds_m = feed_constants_of(scenario)
+            self._acc_gain_s = self.plan.acc_gain_s(scenario)
+            self.mode = self.plan.mode
             self._scale_feedback = scenario.experiments.move.position_feedback == "scale"
             self.configs = self.configs_for(self.mode)
             self.bus = open_bus(self.spec, preserve_timestamps=True)
@@ -344,8 +191,8 @@ class CncJob:
                                   [self.load], keep_frames=False)
             self._closers.append(self.trace.close)
             self.cnc: CncAxisNode = cnc_node_for(scenario, self.bus, self.configs)
-            self.program: ReversingMoves | None = None
-            entity = f"/{scenario.machine.name}/x"
+            self.program: CncProgram | None = None
+            entity = f"/{scenario.machine.name}/{scenario.axes[0].name}"
             extra = [(f"{q}_node{c.node_id}", u) for c in self.configs[1:]
                      for q, u in (("position", "m"), ("torque", "N m"))]
             self.units = {f"{entity}/{n}": u for n, u in (*SIGNALS, *extra)}
@@ -383,7 +230,7 @@ class CncJob:
 
         machine = self.scenario.machine.name
         bp = default_blueprint(
-            machine, ["x"],
+            machine, [self.scenario.axes[0].name],
             {"position": ["position_demand", "position", "position_motor"],
              "following error": ["following_error"],
              "velocity": ["velocity_command", "velocity"],
@@ -417,9 +264,9 @@ class CncJob:
     def configs_for(self, mode: OperationMode) -> list[DriveConfig]:
         """The bring-up configuration of every drive of the scenario for ``mode``."""
         return [
-            drive_config_of(self.scenario, mode, feed_m_per_rev=self._feed_m, node_id=n,
+            drive_config_of(self.scenario, mode, i, feed_m_per_rev=feed,
                             acc_gain_s=self._acc_gain_s)
-            for n in drive_node_ids(self.scenario)
+            for i, feed in enumerate(self._feeds_m)
         ]
 
     # The operations a commissioning step uses (the session's names, so that e.g. the press
@@ -456,39 +303,20 @@ class CncJob:
         duration_s : float, optional
             Run moves for this much simulated time instead, s.
         """
-        from cosim.machine import OBJ_TENSION_TORQUE
-
         sc = self.scenario
-        _check(sc, moves, duration_s)
+        plan = self.plan
+        _check(sc, plan, moves, duration_s)
         error: BaseException | None = None
         t_wall = time.perf_counter()
         try:
             self.stage = "bring-up"  # until the drives are configured by SDO
-            if sc.machine.fmu == "pressbrake":
-                from cosim.commissioning.pressbrake import bring_up
-
-                bring_up(self, sc)  # type: ignore[arg-type]  # CSP, 0x6080/0x6085, enable
-            else:
-                self.configure(OperationMode.CSV)
-                self.enable()
-            if sc.machine.fmu == "rackpinion" and sc.drive.manufacturer_objects:
-                self.sdo_write((OBJ_TENSION_TORQUE, 1, sc.rackpinion.preload_percent))
-                self.event(f"preload M_T = {sc.rackpinion.preload_percent} % by SDO 0x2300.1")
+            self.cnc.per_drive_hold = plan.per_drive_hold
+            plan.bring_up(self, sc)
+            plan.start(self, sc)
             self.controller.run(5)
             cycle_ns = self.master.clock.cycle_ns
             t0 = self.master.clock.time_ns
-            if sc.machine.fmu == "pressbrake":
-                self.program = BendPrograms(sc, self.cnc, t0, cycle_ns)  # type: ignore[assignment]
-                what = "bending cycles"
-            else:
-                mv = sc.experiments.move
-                a = self.cnc.axis.actual
-                start = a.scale_position_m if self._scale_feedback else a.position_m
-                if not math.isfinite(start):
-                    raise CommissioningError(
-                        f"no position from drive node {self.cnc.axis.node_id}")
-                self.program = ReversingMoves(sc, start, t0, cycle_ns)
-                what = f"moves of {mv.distance_m} m from {start:.6f} m"
+            self.program, what = plan.program(self, sc, t0, cycle_ns)
             assert self.program is not None
             n = (math.ceil(duration_s * 1e9 / cycle_ns) if duration_s is not None
                  else self.program.cycles_for(moves))
@@ -591,6 +419,7 @@ def run_cnc_job(
     moves: int = 2,
     duration_s: float | None = None,
     progress: bool = False,
+    plan: CncPlan | None = None,
 ) -> CncJobResult:
     """Run our CNC's job on the scenario's drives (see the module docstring).
 
@@ -610,6 +439,8 @@ def run_cnc_job(
         Run moves for this much simulated time instead, s.
     progress : bool
         Show a progress bar.
+    plan : CncPlan, optional
+        What the job does on this machine type (default: CSV moves, :class:`CncPlan`).
 
     Returns
     -------
@@ -621,7 +452,11 @@ def run_cnc_job(
     ScenarioError
         For a scenario this job cannot run, before anything is sent.
     """
-    _check(scenario, moves, duration_s)
+    plan = plan or CncPlan()
+    _check(scenario, plan, moves, duration_s)
     with CncJob(scenario, out_dir, in_process=in_process, realtime=realtime,
-                progress=progress) as job:
+                progress=progress, plan=plan) as job:
         return job.run(moves, duration_s)
+
+
+__all__ = ["CncJob", "CncJobResult", "ReversingMoves", "run_cnc_job"]

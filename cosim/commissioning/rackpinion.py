@@ -13,7 +13,10 @@ Over the bus, as on the machine of the paper:
    the 32 Hz one (f, ζ, modal stiffness, modal mass).
 
 The python-control/NumPy model of the same plant and controller
-(:mod:`cosim.analysis.rackpinion_model`) stands beside each figure with its deviation.
+(:mod:`cosim.analysis.rackpinion_model`) stands beside each figure with its deviation. The
+model's plant is built from every parameter value of the running FMU (the modal table
+included); what of the plant it does not represent (backlash, ...) is listed in the
+summary (``analytic.unmodelled_parameters``) and stated in the report.
 """
 
 from __future__ import annotations
@@ -26,12 +29,14 @@ from typing import Any
 
 import numpy as np
 
+from cosim.analysis.deviation import deviation_fields
 from cosim.analysis.frf import Frf, h1_frf
 from cosim.analysis.modal import Mode, fit_modes
 from cosim.busload_report import run_entry
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.commissioning.shaker import InstrumentedPlant, Shaker
+from cosim.fmu import FmuSlave
 from cosim.machine import OBJ_TENSION_TORQUE
 from cosim.scenario import GainsSection, Scenario
 from drivers.busload import PeriodicFrame, bus_load_percent
@@ -145,16 +150,29 @@ def controller_settings(sc: Scenario) -> Any:
     )
 
 
-def _analytic(sc: Scenario) -> dict[str, Any]:
-    from cosim.analysis.rackpinion_model import RackPinionParameters, tool_tip_modes
+def plant_parameter_values(slave: FmuSlave) -> dict[str, float | int | bool]:
+    """Every parameter of the plant FMU (causality ``parameter``) as the FMU holds it now.
 
-    known = {f.name for f in RackPinionParameters.__dataclass_fields__.values()}
-    p = RackPinionParameters(**{k: v for k, v in sc.plant.items() if k in known})
-    band = tuple(sc.experiments.shaker.band_Hz)
-    modes = tool_tip_modes(p, controller_settings(sc), band_Hz=band,
-                           n_modes=sc.experiments.shaker.n_modes)
+    Parameters
+    ----------
+    slave : cosim.fmu.FmuSlave
+        The running plant FMU.
+    """
+    return {name: slave.get(name) for name in slave.variable_names
+            if slave.variable(name).causality == "parameter"}  # fmt: skip
+
+
+def _analytic(sc: Scenario, values: dict[str, float | int | bool]) -> dict[str, Any]:
+    """The model's tool-tip modes from the FMU's parameter ``values``, and what it omits."""
+    from cosim.analysis.rackpinion_model import rackpinion_parameters_from_plant, tool_tip_modes
+
+    p, unmodelled = rackpinion_parameters_from_plant(values)
+    sh = sc.experiments.shaker
+    band = (float(sh.band_Hz[0]), float(sh.band_Hz[1]))
+    modes = tool_tip_modes(p, controller_settings(sc), band_Hz=band, n_modes=sh.n_modes)
     tool = min(modes, key=lambda m: abs(m.f_Hz - TOOL_MODE_HZ))
-    return {"tool_tip_mode": mode_dict(tool), "modes": [mode_dict(m) for m in modes]}
+    return {"tool_tip_mode": mode_dict(tool), "modes": [mode_dict(m) for m in modes],
+            "unmodelled_parameters": unmodelled}
 
 
 def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> CommissioningResult:
@@ -238,13 +256,12 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
     settle = np.array(hold.torques[:n_settle])
     window = settle[-min(200, len(settle)):]
     t_master, t_slave = (float(np.mean(window[:, 0])), float(np.mean(window[:, 1])))
-    analytic = _analytic(sc)
+    analytic = _analytic(sc, plant_parameter_values(session.machine.plant.slave))
     a_tool = analytic["tool_tip_mode"]
     measured = mode_dict(tool)
-    deviation = {
-        f"deviation_{k}_percent": 100.0 * (measured[k] - a_tool[k]) / a_tool[k]
-        for k in ("f_Hz", "zeta", "modal_stiffness_N_per_m", "modal_mass_kg")
-    }
+    deviation: dict[str, float] = {}
+    for k in ("f_Hz", "zeta", "modal_stiffness_N_per_m", "modal_mass_kg"):
+        deviation.update(deviation_fields(k, measured[k], a_tool[k]))
     cycle_s = session.master.clock.cycle_ns * 1e-9
     budget = [PeriodicFrame("SYNC", 0, cycle_s)]
     for i, axis in enumerate(session.cnc.axes, 1):
@@ -279,8 +296,8 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
         "bus_load_table": load_table,
         "realtime_factor": session.timing.realtime_factor,
         "simulated_time_s": session.master.clock.time_s,
-        "analytic": {"model": "cosim.analysis.rackpinion_model (same plant and controller, "
-                              "Tustin at 8 kHz, position loop at 1 kHz)",
+        "analytic": {"model": "cosim.analysis.rackpinion_model (the FMU's plant parameters, "
+                              "same controller, Tustin at 8 kHz, position loop at 1 kHz)",
                      **analytic, "tool_tip_mode_deviation": deviation},
     }
     result = CommissioningResult(summary=summary, out_dir=out_dir, checks={

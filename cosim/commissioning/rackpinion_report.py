@@ -4,13 +4,20 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from cosim.analysis.deviation import format_deviation_of, unmodelled_statement
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
 from cosim.report import Section, Table, event_table, write_report
 
 
 def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
-    """Write ``report.md``: tool-tip modes against the model, preload, bus, plots."""
+    """Write ``report.md``: tool-tip modes against the model, preload, bus, plots.
+
+    Reads ``analytic.tool_tip_mode_deviation`` (``deviation_<q>_percent`` or
+    ``deviation_<q>_abs`` per quantity, :func:`cosim.analysis.deviation.deviation_fields`)
+    and the optional ``analytic.unmodelled_parameters`` (list of str), stated above the
+    comparison table.
+    """
     s = result.summary
     m, a = s["tool_tip_mode"], s["analytic"]["tool_tip_mode"]
     dev = s["analytic"]["tool_tip_mode_deviation"]
@@ -19,10 +26,10 @@ def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
          f"{m['modal_stiffness_N_per_m'] * 1e-6:.2f}", f"{m['modal_mass_kg']:.0f}"],
         ["model", f"{a['f_Hz']:.3f}", f"{100 * a['zeta']:.3f}",
          f"{a['modal_stiffness_N_per_m'] * 1e-6:.2f}", f"{a['modal_mass_kg']:.0f}"],
-        ["deviation [%]", f"{dev['deviation_f_Hz_percent']:+.2f}",
-         f"{dev['deviation_zeta_percent']:+.2f}",
-         f"{dev['deviation_modal_stiffness_N_per_m_percent']:+.2f}",
-         f"{dev['deviation_modal_mass_kg_percent']:+.2f}"],
+        ["deviation", format_deviation_of(dev, "f_Hz", "Hz"),
+         format_deviation_of(dev, "zeta", "pp", 100.0),
+         format_deviation_of(dev, "modal_stiffness_N_per_m", "N/µm", 1e-6),
+         format_deviation_of(dev, "modal_mass_kg", "kg")],
     ])
     others = Table(["fitted mode", "f [Hz]", "ζ [%]", "k [N/µm]", "m [kg]"], [
         [str(i + 1), f"{x['f_Hz']:.3f}", f"{100 * x['zeta']:.3f}",
@@ -45,15 +52,21 @@ def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
     load_text, load_tables = report_section(s)
     st = s["settings"]
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
+    sentence = unmodelled_statement(s["analytic"].get("unmodelled_parameters", []))
     sections = [
         Section("Tool-tip mode", [
-            f"Kp {st['Kp_Nms_rad']} N m s/rad, Ti {1e3 * st['Ti_s']:.0f} ms, Kv "
-            f"{st['Kv_m_min_mm']} (m/min)/mm, preload {st['preload_percent']} %. Simulated "
-            f"{s['simulated_time_s']:.1f} s at a real-time factor of {s['realtime_factor']:.1f}.",
-            "A shaker chirp at the tool tip, traced synchronously with the scale and both motor "
-            "encoders at the drive tick; the H1 accelerance is fitted with "
-            f"{len(s['modes'])} modes at once (so the 32 Hz mode does not bias the 35 Hz one). "
-            f"Minimum coherence in the band: {s['frf']['min_coherence_in_band']:.4f}.",
+            (f"Kp {st['Kp_Nms_rad']} N m s/rad, Ti {1e3 * st['Ti_s']:.0f} ms, Kv "
+             f"{st['Kv_m_min_mm']} (m/min)/mm, preload {st['preload_percent']} %. Simulated "
+             f"{s['simulated_time_s']:.1f} s at a real-time factor of "
+             f"{s['realtime_factor']:.1f}."),
+            ("A shaker chirp at the tool tip, traced synchronously with the scale and both "
+             "motor encoders at the drive tick; the H1 accelerance is fitted with "
+             f"{len(s['modes'])} modes at once (so the 32 Hz mode does not bias the 35 Hz "
+             f"one). Minimum coherence in the band: {s['frf']['min_coherence_in_band']:.4f}. "
+             "The model is built from the plant FMU's parameter values; deviations are "
+             "(measured − model)/model in %, or Δ = measured − model where the model value "
+             "is 0 (ζ in percentage points, pp)."),
+            *([sentence] if sentence else []),
         ], [modal, others], [("tool-tip FRF", out_dir / "frf_tool_tip.png")]),
         Section("Preload", [], [pre], [("motor torques", out_dir / "preload_torques.png")]),
         Section("Bus", load_text, [bus, *load_tables]),

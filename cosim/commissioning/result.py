@@ -22,6 +22,34 @@ def _clean(value: Any) -> Any:
     return value
 
 
+def _section_lines(s: dict[str, Any]) -> list[str]:
+    """The modes, the active damping and the move of one axis's summary section."""
+    lines = []
+
+    def mode(key: str, d: dict[str, Any]) -> str:
+        return f"{key}: ω_n {d['wn_rad_s']:.1f} rad/s, ζ {100 * d['zeta']:.2f} %"
+
+    ol = s.get("open_loop", {})
+    for key in ("motor_mode", "table_antiresonance"):
+        if key in ol:
+            lines.append(mode(f"open loop {key}", ol[key]))
+    for key in ("velocity_loop", "velocity_loop_active_damping"):
+        if key in s:
+            lines.append(mode(key, s[key]))
+    if "velocity_loop_active_damping" in s:
+        lines.append(
+            f"active damping attenuation: "
+            f"{s['velocity_loop_active_damping']['peak_attenuation_dB']:.2f} dB"
+        )
+    if "move" in s:
+        m = s["move"]
+        lines.append(
+            f"move: max following error {1e6 * m['max_following_error_m']:.1f} µm, "
+            f"settling {1e3 * m['settling_time_s']:.1f} ms"
+        )
+    return lines
+
+
 @dataclass
 class CommissioningResult:
     """Summary of a run.
@@ -56,31 +84,15 @@ class CommissioningResult:
         return path
 
     def text_summary(self) -> str:
-        """A few lines for the terminal."""
-        lines = []
+        """A few lines for the terminal (per axis on a machine of several axes)."""
+        lines: list[str] = []
         s = self.summary
-
-        def mode(key: str, d: dict[str, Any]) -> str:
-            return f"{key}: ω_n {d['wn_rad_s']:.1f} rad/s, ζ {100 * d['zeta']:.2f} %"
-
-        ol = s.get("open_loop", {})
-        for key in ("motor_mode", "table_antiresonance"):
-            if key in ol:
-                lines.append(mode(f"open loop {key}", ol[key]))
-        for key in ("velocity_loop", "velocity_loop_active_damping"):
-            if key in s:
-                lines.append(mode(key, s[key]))
-        if "velocity_loop_active_damping" in s:
-            lines.append(
-                f"active damping attenuation: "
-                f"{s['velocity_loop_active_damping']['peak_attenuation_dB']:.2f} dB"
-            )
-        if "move" in s:
-            m = s["move"]
-            lines.append(
-                f"move: max following error {1e6 * m['max_following_error_m']:.1f} µm, "
-                f"settling {1e3 * m['settling_time_s']:.1f} ms"
-            )
+        axes = s.get("axes") or {}
+        if len(axes) > 1:
+            for name, section in axes.items():
+                lines += [f"axis {name}: {line}" for line in _section_lines(section)]
+        else:
+            lines += _section_lines(s)
         if "bus" in s:
             b = s["bus"]
             lines.append(

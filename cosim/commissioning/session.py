@@ -125,20 +125,21 @@ class CommissioningSession:
             self._closers.append(self.bus_trace.close)
             self.bus_trace.on_start(None)
             self.cnc = cnc_node_for(scenario, self.cnc_bus, [
-                self.drive_config(OperationMode.CSV, node_id=d.node_id)
-                for d in self.machine.drives
+                self.drive_config(OperationMode.CSV, axis=i)
+                for i in range(len(self.machine.drives))
             ])
             self.demand_m = math.nan
+            #: Position demands of the further axes by drive index, m (NaN: none).
+            self.demands_m: dict[int, float] = {}
             self.signals = self._signal_sampler()
             self.units = {name: unit for name, unit in self._signal_units().items()}
             observers: list = [self.signals, self.bus_trace]
             self.recorder: RerunRecorder | None = None
             if scenario.output.rerun:
-                axis = entity.rsplit("/", 1)[-1]
                 machine = entity.strip("/").split("/")[0]
                 bp = default_blueprint(
                     machine,
-                    [axis],
+                    [e.rsplit("/", 1)[-1] for e, _ in self._axis_drives()],
                     {
                         "position": ["position_demand", "position", "position_motor"],
                         "following error": ["following_error"],
@@ -180,42 +181,65 @@ class CommissioningSession:
 
     # ------------------------------------------------------------------ set-up helpers
 
+    def _axis_drives(self) -> list[tuple[str, int]]:
+        """``(entity, drive index)`` of each axis of the machine: the first (master) drive
+        of each distinct ``[[axes]]`` name."""
+        machine = self.entity.strip("/").split("/")[0]
+        out: list[tuple[str, int]] = []
+        for i, ax in enumerate(self.scenario.axes):
+            entity = f"/{machine}/{ax.name}"
+            if all(e != entity for e, _ in out):
+                out.append((entity, i))
+        if out and out[0][0] != self.entity:  # the caller's name for the first axis wins
+            out[0] = (self.entity, out[0][1])
+        return out
+
     def _signal_units(self) -> dict[str, str]:
-        e = self.entity
-        return {
-            f"{e}/position_demand": "m",
-            f"{e}/position": "m",
-            f"{e}/position_motor": "m",
-            f"{e}/following_error": "m",
-            f"{e}/velocity_command": "m/s",
-            f"{e}/velocity": "m/s",
-            f"{e}/torque": "N m",
-            f"{e}/statusword": "",
-            f"{e}/plant/table_position": "m",  # table or carriage (the load)
-            f"{e}/plant/table_velocity": "m/s",
-            f"{e}/plant/motor_velocity": "rad/s",
-        }
+        units: dict[str, str] = {}
+        for e, _ in self._axis_drives():
+            units.update({
+                f"{e}/position_demand": "m",
+                f"{e}/position": "m",
+                f"{e}/position_motor": "m",
+                f"{e}/following_error": "m",
+                f"{e}/velocity_command": "m/s",
+                f"{e}/velocity": "m/s",
+                f"{e}/torque": "N m",
+                f"{e}/statusword": "",
+                f"{e}/plant/table_position": "m",  # table or carriage (the load)
+                f"{e}/plant/table_velocity": "m/s",
+                f"{e}/plant/motor_velocity": "rad/s",
+            })
+        return units
 
     def _signal_sampler(self) -> SignalRecorder:
         """The per-cycle signals, in the order of :meth:`_signal_units`: what the CNC
-        received (1 kHz TPDO values) and, for reference, the plant's own states."""
-        from cosim.machine import PLANT_DRIVES
-
+        received (1 kHz TPDO values) and, for reference, the plant's own states (the load
+        position and velocity and the motor speed of the machine file's ports)."""
         cnc = self.cnc
         plant = self.machine.plant
-        ports = PLANT_DRIVES[self.scenario.machine.fmu][0][1]  # the master drive's sensors
-        i_x, i_v, i_w = (plant.output_index(n) for n in (ports.x_load, ports.v_load,
-                                                          ports.omega_m))
+        axes = self.scenario.axes
+        picks = []
+        for _, i in self._axis_drives():
+            p = axes[i].ports
+            picks.append((i, *(plant.output_index(n) if n else -1
+                               for n in (p.x_load, p.v_load, p.omega_m))))
         csv = OperationMode.CSV
+        nan = math.nan
 
         def sample() -> tuple[float, ...]:
-            a = cnc.axis.actual  # the axis object is replaced at each bring-up
             outputs = plant.outputs  # read from the FMU once per cycle
-            d = self.demand_m
-            x = a.scale_position_m
-            v_cmd = cnc.target if cnc.axis.config.mode is csv else 0.0
-            return (d, x, a.position_m, d - x, v_cmd, a.velocity_m_s, a.torque_Nm,
-                    float(a.statusword or 0), outputs[i_x], outputs[i_v], outputs[i_w])
+            out: list[float] = []
+            for k, (i, i_x, i_v, i_w) in enumerate(picks):
+                ax = cnc.axes[i]  # the axis objects are replaced at each bring-up
+                a = ax.actual
+                d = self.demand_m if k == 0 else self.demands_m.get(i, nan)
+                x = a.scale_position_m
+                v_cmd = cnc.targets[i] if ax.config.mode is csv else 0.0
+                out += (d, x, a.position_m, d - x, v_cmd, a.velocity_m_s, a.torque_Nm,
+                        float(a.statusword or 0), outputs[i_x] if i_x >= 0 else nan,
+                        outputs[i_v] if i_v >= 0 else nan, outputs[i_w] if i_w >= 0 else nan)
+            return tuple(out)
 
         return SignalRecorder(list(self._signal_units()), sample)
 
@@ -244,12 +268,12 @@ class CommissioningSession:
             self.timing.wall_s += self.controller.wall_s - wall0
 
     def drive_config(
-        self, mode: OperationMode, acc_gain_s: float = 0.0, node_id: int | None = None
+        self, mode: OperationMode, acc_gain_s: float = 0.0, axis: int = 0
     ) -> DriveConfig:
-        """The configuration the session brings drive ``node_id`` (default: the master) up
-        with for ``mode`` (the scenario's drive section, the plant's feed constant)."""
+        """The configuration the session brings drive number ``axis`` (default: the first,
+        the master) up with for ``mode`` (the machine file's drive sections and the feed)."""
         return drive_config_of(
-            self.scenario, mode, feed_m_per_rev=self.machine.pitch_m, node_id=node_id,
+            self.scenario, mode, axis, feed_m_per_rev=self.machine.feeds_m[axis],
             acc_gain_s=acc_gain_s,
         )
 
@@ -261,8 +285,8 @@ class CommissioningSession:
         CommissioningError
             On an SDO abort (naming object and abort code) or a state that will not leave.
         """
-        configs = [self.drive_config(mode, acc_gain_s, node_id=d.node_id)
-                   for d in self.machine.drives]
+        configs = [self.drive_config(mode, acc_gain_s, axis=i)
+                   for i in range(len(self.machine.drives))]
         return self.controller.configure(configs)
 
     def enable(self, max_cycles: int = 100) -> int:
@@ -323,8 +347,7 @@ class CommissioningSession:
             if m.status is not MeasurementStatus.FINISHED:
                 raise CommissioningError(f"measuring function ended {m.status.name}")
             parts.append(m)
-            if node == 0:
-                self._log_trace(m)
+            self._log_trace(m, node)
         self.last_measurement_parts = parts
         if len(parts) == 1:
             return parts[0]
@@ -338,12 +361,13 @@ class CommissioningSession:
             status=MeasurementStatus.FINISHED,
         )
 
-    def _log_trace(self, m: Measurement) -> None:
-        if self.recorder is None:
-            return
+    def _log_trace(self, m: Measurement, node: int = 0) -> None:
+        entity = [e for e, i in self._axis_drives() if i == node]
+        if self.recorder is None or not entity:
+            return  # a slave drive's trace is not logged
         tick_ns = self.master.clock.tick_ns
         t = m.start_time_ns + tick_ns * (1 + np.arange(m.n_samples, dtype=np.int64))
-        e = self.entity
+        e = entity[0]
         for name, key, unit in (
             ("trace/torque", "torque_Nm", "N m"),
             ("trace/motor_velocity", "omega_m_rad_s", "rad/s"),

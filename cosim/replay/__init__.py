@@ -75,11 +75,14 @@ first mismatches.
 
 from __future__ import annotations
 
+from typing import Any
+
 import argparse
 import json
 import math
 from pathlib import Path
 
+from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE
 from cosim.replay.compare import (
     Mismatch,
     ReplayResult,
@@ -145,19 +148,21 @@ __all__ = [
 # ---------------------------------------------------------------------------------- CLI
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
-    """Add the ``replay`` subcommand.
+def register(
+    subparsers: argparse._SubParsersAction,  # type: ignore[type-arg]
+    load_machine: Any,
+) -> None:
+    """Add the ``replay`` subcommand; ``load_machine`` is the machine-file loader it uses
+    (:func:`cosim.machines.load_machine`: the CLI composes the layers).
 
     Parameters
     ----------
     subparsers : argparse._SubParsersAction
         What ``ArgumentParser.add_subparsers()`` returned in :func:`cosim.cli.build_parser`.
     """
-    from cosim.cli import _EPILOG
-
     p = subparsers.add_parser(
         "replay", help="play one side of a recorded CAN trace, check the other (regression)",
-        epilog=_EPILOG + "\nreplay: 0 identical, 1 mismatches found, 2 bad usage or trace",
+        epilog=EXIT_CODES_HELP + "\nreplay: 0 identical, 1 mismatches found, 2 bad usage or trace",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         usage="cosim replay --to machine SCENARIO TRACE [--bus SPEC] [options]\n"
         "       cosim replay --to cnc TRACE --bus SPEC [options]",
@@ -184,7 +189,7 @@ Writes replay.json (counts, first mismatches) to --out.""",
                    help="node-ID of the controller's heartbeat (default 0x7F)")
     p.add_argument("--timeout-s", type=float, default=1.0,
                    help="longest wait for the other side's frames on a bus, s (default 1)")
-    p.set_defaults(func=run_replay_command)
+    p.set_defaults(func=run_replay_command, load_machine=load_machine)
 
 
 def run_replay_command(args: argparse.Namespace) -> int:
@@ -196,8 +201,6 @@ def run_replay_command(args: argparse.Namespace) -> int:
         If the scenario does not load (``cosim`` maps it to exit code 2).
     """
     import sys
-
-    from cosim.cli import EXIT_CHECK_FAILED, EXIT_OK, EXIT_USAGE
 
     try:
         result = _run(args)
@@ -213,8 +216,6 @@ def run_replay_command(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> ReplayResult:
-    from cosim.scenario import load_scenario
-
     if args.cnc_node is not None and not 1 <= args.cnc_node <= 127:
         raise ReplayError(f"--cnc-node {args.cnc_node} is outside 1..127")
     if not (math.isfinite(args.timeout_s) and args.timeout_s > 0):
@@ -222,7 +223,7 @@ def _run(args: argparse.Namespace) -> ReplayResult:
     if args.to == "machine":
         if len(args.inputs) != 2:
             raise ReplayError(f"--to machine takes SCENARIO TRACE, got {args.inputs}")
-        scenario = load_scenario(args.inputs[0], args.set)
+        scenario = args.load_machine(args.inputs[0], args.set)
         return replay_to_machine(scenario, args.inputs[1], bus=args.bus,
                                  cnc_node_id=args.cnc_node, timeout_s=args.timeout_s)
     if len(args.inputs) != 1:

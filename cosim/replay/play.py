@@ -72,7 +72,6 @@ def replay_to_machine(
     ReplayError
         If the scenario injects bus faults, or ``bus`` cannot be opened.
     """
-    from cosim.cnc.scenario_drives import effective_scenario
     from cosim.machine import VirtualMachine
 
     cnc = default_cnc_node_id() if cnc_node_id is None else cnc_node_id
@@ -83,8 +82,7 @@ def replay_to_machine(
             "replay with the rules removed"
         )
     frames = read_trace(trace)
-    n_drives = _drive_count(scenario)
-    nodes = range(scenario.drive.node_id, scenario.drive.node_id + n_drives)
+    nodes = [ax.node_id for ax in scenario.axes]
     split = split_trace(frames, cnc, set(nodes))
     result = ReplayResult("machine", str(trace), segments=len(split.segments),
                           unattributed=split.unattributed)
@@ -101,7 +99,7 @@ def replay_to_machine(
     spec = BusSpec.parse(f"virtual:cosim-replay-{uuid.uuid4().hex[:8]}")
     ctrl = open_bus(spec, preserve_timestamps=True)  # listens before the drives boot
     try:
-        with VirtualMachine(effective_scenario(scenario), spec) as machine:
+        with VirtualMachine(scenario, spec) as machine:
             t0 = time.perf_counter()  # the FMU load is not the replay's speed
             _play_lockstep(machine, ctrl, split, compare)
             result.wall_s = time.perf_counter() - t0
@@ -109,13 +107,6 @@ def replay_to_machine(
         ctrl.shutdown()
     compare.finish(split.cycles)
     return result
-
-
-def _drive_count(scenario: Scenario) -> int:
-    from cosim.machine import PLANT_DRIVES
-
-    layout = PLANT_DRIVES.get(scenario.machine.fmu)
-    return len(layout) if layout else 1
 
 
 def _drain(bus: can.BusABC) -> list[TraceFrame]:

@@ -8,6 +8,8 @@
 #include <string.h>
 
 #include "drive_firmware.h"
+/* the generated header: DRIVE_FIRMWARE_LIMITS, the gain rules of fmus/firmware_blocks.toml */
+#include "model_variables.h"
 
 void drive_firmware_reset(DriveFirmwareState *s) {
     memset(s, 0, sizeof(*s));
@@ -15,28 +17,30 @@ void drive_firmware_reset(DriveFirmwareState *s) {
     s->mode_prev = FW_MODE_OFF;
 }
 
-#define CHECK_GAIN(cond, name, value, rule)                                              \
-    if (!(cond)) {                                                                       \
-        snprintf(msg, msg_len, "%s%s = %g %s", prefix, name, (double)(value), rule);     \
+/* The DriveFirmwareGains field of each variable of the drive_firmware block with a rule; a
+ * rule on a variable without one here does not compile. */
+#define FW_GAIN_Kp Kp
+#define FW_GAIN_Ki Ki
+#define FW_GAIN_Ka Ka
+#define FW_GAIN_Kt Kt
+#define FW_GAIN_torque_limit torque_limit_Nm
+#define FW_GAIN_acc_gain acc_gain_s
+#define FW_GAIN_current_tau current_tau_s
+#define FW_GAIN_Kv_pos Kv_pos
+#define FW_GAIN_feedback_scale feedback_scale
+#define FW_GAIN_encoder_counts encoder_counts
+
+/* Check one gain against its rule from the generated header (finite, and e.g. "> 0"). */
+#define CHECK_GAIN(member)                                                               \
+    if (!DRIVE_FIRMWARE_LIMIT_OK_##member(g->FW_GAIN_##member)) {                         \
+        snprintf(msg, msg_len, "%s%s = %g %s", prefix, #member,                          \
+                 (double)(g->FW_GAIN_##member), DRIVE_FIRMWARE_LIMIT_RULE_##member);     \
         return false;                                                                    \
     }
 
 bool drive_firmware_check_gains(const DriveFirmwareGains *g, const char *prefix, char *msg,
                                 size_t msg_len) {
-    CHECK_GAIN(isfinite(g->Kp) && g->Kp >= 0.0, "Kp", g->Kp, "must be >= 0");
-    CHECK_GAIN(isfinite(g->Ki) && g->Ki >= 0.0, "Ki", g->Ki, "must be >= 0");
-    CHECK_GAIN(isfinite(g->Ka) && g->Ka > 0.0, "Ka", g->Ka, "must be > 0");
-    CHECK_GAIN(isfinite(g->Kt) && g->Kt > 0.0, "Kt", g->Kt, "must be > 0");
-    CHECK_GAIN(isfinite(g->torque_limit_Nm) && g->torque_limit_Nm > 0.0, "torque_limit",
-               g->torque_limit_Nm, "must be > 0");
-    CHECK_GAIN(isfinite(g->acc_gain_s) && g->acc_gain_s >= 0.0, "acc_gain", g->acc_gain_s,
-               "must be >= 0");
-    CHECK_GAIN(isfinite(g->current_tau_s) && g->current_tau_s >= 0.0, "current_tau",
-               g->current_tau_s, "must be >= 0");
-    CHECK_GAIN(isfinite(g->Kv_pos) && g->Kv_pos >= 0.0, "Kv_pos", g->Kv_pos, "must be >= 0");
-    CHECK_GAIN(isfinite(g->feedback_scale) && g->feedback_scale > 0.0, "feedback_scale",
-               g->feedback_scale, "must be > 0");
-    CHECK_GAIN(g->encoder_counts > 0, "encoder_counts", g->encoder_counts, "must be > 0");
+    DRIVE_FIRMWARE_LIMITS(CHECK_GAIN)
     return true;
 }
 

@@ -73,8 +73,9 @@ typedef struct {
 /* Power-on state: OFF, integrators cleared. */
 void drive_firmware_reset(DriveFirmwareState *s);
 
-/* Check the gains; on a bad value write a message naming prefix+gain into msg and return
- * false. */
+/* Check the gains against the rules of the drive_firmware block (fmus/firmware_blocks.toml,
+ * through the generated model_variables.h); on a bad value write a message naming
+ * prefix+gain into msg and return false. */
 bool drive_firmware_check_gains(const DriveFirmwareGains *g, const char *prefix, char *msg,
                                 size_t msg_len);
 

@@ -41,6 +41,9 @@
 #include <math.h>
 #include <stdio.h>
 
+/* the generated header: HYDRAULIC_AXIS_LIMITS, the gain rules of fmus/firmware_blocks.toml */
+#include "model_variables.h"
+
 void hydraulic_axis_reset(HydraulicAxisState *s) {
     s->first = true;
     s->integral_m_s = 0.0;
@@ -56,19 +59,37 @@ static bool bad(double value, bool strictly_positive) {
     return !isfinite(value) || value < 0.0 || (strictly_positive && value == 0.0);
 }
 
+/* The HydraulicAxisGains field of each variable of the hydraulic_axis block with a rule; a
+ * rule on a variable without one here does not compile. */
+#define HY_GAIN_Kv Kv
+#define HY_GAIN_Ki Ki
+#define HY_GAIN_K_valve K_valve
+#define HY_GAIN_p_supply_nom p_supply_Pa
+#define HY_GAIN_dp_min dp_min_Pa
+#define HY_GAIN_K_dpf K_dpf_per_N
+#define HY_GAIN_tau_dpf tau_dpf_s
+#define HY_GAIN_e_band e_band_m
+#define HY_GAIN_K_pl K_pl_per_Pa
+#define HY_GAIN_p_limit p_limit_Pa
+
+/* Check one gain against its rule from the generated header (finite, and e.g. "> 0"). */
+#define CHECK_GAIN(member)                                                               \
+    if (!HYDRAULIC_AXIS_LIMIT_OK_##member(g->HY_GAIN_##member)) {                         \
+        snprintf(msg, msg_len, "%s%s = %g %s", prefix, #member,                          \
+                 (double)(g->HY_GAIN_##member), HYDRAULIC_AXIS_LIMIT_RULE_##member);     \
+        return false;                                                                    \
+    }
+
 bool hydraulic_axis_check_gains(const HydraulicAxisGains *g, const char *prefix, char *msg,
                                 size_t msg_len) {
-    const char *names[12] = {"Kv", "Ki", "K_dpf", "K_valve", "p_supply_nom", "dp_min",
-                             "tau_dpf", "e_band", "K_pl", "p_limit", "A_A", "A_B"};
-    const double values[12] = {g->Kv, g->Ki, g->K_dpf_per_N, g->K_valve, g->p_supply_Pa,
-                               g->dp_min_Pa, g->tau_dpf_s, g->e_band_m, g->K_pl_per_Pa,
-                               g->p_limit_Pa, g->A_A_m2, g->A_B_m2};
+    /* the piston areas come from the plant's geometry, not from the block */
+    const char *names[2] = {"A_A", "A_B"};
+    const double areas[2] = {g->A_A_m2, g->A_B_m2};
     int i;
-    for (i = 0; i < 12; i++) {
-        const bool positive = i >= 3;
-        if (bad(values[i], positive)) {
-            snprintf(msg, msg_len, "%s%s = %g %s", prefix, names[i], values[i],
-                     positive ? "must be > 0" : "must be >= 0");
+    HYDRAULIC_AXIS_LIMITS(CHECK_GAIN)
+    for (i = 0; i < 2; i++) {
+        if (bad(areas[i], true)) {
+            snprintf(msg, msg_len, "%s%s = %g must be > 0", prefix, names[i], areas[i]);
             return false;
         }
     }

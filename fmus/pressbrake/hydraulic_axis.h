@@ -1,4 +1,4 @@
-/* Hydraulic axis firmware of the press brake (issue 4): one controller per cylinder, run
+/* Hydraulic axis firmware of the press brake: one controller per cylinder, run
  * at every drive tick inside the press-brake FMU (the fast path of DESIGN.md "Speed", like
  * fmus/common/drive_firmware.c for the servo drives) and commanded once per bus cycle.
  * FMI variables carry the prefixes hy1_ / hy2_. drivers/hydraulic_firmware.py is the same
@@ -50,8 +50,9 @@ typedef struct {
 /* Power-on state: OFF, integral and filters cleared. */
 void hydraulic_axis_reset(HydraulicAxisState *s);
 
-/* Check gains / command; on a bad value write a message naming prefix+name into msg and
- * return false. */
+/* Check gains (against the rules of the hydraulic_axis block, fmus/firmware_blocks.toml,
+ * through the generated model_variables.h; the piston areas > 0) / command; on a bad value
+ * write a message naming prefix+name into msg and return false. */
 bool hydraulic_axis_check_gains(const HydraulicAxisGains *g, const char *prefix, char *msg,
                                 size_t msg_len);
 bool hydraulic_axis_check_command(const HydraulicAxisCommand *c, const char *prefix, char *msg,

@@ -24,7 +24,8 @@ import can
 import numpy as np
 import pytest
 
-from cosim.cnc.job import run_cnc_job
+from cosim.machines import load_machine
+from cosim.machines import run_cnc as run_cnc_job
 from cosim.scenario import load_scenario
 
 from .conftest import CosimProcess
@@ -57,7 +58,7 @@ def test_two_process_lockstep_is_bit_identical(
     assert machine.stop() == 0, machine.stderr_text()
 
     # The same job with the machine in this process (the lockstep reference).
-    sc = load_scenario("ballscrew", JOB)
+    sc = load_machine("ballscrew", JOB)
     ref = run_cnc_job(sc, tmp_path / "ref", in_process=True, moves=1)
     remote = np.load(tmp_path / "cnc" / "signals.npz")
     assert np.array_equal(remote["t_ns"], ref.t_ns)

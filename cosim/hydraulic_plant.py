@@ -1,9 +1,8 @@
-"""A :class:`~drivers.firmware_api.FirmwareChannel` for one hydraulic axis controller of the
-press brake (issue 4), and the plant stepper that carries two of them.
+"""The press brake's hydraulic axis controllers as drive firmware, in the plant layer.
 
 The press-brake FMU runs one hydraulic axis controller per cylinder (``hy1_`` / ``hy2_``,
-``fmus/pressbrake/hydraulic_axis.c``, twin :mod:`drivers.hydraulic_firmware`). The virtual
-CiA 402 drive (:class:`drivers.virtual_drive.VirtualServoDrive`) talks to it through
+``fmus/pressbrake/hydraulic_axis.c``, Python twin :mod:`drivers.hydraulic_firmware`). The
+virtual CiA 402 drive (:class:`drivers.virtual_drive.VirtualServoDrive`) talks to it through
 :class:`HydraulicChannel`, a *CiA 402-like mapping* (no CiA 408 profile):
 
 ========================  =====================================================================
@@ -25,15 +24,19 @@ OFF (not enabled)         controller mode 0: valve closed, the counterbalance va
                           ``hy<i>_Kv``, ``hy<i>_Ki``, ... (scenario ``[plant]``)
 ========================  =====================================================================
 
-Actual values are reported so that the drive's increment scaling gives the encoder position
-and velocity: ``theta = (y_enc + m_inc/2)/feedback_scale`` (the half increment makes the
-drive's ``floor`` return the encoder count exactly), ``omega = v/feedback_scale`` with
-``feedback_scale = feed/2π`` (0x2200.2, from :meth:`HydraulicChannel.set_gains`).
+The channel is a linear axis (:attr:`drivers.firmware_api.FirmwareChannel.linear_axis`): its
+actual values are the encoder position ``x_scale_m`` and the cylinder velocity
+``v_load_m_s`` in m and m/s, which the drive's unit scaling turns into increments with
+0x2200.2 / 0x608F; there is no motor angle (``theta_m_rad`` and ``omega_m_rad_s`` are NaN).
 
 The controller's position/velocity offsets (0x60B0/0x60B1/0x60B2) are ignored: the
 controller computes its own velocity feed-forward from successive targets. The drive
 trace rows are the end-of-cycle values held over the cycle's ticks (the FMU traces only
 the valve command per tick, :attr:`HydraulicChannel.valve_trace`).
+
+The channel plugs into :class:`cosim.plant.PlantStepper` through its channel-factory hook
+(:func:`hydraulic_channel`); :func:`hydraulic_plant_stepper` builds the whole press-brake
+plant.
 """
 
 from __future__ import annotations
@@ -44,11 +47,12 @@ from pathlib import Path
 
 import numpy as np
 
-from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS
+from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS, TickClock
+from cosim.firmware_channels import FMU_TRACE_SLOTS
 from cosim.fmu import FmuSlave
-from cosim.plant import PlantStepper
+from cosim.plant import PlantStepper, TorquePlantPorts
 from drivers.errors import FirmwareError
-from drivers.firmware import FMU_TRACE_SLOTS, check_gains
+from drivers.firmware import check_gains
 from drivers.firmware_api import (
     TRACE_SIGNALS,
     Actuals,
@@ -81,11 +85,25 @@ class HydraulicChannel(FirmwareChannel):
     cycle_s : float
         Bus cycle, s (the CSV integration step).
 
+    Attributes
+    ----------
+    force_limit_N : float
+        Cylinder force limit of the press mode, N (``torque_limit_Nm`` of the gains).
+    mode : FirmwareMode
+        Mode of the last command.
+    position_target_m : float
+        Position target written at the next :meth:`write_inputs`, m.
+    valve_trace : numpy.ndarray
+        Valve command of each tick of the last cycle (−1..1).
+
     Raises
     ------
     drivers.errors.FirmwareError
         If the prefix is unknown or the FMU lacks the controller's variables.
     """
+
+    #: The cylinder has no motor: its actual values are in m (see the module docstring).
+    linear_axis = True
 
     def __init__(
         self, slave: FmuSlave, prefix: str, *, ticks_per_cycle: int, cycle_s: float
@@ -112,11 +130,10 @@ class HydraulicChannel(FirmwareChannel):
         trace_names = [f"{prefix}tr_valve_{k}" for k in range(1, ticks_per_cycle + 1)]
         self._out = slave.real_port([enc, pos, vel, force, *trace_names])
         self._flag = slave.boolean_port([prefix + "limit_active"])
-        self._actual = Actuals()
+        self._actual = Actuals(theta_m_rad=math.nan, omega_m_rad_s=math.nan)
         self._trace = np.zeros((len(TRACE_SIGNALS), ticks_per_cycle))
+        self._trace[1, :] = math.nan  # no motor velocity
         self.valve_trace = np.zeros(ticks_per_cycle)
-        self._feedback_scale = 5e-6 / (2.0 * math.pi)  # until set_gains: 5 µm per "rev"
-        self._m_per_inc = 5e-6
         self.force_limit_N = 1e9
         self.mode = FirmwareMode.OFF
         self.position_target_m = 0.0
@@ -125,11 +142,11 @@ class HydraulicChannel(FirmwareChannel):
     # ------------------------------------------------------------------ FirmwareChannel
 
     def set_gains(self, gains: FirmwareGains) -> None:
-        """Validate the drive gains; take the scaling and the force limit from them.
+        """Validate the drive gains and take the force limit from them.
 
-        ``feedback_scale`` (feed/2π, m/rad) and ``encoder_counts`` set the increment scaling
-        of the actual values; ``torque_limit_Nm`` (0x6072 × 0x6076) is the cylinder force
-        limit in N of the controller's press mode. The velocity-loop gains are not used.
+        ``torque_limit_Nm`` (0x6072 × 0x6076) is the cylinder force limit in N of the
+        controller's press mode. The velocity-loop gains are not used, nor is the
+        increment scaling (the drive converts the linear actual values itself).
 
         Raises
         ------
@@ -137,10 +154,7 @@ class HydraulicChannel(FirmwareChannel):
             If a gain is invalid (:func:`drivers.firmware.check_gains`).
         """
         check_gains(gains)
-        self._feedback_scale = gains.feedback_scale
-        self._m_per_inc = gains.feedback_scale * 2.0 * math.pi / gains.encoder_counts
         self.force_limit_N = gains.torque_limit_Nm
-        self._latch_actual()
 
     def set_command(
         self,
@@ -195,15 +209,16 @@ class HydraulicChannel(FirmwareChannel):
 
     @property
     def actual(self) -> Actuals:
-        """Values at the end of the last cycle (see the module docstring for the units)."""
+        """Values at the end of the last cycle: position m, velocity m/s, force N."""
         return self._actual
 
     @property
     def trace(self) -> np.ndarray:
-        """``(len(TRACE_SIGNALS), ticks_per_cycle)``: end-of-cycle force (N), ω, v, 0."""
+        """``(len(TRACE_SIGNALS), ticks_per_cycle)``: end-of-cycle force (N), NaN (no motor
+        velocity), v (m/s), 0."""
         return self._trace
 
-    # ------------------------------------------------------------------ stepping
+    # ------------------------------------------------------------------ FastChannel
 
     def write_inputs(self) -> None:
         """Write mode, target and force limit before the plant's ``doStep``."""
@@ -218,17 +233,10 @@ class HydraulicChannel(FirmwareChannel):
         """Read the sensors, force, limit flag and valve trace after the ``doStep``."""
         self.slave.get_port(self._out)
         self.slave.get_port(self._flag)
-        self.valve_trace[:] = self._out.values[4:]
-        self._latch_actual()
-
-    def _latch_actual(self) -> None:
         o = self._out.values
+        self.valve_trace[:] = o[4:]
         y_enc, y, v, force = float(o[0]), float(o[1]), float(o[2]), float(o[3])
         a = self._actual
-        scale = self._feedback_scale
-        # half an increment so that the drive's floor(theta·counts/2π) is the encoder count
-        a.theta_m_rad = (y_enc + 0.5 * self._m_per_inc) / scale
-        a.omega_m_rad_s = v / scale
         a.x_load_m = y
         a.v_load_m_s = v
         a.a_load_m_s2 = 0.0
@@ -237,26 +245,79 @@ class HydraulicChannel(FirmwareChannel):
         a.torque_limited = bool(self._flag.values[0])
         tr = self._trace
         tr[0, :] = force
-        tr[1, :] = a.omega_m_rad_s
         tr[2, :] = v
-        tr[3, :] = 0.0
 
 
-class HydraulicPlantStepper(PlantStepper):
+def hydraulic_channel(
+    slave: FmuSlave, prefix: str, ports: TorquePlantPorts, clock: TickClock
+) -> HydraulicChannel:
+    """A :class:`cosim.plant.ChannelFactory` for the press brake's axis controllers.
+
+    The controller's outputs are fixed by the FMU (:data:`SIDE_OUTPUTS`); ``ports`` is not
+    read.
+
+    Raises
+    ------
+    drivers.errors.FirmwareError
+        If ``prefix`` is not a controller of the FMU.
+    """
+    return HydraulicChannel(
+        slave, prefix, ticks_per_cycle=clock.ticks_per_cycle, cycle_s=clock.cycle_ns * 1e-9
+    )
+
+
+def hydraulic_ports(prefix: str) -> TorquePlantPorts:
+    """The FMU's names for the cylinder of controller ``prefix`` (position, velocity,
+    encoder, force), in the shape :class:`cosim.plant.PlantStepper` takes for a drive.
+
+    A cylinder has no motor angle: ``theta_m`` and ``omega_m`` name the encoder and the
+    velocity output; ``torque_in`` names the open-loop valve input ``u<i>``.
+
+    Raises
+    ------
+    drivers.errors.FirmwareError
+        If ``prefix`` is not one of :data:`SIDE_OUTPUTS`.
+    """
+    if prefix not in SIDE_OUTPUTS:
+        raise FirmwareError(f"prefix = {prefix!r}: not one of {sorted(SIDE_OUTPUTS)}")
+    enc, pos, vel, force = SIDE_OUTPUTS[prefix]
+    side = prefix.removeprefix("hy").removesuffix("_")
+    return TorquePlantPorts(theta_m=enc, omega_m=vel, x_load=pos, v_load=vel, a_load=None,
+                            x_scale=enc, torque_in=f"u{side}", torque_output=force)  # fmt: skip
+
+
+def hydraulic_plant_stepper(
+    fmu: FmuSlave | str | Path,
+    *,
+    prefixes: Sequence[str],
+    parameters: Mapping[str, float | int | bool] | None = None,
+    disturbances: Sequence[str] | None = None,
+    cycle_ns: int = BUS_CYCLE_NS,
+    tick_ns: int = DRIVE_TICK_NS,
+) -> PlantStepper:
     """The press-brake FMU with its hydraulic axis controllers as the drives' firmware.
+
+    A plain :class:`cosim.plant.PlantStepper` on the fast path whose channels are
+    :class:`HydraulicChannel` (``channel_factory=hydraulic_channel``); the stepper sets
+    ``<prefix>enable`` true for each controller.
 
     Parameters
     ----------
     fmu : cosim.fmu.FmuSlave or path
         The press-brake FMU, not yet initialized.
     prefixes : sequence of str
-        Controllers to enable, e.g. ``["hy1_", "hy2_"]`` (``<prefix>enable`` set true).
+        Controllers to enable, e.g. ``["hy1_", "hy2_"]``.
     parameters : mapping, optional
         Further FMU parameters.
     disturbances : sequence of str, optional
         Real inputs set per cycle (e.g. ``F_ext1``).
     cycle_ns, tick_ns : int
         Bus cycle and drive tick, ns.
+
+    Returns
+    -------
+    cosim.plant.PlantStepper
+        The stepper; ``stepper.channel("hy1_")`` is the first axis' :class:`HydraulicChannel`.
 
     Raises
     ------
@@ -265,41 +326,20 @@ class HydraulicPlantStepper(PlantStepper):
     drivers.errors.FirmwareError
         If a controller prefix is unknown.
     """
-
-    def __init__(
-        self,
-        fmu: FmuSlave | str | Path,
-        *,
-        prefixes: Sequence[str],
-        parameters: Mapping[str, float | int | bool] | None = None,
-        disturbances: Sequence[str] | None = None,
-        cycle_ns: int = BUS_CYCLE_NS,
-        tick_ns: int = DRIVE_TICK_NS,
-    ) -> None:
-        bad = [p for p in prefixes if p not in SIDE_OUTPUTS]
-        if bad:
-            raise FirmwareError(f"unknown hydraulic controller prefixes {bad}")
-        params = {**(parameters or {}), **{p + "enable": True for p in prefixes}}
-        super().__init__(fmu, drives={}, parameters=params, disturbances=disturbances,
-                         cycle_ns=cycle_ns, tick_ns=tick_ns)  # fmt: skip
-        try:
-            n = self.clock.ticks_per_cycle
-            self._hydraulic = [
-                HydraulicChannel(self.slave, p, ticks_per_cycle=n, cycle_s=cycle_ns * 1e-9)
-                for p in prefixes
-            ]
-        except BaseException:
-            self.slave.close()
-            raise
-        for ch in self._hydraulic:
-            self._channels[ch.prefix] = ch
-
-    def _step_fast(self) -> None:
-        for ch in self._hydraulic:
-            ch.write_inputs()
-        super()._step_fast()
-        for ch in self._hydraulic:
-            ch.read_outputs()
+    bad = [p for p in prefixes if p not in SIDE_OUTPUTS]
+    if bad:
+        raise FirmwareError(f"unknown hydraulic controller prefixes {bad}")
+    return PlantStepper(
+        fmu, drives={p: hydraulic_ports(p) for p in prefixes}, parameters=parameters,
+        disturbances=disturbances, cycle_ns=cycle_ns, tick_ns=tick_ns,
+        channel_factory=hydraulic_channel,
+    )  # fmt: skip
 
 
-__all__ = ["SIDE_OUTPUTS", "HydraulicChannel", "HydraulicPlantStepper"]
+__all__ = [
+    "SIDE_OUTPUTS",
+    "HydraulicChannel",
+    "hydraulic_channel",
+    "hydraulic_plant_stepper",
+    "hydraulic_ports",
+]

@@ -1,0 +1,122 @@
+"""Machine types and the machine-file loader.
+
+A machine file (TOML, :mod:`cosim.scenario`) describes the whole machine: its plant FMU, its
+drives on the bus and their FMU ports, and its experiments. :func:`load_machine` reads one,
+checks it against its machine type (:mod:`cosim.machines.registry`) and its plant FMU
+(:mod:`cosim.plant_check`), and returns it as the machine runs it. The shipped types:
+
+* ``torque_axes``: any torque-in plant with one or more independent servo axes (a user's own
+  FMU): bring-up, open-loop mechanics FRF, closed velocity-loop FRF with and without
+  acceleration feedback, and a move per axis, measured figures only;
+* ``ballscrew``: the same sequence on the textbook ballscrew, beside its analytic model;
+* ``rackpinion``: the master–slave rack-and-pinion axis, its tool-tip FRF by a shaker, the
+  identification and the LFT prediction;
+* ``pressbrake``: the two-cylinder press brake and its CNC bending cycle.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+from cosim.cnc.job import CncJobResult, run_cnc_job
+from cosim.cnc.scenario_drives import plant_fmu_path
+from cosim.commissioning.result import CommissioningResult
+from cosim.machines import ballscrew, pressbrake, rackpinion, torque_axes
+from cosim.machines.registry import (
+    ENTRY_POINT_GROUP,
+    MachineType,
+    check_machine,
+    machine_type,
+    machine_types,
+    register,
+)
+from cosim.plant_check import check_plant, read_plant_fmu
+from cosim.scenario import Scenario, load_scenario
+
+#: The shipped machine types' modules (each registers its type on import).
+SHIPPED_TYPES = (torque_axes, ballscrew, rackpinion, pressbrake)
+
+
+def load_machine(
+    name_or_path: str, overrides: list[str] | None = None, *, check_fmu: bool = True
+) -> Scenario:
+    """Load a machine file as the machine runs it.
+
+    Parameters
+    ----------
+    name_or_path : str
+        A shipped machine (``ballscrew``) or the path of a machine file.
+    overrides : list of str, optional
+        ``KEY=VALUE`` items (``--set``) applied before validation.
+    check_fmu : bool
+        Also check the plant FMU against the file (every port, parameter and disturbance;
+        a shipped plant is built first). ``cosim cnc`` against drives on a bus has no plant.
+
+    Returns
+    -------
+    Scenario
+        Validated, with the machine type's settings applied (:attr:`MachineType.effective`).
+
+    Raises
+    ------
+    ScenarioError
+        For a bad file, key or value, an unknown machine type, a firmware path or drive type
+        the type does not run; :class:`cosim.plant_check.PlantFmuError` and
+        :class:`cosim.plant_check.PlantShapeError` (both ScenarioErrors) for a plant FMU that
+        is no FMI 2.0 co-simulation FMU or does not fit the file.
+    """
+    sc = load_scenario(name_or_path, overrides)
+    mt = check_machine(sc)
+    sc = mt.effective(sc)
+    if check_fmu:
+        md = read_plant_fmu(plant_fmu_path(sc))
+        check_plant(md, sc, drive_kind=sc.machine.drive_type)
+    return sc
+
+
+def run_commissioning(
+    scenario: Scenario, out_dir: Path, *, progress: bool = True
+) -> CommissioningResult:
+    """``cosim run``: the commissioning job of the machine file's type.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine, as :func:`load_machine` gives it.
+    out_dir : Path
+        Where ``summary.json``, ``report.md``, ``recording.rrd`` and the bus trace go.
+    progress : bool
+        Show a progress bar.
+
+    Returns
+    -------
+    CommissioningResult
+
+    Raises
+    ------
+    ScenarioError
+        For an unknown machine type.
+    """
+    return machine_type(scenario.machine.type).commission(scenario, out_dir, progress)
+
+
+def run_cnc(scenario: Scenario, out_dir: Path, **kwargs: Any) -> CncJobResult:
+    """``cosim cnc``: our CNC's job with the plan of the machine file's type
+    (:func:`cosim.cnc.job.run_cnc_job`; ``kwargs`` are its keyword arguments)."""
+    return run_cnc_job(scenario, out_dir, plan=machine_type(scenario.machine.type).cnc_plan,
+                       **kwargs)
+
+
+__all__ = [
+    "run_cnc",
+    "run_commissioning",
+    "ENTRY_POINT_GROUP",
+    "MachineType",
+    "SHIPPED_TYPES",
+    "check_machine",
+    "load_machine",
+    "machine_type",
+    "machine_types",
+    "register",
+]

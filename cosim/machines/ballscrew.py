@@ -1,0 +1,26 @@
+"""The ``ballscrew`` machine type: the textbook ballscrew feed drive, commissioned beside its
+analytic model (:mod:`cosim.commissioning.ballscrew`); ``cosim cnc`` runs it with the active
+damping it was commissioned with."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cosim.cnc.plan import CncPlan
+from cosim.commissioning.ballscrew import run_ballscrew
+from cosim.commissioning.result import CommissioningResult
+from cosim.machines.registry import MachineType, register
+from cosim.scenario import Scenario
+
+
+def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    return run_ballscrew(scenario, out_dir, progress=progress)
+
+
+MACHINE_TYPE = register(MachineType(
+    name="ballscrew",
+    description="ballscrew feed drive (torsional-axial two-inertia plant, active damping), "
+                "beside its analytic model",
+    commission=_commission,
+    cnc_plan=CncPlan(active_damping=True),
+))

@@ -1,0 +1,45 @@
+"""The ``rackpinion`` machine type: the master–slave rack-and-pinion axis with electronic
+preload (:mod:`cosim.commissioning.rackpinion`): the paper's controller settings become the
+drives' gains and the torque equalisation's parameters; ``cosim cnc`` writes the tension
+torque M_T by SDO before it moves the axis."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from cosim.cnc.plan import CncPlan, JobOperations
+from cosim.commissioning.rackpinion import OBJ_TENSION_TORQUE, drive_scenario, run_rackpinion
+from cosim.commissioning.result import CommissioningResult
+from cosim.machines.registry import MachineType, register
+from cosim.scenario import Scenario
+
+
+class RackPinionPlan(CncPlan):
+    """CSV moves of the master–slave axis, with the preload M_T written first."""
+
+    def start(self, job: JobOperations, scenario: Scenario) -> None:
+        """Write M_T (% of the rated torque) to the master by SDO 0x2300.1 (our virtual
+        drive's object: skipped for a real drive without manufacturer objects)."""
+        if scenario.drive.manufacturer_objects:
+            pct = scenario.rackpinion.preload_percent
+            job.sdo_write((OBJ_TENSION_TORQUE, 1, pct))
+            job.event(f"preload M_T = {pct} % by SDO 0x2300.1")
+
+
+def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    return run_rackpinion(scenario, out_dir, progress=progress)
+
+
+MACHINE_TYPE = register(MachineType(
+    name="rackpinion",
+    description="rack-and-pinion axis, two motors in master-slave with electronic preload and "
+                "a flexible ram: tool-tip FRF, identification, LFT prediction",
+    commission=_commission,
+    effective=drive_scenario,
+    cnc_plan=RackPinionPlan(),
+    firmware_paths=("fast",),
+    firmware_path_reasons={
+        "python": "the torque equalisation that couples the two drives runs in the FMU; the "
+                  "Python path would run both drives without it",
+    },
+))

@@ -1,0 +1,192 @@
+"""The Rerun recorder of one run: its ``.rrd`` file (and opt-in live stream), its lifecycle.
+
+The master loop never imports this module (DESIGN.md "Observers, not side effects"); a
+Rerun observer owns one :class:`RerunRecorder` and hands it whole bus cycles, or larger
+batches, of data through the typed loggers it inherits (:mod:`cosim.rerun_loggers`).
+
+The recording is saved to an ``.rrd`` file with a default blueprint stored inside it
+(:mod:`cosim.rerun_blueprint`). Serving a viewer is opt-in and binds the loopback address
+only (rerun's own default bind is every interface). :meth:`RerunRecorder.flush` writes the
+chunks logged so far, so a hard crash loses only what came after it.
+"""
+
+from __future__ import annotations
+
+import os
+import uuid
+from pathlib import Path
+from types import TracebackType
+from typing import Self
+
+import rerun as rr
+import rerun.blueprint as rrb
+
+from cosim.rerun_blueprint import _generic_blueprint
+from cosim.rerun_conventions import (
+    LOOPBACK_BIND_IP,
+    RecordingError,
+    RecordingInputError,
+    RecordingNotFoundError,
+    _strict_rerun,
+)
+from cosim.rerun_loggers import TypedLoggers, _EntityState
+
+
+class RerunRecorder(TypedLoggers):
+    """A Rerun recording of one run, saved to an ``.rrd`` file with its blueprint inside.
+
+    Lifecycle: construct (opens the file and stores the blueprint), call the logging
+    methods any number of times as the run goes, then :meth:`close` (or leave the ``with``
+    block). Leaving the block through an exception also closes the file, so everything
+    logged before the exception stays readable; the exception itself propagates. After
+    :meth:`close`, every logging method raises :class:`RecordingError`.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        Output file; must end in ``.rrd``; its folder must exist. An existing file is
+        overwritten.
+    app_id : str
+        Rerun application id (recordings of one app share a default blueprint).
+    recording_id : str or None
+        Recording id; a fresh UUID4 when None (rerun would otherwise reuse one id for the
+        whole process).
+    blueprint : rerun.blueprint.Blueprint or None
+        Default blueprint stored in the file, e.g. from
+        :func:`~cosim.rerun_blueprint.default_blueprint`. When None, a generic one (all
+        series, the bus log, the ``sim_time`` panel) is stored.
+    serve_grpc_port : int or None
+        Opt-in: also serve the recording over gRPC on ``127.0.0.1:serve_grpc_port`` so a
+        viewer can follow the run live (``rerun --connect <uri>``). None (the default)
+        serves nothing. Port 0 is refused because rerun does not report the port the OS
+        picks.
+
+    Raises
+    ------
+    RecordingInputError
+        If ``path`` does not end in ``.rrd`` or ``serve_grpc_port`` is out of range.
+    RecordingNotFoundError
+        If the folder of ``path`` does not exist.
+    RecordingError
+        If rerun is disabled (environment variable ``RERUN=off``) or refuses the sink.
+    """
+
+    def __init__(
+        self,
+        path: Path,
+        *,
+        app_id: str = "feeddrive",
+        recording_id: str | None = None,
+        blueprint: rrb.Blueprint | None = None,
+        serve_grpc_port: int | None = None,
+    ) -> None:
+        path = Path(path)
+        if path.suffix != ".rrd":
+            raise RecordingInputError(f"recording path {str(path)!r} must end in .rrd")
+        if not path.parent.is_dir():
+            raise RecordingNotFoundError(
+                f"folder {str(path.parent)!r} of the recording does not exist"
+            )
+        if serve_grpc_port is not None and not 1 <= int(serve_grpc_port) <= 65535:
+            raise RecordingInputError(f"serve_grpc_port={serve_grpc_port} must be in 1..65535")
+        self._path = path
+        self._app_id = app_id
+        self._recording_id = recording_id if recording_id is not None else uuid.uuid4().hex
+        self._entities: dict[str, _EntityState] = {}
+        self._closed = False
+        self._grpc_uri: str | None = None
+        bp = blueprint if blueprint is not None else _generic_blueprint()
+        with _strict_rerun("RerunRecorder.__init__"):
+            self._rec = rr.RecordingStream(app_id, recording_id=self._recording_id)
+            if not self._rec.is_enabled():
+                raise RecordingError(
+                    f"rerun logging is disabled (environment variable RERUN="
+                    f"{os.environ.get('RERUN')!r}); nothing would be saved to {path}"
+                )
+            if serve_grpc_port is None:
+                self._rec.save(path, default_blueprint=bp)
+            else:
+                server = rr.GrpcServerSink(bind_ip=LOOPBACK_BIND_IP, port=int(serve_grpc_port))
+                self._rec.set_sinks(rr.FileSink(path), server, default_blueprint=bp)
+                self._grpc_uri = f"rerun+http://{LOOPBACK_BIND_IP}:{int(serve_grpc_port)}/proxy"
+
+    # -- properties ---------------------------------------------------------------------
+
+    @property
+    def path(self) -> Path:
+        """The ``.rrd`` file being written."""
+        return self._path
+
+    @property
+    def recording_id(self) -> str:
+        """Rerun recording id."""
+        return self._recording_id
+
+    @property
+    def app_id(self) -> str:
+        """Rerun application id."""
+        return self._app_id
+
+    @property
+    def grpc_uri(self) -> str | None:
+        """URI of the opt-in loopback gRPC server, or None when not serving."""
+        return self._grpc_uri
+
+    @property
+    def closed(self) -> bool:
+        """True after :meth:`close`."""
+        return self._closed
+
+    # -- context manager ----------------------------------------------------------------
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        # Close on every exit path so the file is finalized; never swallow the exception.
+        self.close()
+
+    # -- flushing -----------------------------------------------------------------------
+
+    def flush(self) -> None:
+        """Write everything logged so far to the file (it stays open).
+
+        An observer may call this every few seconds of a long run, so that a hard crash
+        (an FMU segfault) loses at most the data since the last flush.
+
+        Raises
+        ------
+        RecordingError
+            If the recorder is closed or the flush fails.
+        """
+        self._check_open()
+        with _strict_rerun("RerunRecorder.flush"):
+            self._rec.flush()
+
+    def close(self) -> None:
+        """Flush, write the file footer and close; idempotent.
+
+        Raises
+        ------
+        RecordingError
+            If rerun fails to flush or close the file.
+        """
+        if self._closed:
+            return
+        self._closed = True
+        with _strict_rerun("RerunRecorder.close"):
+            self._rec.flush()
+            # Closes the file sink (writing the RRD footer) and any loopback server.
+            self._rec.disconnect()
+
+    # -- helpers ------------------------------------------------------------------------
+
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RecordingError(f"recorder for {self._path} is closed")
+

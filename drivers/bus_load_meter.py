@@ -1,0 +1,147 @@
+"""A python-can listener that measures the bus load over simulation time, window by window.
+
+Each frame counts with its worst-case wire time (:func:`drivers.can_frame_bits.message_bits`)
+at the meter's bit rates; a window over :data:`~drivers.periodic_load.LOAD_WARNING_PERCENT`
+issues a :class:`~drivers.periodic_load.BusLoadWarning` (once per meter).
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass
+
+import can
+
+from drivers.can_frame_bits import message_bits
+from drivers.periodic_load import LOAD_WARNING_PERCENT, BusLoadWarning
+
+
+@dataclass
+class LoadWindow:
+    """Load measured over one window of simulation time.
+
+    Attributes
+    ----------
+    start_s, end_s : float
+        Window bounds, s of simulation time.
+    frames : int
+        Frames seen in the window.
+    bits : float
+        Worst-case bits of those frames (nominal-rate equivalent at the meter's rates).
+    load_percent : float
+        Bus time used, %.
+    """
+
+    start_s: float
+    end_s: float
+    frames: int
+    bits: float
+    load_percent: float
+
+
+class BusLoadMeter(can.Listener):
+    """A python-can listener that measures bus load over simulation time.
+
+    Frames are binned by their timestamp (simulation time in lockstep) into windows of
+    ``window_s``; a window whose load exceeds :data:`LOAD_WARNING_PERCENT` issues a
+    :class:`BusLoadWarning` when it closes.
+
+    Parameters
+    ----------
+    bitrate : int
+        Nominal bit rate, bit/s.
+    data_bitrate : int, optional
+        CAN FD data bit rate, bit/s.
+    window_s : float
+        Window length, s of simulation time.
+    """
+
+    def __init__(
+        self, bitrate: int, data_bitrate: int | None = None, *, window_s: float = 0.1
+    ) -> None:
+        if bitrate <= 0 or (data_bitrate is not None and data_bitrate <= 0):
+            raise ValueError(f"bit rates must be > 0, got {bitrate} / {data_bitrate}")
+        if not (math.isfinite(window_s) and window_s > 0.0):
+            raise ValueError(f"window_s={window_s!r} must be finite and > 0")
+        self.bitrate = bitrate
+        self.data_bitrate = data_bitrate
+        self.window_s = window_s
+        self.windows: list[LoadWindow] = []
+        self.total_frames = 0
+        self.total_time_s = 0.0  # wire time of all frames, s
+        self._first_s: float | None = None
+        self._last_s = 0.0
+        self._win_index = 0
+        self._win_frames = 0
+        self._win_time_s = 0.0
+        self._wire_s: dict[tuple[int, bool, bool, bool, bool], float] = {}
+        self.windows_over_limit = 0
+
+    def on_message_received(self, msg: can.Message) -> None:
+        """Count one frame (called by a :class:`can.Notifier` or directly)."""
+        t = msg.timestamp
+        if self._first_s is None:
+            self._first_s = t
+        index = int((t - self._first_s) // self.window_s)
+        while index > self._win_index:
+            self._close_window()
+        # Worst-case stuffing depends on the frame format and length only: cache the wire time.
+        key = (msg.dlc, msg.is_extended_id, msg.is_fd, msg.bitrate_switch, msg.is_remote_frame)
+        wire_s = self._wire_s.get(key)
+        if wire_s is None:
+            wire_s = message_bits(msg).duration_s(self.bitrate, self.data_bitrate)
+            self._wire_s[key] = wire_s
+        self.total_frames += 1
+        self.total_time_s += wire_s
+        self._win_frames += 1
+        self._win_time_s += wire_s
+        self._last_s = max(self._last_s, t)
+
+    def _close_window(self) -> None:
+        assert self._first_s is not None
+        start = self._first_s + self._win_index * self.window_s
+        load = 100.0 * self._win_time_s / self.window_s
+        window = LoadWindow(
+            start_s=start,
+            end_s=start + self.window_s,
+            frames=self._win_frames,
+            bits=self._win_time_s * self.bitrate,
+            load_percent=load,
+        )
+        self.windows.append(window)
+        if load > LOAD_WARNING_PERCENT:
+            self.windows_over_limit += 1
+        if load > LOAD_WARNING_PERCENT and self.windows_over_limit == 1:
+            # Once per meter: every later window over the limit is counted, not repeated.
+            warnings.warn(
+                BusLoadWarning(
+                    f"bus load {load:.1f} % at {self.bitrate} bit/s in sim time "
+                    f"{start:.3f}..{start + self.window_s:.3f} s exceeds "
+                    f"{LOAD_WARNING_PERCENT:.0f} %"
+                ),
+                stacklevel=3,
+            )
+        self._win_index += 1
+        self._win_frames = 0
+        self._win_time_s = 0.0
+
+    def stop(self) -> None:
+        """Close the current window (python-can Listener protocol)."""
+        if self._first_s is not None and self._win_frames:
+            self._close_window()
+
+    @property
+    def peak_percent(self) -> float:
+        """Highest closed-window load, % (0 before the first window closes)."""
+        return max((w.load_percent for w in self.windows), default=0.0)
+
+    def mean_percent(self, duration_s: float | None = None) -> float:
+        """Mean load over ``duration_s`` of simulation time (default: first to last frame
+        timestamp), %."""
+        if self._first_s is None:
+            return 0.0
+        span = duration_s if duration_s is not None else self._last_s - self._first_s
+        if span <= 0.0:
+            span = self.window_s
+        return 100.0 * self.total_time_s / span
