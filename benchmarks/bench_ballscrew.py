@@ -1,4 +1,4 @@
-"""Real-time factor of the ballscrew closed loop through the whole stack (issue 2).
+"""Real-time factor of the ballscrew closed loop through the whole stack.
 
 One axis: CNC (CiA 402 master, raw frames) and virtual drive on the embedded virtual bus in
 lockstep, 1 kHz SYNC, drive firmware at 8 kHz in C inside the plant FMU (fast path) or in
@@ -30,13 +30,13 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from fmpy import extract, read_model_description  # noqa: E402
-from fmpy.fmi2 import FMU2Slave  # noqa: E402
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
 
-from cosim.commissioning.session import CommissioningSession  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
-from drivers.cia402 import OperationMode  # noqa: E402
-from fmus.build import ensure_fmu  # noqa: E402
+from cosim.commissioning.session import CommissioningSession
+from cosim.scenario import load_scenario
+from drivers.cia402 import OperationMode
+from fmus.build import ensure_fmu
 
 
 def program(t_ns: int, actual: object) -> float:

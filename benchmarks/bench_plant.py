@@ -1,4 +1,4 @@
-"""Measure the plant stepping paths of the ballscrew FMU (DESIGN.md "Speed").
+"""Measure the plant stepping paths of the ballscrew FMU (docs/architecture.md "Speed").
 
 Prints, for a closed velocity loop (CSV) on the ballscrew with the default gains:
 

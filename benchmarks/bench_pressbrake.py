@@ -1,4 +1,4 @@
-"""Real-time factor of the press-brake bending cycle in lockstep (issue 4).
+"""Real-time factor of the press-brake bending cycle in lockstep.
 
 Runs ``cosim run pressbrake`` (two hydraulic axis drives on the virtual bus, 1 kHz SYNC, the
 axis controllers at 8 kHz in C inside the plant FMU, the CNC bending cycle) with and without
@@ -17,8 +17,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.machines import run_commissioning  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.machines import run_commissioning
+from cosim.scenario import load_scenario
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Rack-and-pinion master–slave axis: real-time factor and sweep wall times (issue 3).
+"""Rack-and-pinion master–slave axis: real-time factor and sweep wall times.
 
 Printed, measured in one run:
 
@@ -26,11 +26,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.commissioning.rackpinion import KV_UNIT_1_S, PositionHold, drive_scenario  # noqa: E402
-from cosim.commissioning.session import CommissioningSession  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
-from cosim.sweep import parse_param, run_sweep  # noqa: E402
-from drivers.cia402 import OperationMode  # noqa: E402
+from cosim.commissioning.rackpinion import KV_UNIT_1_S, PositionHold, drive_scenario
+from cosim.commissioning.session import CommissioningSession
+from cosim.scenario import load_scenario
+from cosim.sweep import parse_param, run_sweep
+from drivers.cia402 import OperationMode
 
 
 def bench_axis(seconds: float, observers: bool, out: Path) -> float:

@@ -1,4 +1,4 @@
-"""Real-time mode and lockstep over a bus (issue 5): jitter, overruns, real-time factors.
+"""Real-time mode and lockstep over a bus: jitter, overruns, real-time factors.
 
 Printed, measured in one run:
 
@@ -31,10 +31,10 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.machines import load_machine  # noqa: E402
-from cosim.machines import run_cnc as run_cnc_job  # noqa: E402
-from cosim.machine import VirtualMachine  # noqa: E402
-from cosim.machine_server import MachineServer  # noqa: E402
+from cosim.machine import VirtualMachine
+from cosim.machine_server import MachineServer
+from cosim.machines import load_machine
+from cosim.machines import run_cnc as run_cnc_job
 
 QUIET = ["output.rerun=false", "output.bus_log=false"]
 

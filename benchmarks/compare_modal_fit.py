@@ -19,15 +19,15 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from cosim.analysis.modal import fit_modes  # noqa: E402
-from cosim.commissioning.rackpinion import run_rackpinion  # noqa: E402
-from cosim.scenario import load_scenario  # noqa: E402
+from cosim.analysis.modal import fit_modes
+from cosim.commissioning.rackpinion import run_rackpinion
+from cosim.scenario import load_scenario
 
 POL_ORDER = int(sys.argv[1]) if len(sys.argv) > 1 else 60
 
 
 def main() -> None:
-    import sdypy.EMA as EMA
+    from sdypy import EMA
 
     warnings.simplefilter("ignore")
     sc = load_scenario("rackpinion", ["output.rerun=false", "output.bus_log=false",

@@ -1,4 +1,4 @@
-"""Integer simulation time: ticks, never a float sum (DESIGN.md "Time").
+"""Integer simulation time: ticks, never a float sum (docs/architecture.md "Time").
 
 The base tick is the drive cycle (125 µs, 8 kHz). The bus cycle (CiA 402 0x60C2 and
 SYNC period 0x1006) is a whole number of base ticks. Simulation time in ns is always

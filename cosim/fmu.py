@@ -2,7 +2,7 @@
 
 :class:`FmuSlave` loads and extracts a ``.fmu``, instantiates it with a logger that
 collects the FMU's messages, sets parameters by name, runs initialization, and steps it
-with an integer nanosecond clock (DESIGN.md "Time"). Value references are resolved once
+with an integer nanosecond clock (docs/architecture.md "Time"). Value references are resolved once
 by name into *ports*: preallocated ctypes arrays with a NumPy view of their values, so the
 hot path is one raw ctypes call per group of values and no allocation.
 

@@ -1,7 +1,7 @@
 """The virtual machine of one scenario: plant FMU plus virtual CiA 402 drive, as a CAN node.
 
-This is the left box of DESIGN.md's picture: everything a real machine has behind its
-fieldbus connector. The CNC (:mod:`cosim.cnc`) only sees it through CAN frames.
+This is the left box of the picture in docs/architecture.md: everything a real machine has
+behind its fieldbus connector. The CNC (:mod:`cosim.cnc`) only sees it through CAN frames.
 """
 
 from __future__ import annotations
@@ -10,16 +10,16 @@ import uuid
 from dataclasses import replace
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 import can
 
 from cosim.clock import TickClock
 from cosim.errors import FmuCallError, ScenarioError
-from cosim.cnc.scenario_drives import plant_fmu_path
 from cosim.fmu import FmuSlave
 from cosim.hydraulic_plant import hydraulic_channel
 from cosim.plant import PlantStepper, TorquePlantPorts
-from cosim.plant_check import check_plant, feed_constant_m, read_plant_fmu
+from cosim.plant_check import check_plant, feed_constant_m, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario
 from drivers.bus import BusSpec, open_bus
 from drivers.errors import BusConfigError
@@ -186,7 +186,7 @@ class VirtualMachine:
             self.buses.pop().shutdown()
         self.plant.close()
 
-    def __enter__(self) -> VirtualMachine:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(

@@ -24,6 +24,7 @@ import threading
 import time
 from collections.abc import Callable
 from types import TracebackType
+from typing import Self
 
 from cosim.errors import CosimError
 from cosim.machine import VirtualMachine
@@ -156,8 +157,9 @@ class MachineServer:
             err, self._error = self._error, None
             raise CosimError(f"the machine server stopped with {err!r}") from err
 
-    def __enter__(self) -> MachineServer:
-        return self.start()
+    def __enter__(self) -> Self:
+        self.start()
+        return self
 
     def __exit__(
         self,

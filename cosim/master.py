@@ -1,6 +1,6 @@
 """The fixed-step multi-rate co-simulation master (lockstep).
 
-One bus cycle (DESIGN.md "One bus cycle"):
+One bus cycle (docs/architecture.md "One bus cycle"):
 
 1. the CNC reads the actual values received last cycle, computes its position loop and
    sends one RPDO per axis, then SYNC (:meth:`CncNode.send_cycle`);
@@ -113,7 +113,7 @@ class CycleLoop:
         for obs in self.observers:
             try:
                 obs.on_stop(self, error)
-            except BaseException as err:  # keep stopping the others, re-raise the first
+            except BaseException as err:  # noqa: BLE001 - stop the others, re-raise the first
                 first = first or err
         self._started = False
         if first is not None:

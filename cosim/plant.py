@@ -1,13 +1,13 @@
 """Step one plant FMU bus cycle by bus cycle, with its drives' firmware on either path.
 
-:class:`PlantStepper` owns the :class:`cosim.fmu.FmuSlave` of one plant (DESIGN.md "Plants
-shared by several drives": the plant is stepped by the master, not owned by a drive) and
+:class:`PlantStepper` owns the :class:`cosim.fmu.FmuSlave` of one plant (docs/architecture.md
+"Plants shared by several drives": the plant is stepped by the master, not owned by a drive) and
 hands each drive a :class:`drivers.firmware_api.FirmwareChannel`:
 
 * **fast path** (default): the firmware runs in C inside the FMU (``<prefix>enable`` set
   true). A cycle is the channels writing their ``<prefix>*`` inputs, one
   ``doStep(cycle)``, and the channels reading outputs and per-tick traces: one crossing
-  into C per bus cycle (DESIGN.md "Speed"). The channels are
+  into C per bus cycle (docs/architecture.md "Speed"). The channels are
   :class:`cosim.firmware_channels.FmuFirmwareChannel` unless a ``channel_factory`` builds
   others (the hook below).
 * **Python path** (``python_path=True``): any torque-in plant FMU. Per drive tick each
@@ -15,7 +15,7 @@ hands each drive a :class:`drivers.firmware_api.FirmwareChannel`:
   the stepper writes the torque inputs, ``doStep(tick)``, reads the sensor outputs and
   fills the trace slot. :class:`TorquePlantPorts` maps the FMU's own variable names.
 
-Per cycle, in lockstep (DESIGN.md "One bus cycle"): drives read ``channel.actual``, call
+Per cycle, in lockstep (docs/architecture.md "One bus cycle"): drives read ``channel.actual``, call
 ``set_command``/``set_excitation``; the master sets disturbances (:meth:`set_input`) and
 calls :meth:`step_cycle`; drives read ``actual`` and ``trace``.
 

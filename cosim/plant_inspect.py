@@ -383,8 +383,8 @@ def starter_machine_file(md: ModelDescription, fmu_ref: str) -> str:
     if axes and any(line.startswith("# x_scale = ") for line in lines):
         # A move on the linear scale needs one on every axis: close the loop on the motor.
         lines += ["", "[experiments.move]",
-                  'position_feedback = "motor"  # no linear scale matched (x_scale): the '
-                  "position loop closes on the motor encoder"]
+                  ('position_feedback = "motor"  # no linear scale matched (x_scale): the '
+                   "position loop closes on the motor encoder")]
     return "\n".join(lines) + "\n"
 
 

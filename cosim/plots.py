@@ -1,6 +1,6 @@
 """Report figures (PNG) with matplotlib's Agg canvas: Bode/FRF, time series and bar plots.
 
-Rerun has no log-frequency axis (DESIGN.md "Observers"), so FRFs are drawn here and the
+Rerun has no log-frequency axis (docs/architecture.md "Observers"), so FRFs are drawn here and the
 PNGs go into the report and, as images, into the recording. Figures are built on
 :class:`matplotlib.figure.Figure` with an explicit Agg canvas: pyplot and its global
 state (and any GUI backend) are never touched, so plotting is safe in worker processes
@@ -22,7 +22,7 @@ from numpy.typing import ArrayLike, NDArray
 from cosim.analysis.frf import Frf
 from cosim.errors import AnalysisError
 
-__all__ = ["bode_plot", "time_plot", "bar_plot"]
+__all__ = ["bar_plot", "bode_plot", "time_plot"]
 
 #: A model overlay: an :class:`Frf`, or a callable mapping f_Hz to complex H (such as
 #: :class:`cosim.analysis.modal.RationalFit` or :class:`~cosim.analysis.modal.ModalFit`).

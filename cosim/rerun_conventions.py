@@ -1,6 +1,6 @@
 """Conventions shared by the Rerun writer, its blueprints and the reader.
 
-DESIGN.md "Rerun":
+docs/architecture.md "Rerun":
 
 * One timeline, ``sim_time`` (:data:`TIMELINE`), a *duration* built from integer ns
   (``tick * tick_ns``, see :mod:`cosim.clock`); floats are never used for time.
@@ -106,7 +106,7 @@ def _check_times(t_ns: Any, what: str, *, strict: bool) -> np.ndarray:
     if t.ndim != 1:
         raise RecordingInputError(f"{what}: t_ns must be 1-D, got shape {t.shape}")
     if t.size and not np.issubdtype(t.dtype, np.integer):
-        # Time is an integer tick count, never a float sum (DESIGN.md "Time").
+        # Time is an integer tick count, never a float sum (docs/architecture.md "Time").
         raise RecordingInputError(f"{what}: t_ns must be integer ns, got dtype {t.dtype}")
     if t.size and t.dtype == np.uint64 and int(t.max()) > np.iinfo(np.int64).max:
         raise RecordingInputError(f"{what}: t_ns value {int(t.max())} overflows int64 ns")

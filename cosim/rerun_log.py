@@ -1,6 +1,6 @@
 """Rerun recordings of a co-simulation run: the writer an observer uses.
 
-The master loop never imports this module (DESIGN.md "Observers, not side effects"); a
+The master loop never imports this module (docs/architecture.md "Observers"); a
 Rerun observer owns one :class:`RerunRecorder` and hands it whole bus cycles, or larger
 batches, of data. The writer is split by what each part holds; this module re-exports
 their names, so ``from cosim.rerun_log import RerunRecorder`` keeps working:

@@ -1,6 +1,6 @@
 """The Rerun recorder of one run: its ``.rrd`` file (and opt-in live stream), its lifecycle.
 
-The master loop never imports this module (DESIGN.md "Observers, not side effects"); a
+The master loop never imports this module (docs/architecture.md "Observers"); a
 Rerun observer owns one :class:`RerunRecorder` and hands it whole bus cycles, or larger
 batches, of data through the typed loggers it inherits (:mod:`cosim.rerun_loggers`).
 
@@ -98,7 +98,7 @@ class RerunRecorder(TypedLoggers):
         bp = blueprint if blueprint is not None else _generic_blueprint()
         with _strict_rerun("RerunRecorder.__init__"):
             self._rec = rr.RecordingStream(app_id, recording_id=self._recording_id)
-            if not self._rec.is_enabled():
+            if not self._rec.is_enabled():  # type: ignore[misc]  # rerun-sdk 0.41's stub
                 raise RecordingError(
                     f"rerun logging is disabled (environment variable RERUN="
                     f"{os.environ.get('RERUN')!r}); nothing would be saved to {path}"

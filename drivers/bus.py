@@ -1,4 +1,4 @@
-"""One factory for every CAN bus the project opens (DESIGN.md "Buses").
+"""One factory for every CAN bus the project opens (docs/architecture.md "Buses").
 
 A bus is named by a short specification string::
 
@@ -151,7 +151,7 @@ class FastVirtualBus(VirtualBus):
         copy.is_error_frame = msg.is_error_frame
         copy.channel = self.channel_id
         copy.dlc = msg.dlc
-        copy.data = bytes(msg.data)
+        copy.data = bytes(msg.data)  # type: ignore[assignment]  # read-only: shared by every receiver
         copy.is_fd = msg.is_fd
         copy.is_rx = True
         copy.bitrate_switch = msg.bitrate_switch

@@ -1,7 +1,7 @@
 """CAN bus load: bits per frame, load of a periodic frame set, a measuring listener, and the
 cycle budget over bus configurations.
 
-vcan and the virtual bus have no bit timing, so the load is computed (DESIGN.md
+vcan and the virtual bus have no bit timing, so the load is computed (docs/architecture.md
 "Telegrams"). This module re-exports the names of the modules that hold the parts:
 
 * :mod:`drivers.can_frame_bits`: bits on the wire of one frame, classic CAN and CAN FD,

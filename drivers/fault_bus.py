@@ -1,4 +1,4 @@
-"""Seeded, deterministic fault injection on the send side of python-can buses (issue 5).
+"""Seeded, deterministic fault injection on the send side of python-can buses.
 
 A :class:`FaultInjector` holds a list of :class:`FaultRule` and one seeded random generator;
 :meth:`FaultInjector.wrap` puts a :class:`FaultyBus` around each bus handle whose sent frames

@@ -1,7 +1,7 @@
 """The drive firmware in Python (the Python path), and the checks both paths share.
 
 The two firmware paths implement :class:`drivers.firmware_api.FirmwareChannel` and run the
-same per-tick algorithm (brief A §2, ``fmus/common/drive_firmware.c``):
+same per-tick algorithm (``fmus/common/drive_firmware.c``):
 
 1. encoder: ``θq = floor(θm·counts/2π)·2π/counts``, ``v_fb = scale·(θq − θq_prev)/dt``
    (``θq_prev := θq`` on the first tick after OFF);
@@ -44,6 +44,7 @@ from drivers.firmware_api import (
     FirmwareMode,
 )
 from drivers.timebase import DRIVE_TICK_NS
+from fmus.firmware_templates import template_limits
 
 #: 2π as the same double literal as FW_TWO_PI in drive_firmware.h.
 TWO_PI = 6.283185307179586
@@ -56,35 +57,43 @@ _EXC_VELOCITY = int(ExcitationPoint.VELOCITY)
 _VALID_MODES = {int(m) for m in FirmwareMode}
 _VALID_POINTS = {int(p) for p in ExcitationPoint}
 
-_GAIN_RULES: dict[str, tuple[str, bool]] = {  # field -> (rule text, strictly positive)
-    "Kp": (">= 0", False),
-    "Ki": (">= 0", False),
-    "Ka": ("> 0", True),
-    "Kt": ("> 0", True),
-    "torque_limit_Nm": ("> 0", True),
-    "acc_gain_s": (">= 0", False),
-    "current_tau_s": (">= 0", False),
-    "Kv_pos": (">= 0", False),
-    "feedback_scale": ("> 0", True),
+#: FirmwareGains field -> member of the firmware template (``fmus/firmware_blocks.toml``).
+_GAIN_MEMBERS: dict[str, str] = {
+    "Kp": "Kp",
+    "Ki": "Ki",
+    "Ka": "Ka",
+    "Kt": "Kt",
+    "torque_limit_Nm": "torque_limit",
+    "acc_gain_s": "acc_gain",
+    "current_tau_s": "current_tau",
+    "Kv_pos": "Kv_pos",
+    "feedback_scale": "feedback_scale",
 }
+#: The gain limits: one source for the C firmware (through its generated header) and this
+#: Python twin, the drive-firmware template of the FMU build.
+_LIMITS = template_limits("drive_firmware")
+if set(_LIMITS) != {*_GAIN_MEMBERS.values(), "encoder_counts"}:  # pragma: no cover
+    raise FirmwareError(f"the drive_firmware template's rules {sorted(_LIMITS)} are not all "
+                        "checked by the Python firmware")
 
 
 def check_gains(gains: FirmwareGains) -> None:
-    """Validate firmware gains (the same rules as ``drive_firmware_check_gains`` in C).
+    """Validate firmware gains (the rules of the firmware template, which the C firmware's
+    ``drive_firmware_check_gains`` applies too).
 
     Raises
     ------
     drivers.errors.FirmwareError
         If a gain is not finite or out of range; the message names it and its value.
     """
-    for name, (rule, strict) in _GAIN_RULES.items():
-        value = getattr(gains, name)
-        ok = isinstance(value, (int, float)) and math.isfinite(value)
-        ok = ok and (value > 0.0 if strict else value >= 0.0)
-        if not ok:
-            raise FirmwareError(f"{name} = {value!r} must be finite and {rule}")
+    for name, member in _GAIN_MEMBERS.items():
+        value, limit = getattr(gains, name), _LIMITS[member]
+        if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                or not limit.admits(value):
+            raise FirmwareError(f"{name} = {value!r} must be finite and {limit.rule}")
     counts = gains.encoder_counts
-    if isinstance(counts, bool) or not isinstance(counts, int) or not 0 < counts < 2**31:
+    if (isinstance(counts, bool) or not isinstance(counts, int) or counts >= 2**31
+            or not _LIMITS["encoder_counts"].admits(counts)):
         raise FirmwareError(f"encoder_counts = {counts!r} must be an integer in 1..2**31-1")
 
 

@@ -56,7 +56,7 @@ class ExcitationPoint(enum.IntEnum):
 
 @dataclass(frozen=True)
 class FirmwareGains:
-    """Drive firmware gains; the defaults are the textbook ballscrew example (physics.md §1).
+    """Drive firmware gains; the defaults are the textbook ballscrew example (docs/physics.md §1).
 
     Attributes
     ----------

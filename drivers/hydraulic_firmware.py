@@ -1,4 +1,4 @@
-"""Hydraulic axis firmware of the press brake (issue 4, physics.md §3): the Python twin.
+"""Hydraulic axis firmware of the press brake (docs/physics.md §3): the Python twin.
 
 The same algorithm runs in C inside the press-brake FMU (``fmus/pressbrake/hydraulic_axis.c``,
 FMI variables ``hy1_*`` / ``hy2_*``), once per 125 µs drive tick, commanded once per 1 ms
@@ -13,7 +13,7 @@ Control law, per tick k (0-based) of a cycle of n ticks (dt = tick):
    ``x_prev := x_t``).
 2. Position PI on the 0.005 mm encoder, ``e = x_ref - y_enc``, ``v_cmd = v_ff + Kv e + Ki I``,
    ``I = ∫ e dt``. The encoder is *not* differentiated: at 8 kHz one 5 µm count is 40 mm/s.
-3. Valve, by meter-in flow linearisation (physics.md §3 orifice law): going down
+3. Valve, by meter-in flow linearisation (docs/physics.md §3 orifice law): going down
    ``u_pos = v_cmd A_A / (K sqrt(p_s - pA))``, going up ``v_cmd A_B / (K sqrt(p_s - pB))``
    (drop floored at ``dp_min``), so the loop gain in velocity stays Kv whatever the load
    pressure; minus the dynamic (high-passed) force
@@ -28,7 +28,7 @@ Control law, per tick k (0-based) of a cycle of n ticks (dt = tick):
    up the bending force must not charge the integral (with a hard 0.5 m/s² stop of the
    pressing ramp it cuts the Y1 overshoot into the sheet from 31 to 4 µm).
 
-Why this structure: physics.md §3 gives ζ_h ≈ 0.007 from leakage and viscous friction,
+Why this structure: docs/physics.md §3 gives ζ_h ≈ 0.007 from leakage and viscous friction,
 which bounds a plain P loop to Kv < 2ζ_h ω_h ≈ 9 1/s, and a P loop leaves a load error
 (a 20 kN step at mid-stroke leaves ≈ 0.1 mm with Kv = 8). Hence position *PI* (defaults
 Kv = 30 1/s, Ki = 300 1/s²): the integral removes the load error (bending depth within
@@ -73,7 +73,7 @@ class HydraulicGains:
     Ki : float
         Position integral gain, 1/s² (velocity per position-error integral).
     K_valve : float
-        Valve flow gain per metering edge at full opening, m³/(s·√Pa) (physics.md §3).
+        Valve flow gain per metering edge at full opening, m³/(s·√Pa) (docs/physics.md §3).
     p_supply_Pa : float
         Nominal supply pressure for the flow linearisation, Pa.
     dp_min_Pa : float

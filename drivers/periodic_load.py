@@ -1,6 +1,6 @@
 """Worst-case load of a set of periodic CAN frames, and the load warning.
 
-vcan and the virtual bus have no bit timing, so the load is computed (DESIGN.md
+vcan and the virtual bus have no bit timing, so the load is computed (docs/architecture.md
 "Telegrams") from the wire time of each frame (:mod:`drivers.can_frame_bits`) over its
 period.
 """

@@ -1,7 +1,7 @@
 """Torque equalisation (electronic preload) of a master–slave double-pinion drive.
 
 Two motors drive one rack. Each has its velocity PI (master ``M``, slave ``S``); the
-*torque-equalisation controller* ``Q`` (physics.md §2, corrected form of the paper's Fig. 1
+*torque-equalisation controller* ``Q`` (docs/physics.md §2, corrected form of the paper's Fig. 1
 and eqs. 7–14) turns the weighted torque difference, compared with the tension torque
 ``M_T``, into an extra speed setpoint, ``+u`` for the master and ``−u`` for the slave::
 
@@ -64,7 +64,7 @@ _EXC_VELOCITY = int(ExcitationPoint.VELOCITY)
 
 @dataclass(frozen=True)
 class PreloadGains:
-    """Gains of the torque-equalisation controller (defaults: physics.md §2).
+    """Gains of the torque-equalisation controller (defaults: docs/physics.md §2).
 
     Attributes
     ----------
@@ -238,7 +238,7 @@ class MasterSlaveFirmware:
     master, slave : FirmwareGains
         Velocity-loop gains of motor 1 and motor 2 (velocity unit rad/s: feedback_scale 1).
     preload : PreloadGains, optional
-        Preload gains (default physics.md §2).
+        Preload gains (default docs/physics.md §2).
     tick_s : float
         Drive tick, s.
     follow : bool
@@ -387,7 +387,7 @@ def equalisation_responses(
 ) -> NDArray[np.complex128]:
     """The eight corrected transfer functions of the master–slave velocity controller.
 
-    physics.md §2 (the paper's eqs. 7–14 with master/slave labels and the sign of (12)
+    docs/physics.md §2 (the paper's eqs. 7–14 with master/slave labels and the sign of (12)
     corrected), with ``Δ = 1 + K_TM·M·Q + K_TS·Q·S``::
 
         τ1/φ̇set = M(2·K_TS·Q·S + 1)/Δ   τ1/M_T = M·Q/Δ    τ1/φ̇1 = −M(K_TS·Q·S + 1)/Δ

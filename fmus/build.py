@@ -64,7 +64,7 @@ CACHE_APP_NAME = "feeddrive-cosim"
 BUILD_DIR_ENV = "COSIM_FMU_DIR"
 #: Hex digits of the content hash in a cache folder's name.
 _CACHE_HASH_DIGITS = 16
-#: Compiler flags (the brief's; -std=c99 also implies -ffp-contract=off, so no FMA
+#: Compiler flags (-std=c99 also implies -ffp-contract=off, so no FMA
 #: contraction and the C firmware rounds like its Python twin).
 CFLAGS: tuple[str, ...] = ("-std=c99", "-O2", "-fPIC", "-shared", "-Wall", "-Wextra", "-Werror")
 #: FMI 2 headers copied from fmpy into each FMU's sources/.

@@ -1,5 +1,5 @@
 """Bad input through the whole stack: a clear error naming the value, no crash, a safe axis,
-and the partial recording kept (issue 2, "Bad input")."""
+and the partial recording kept (docs/architecture.md "Errors")."""
 
 from __future__ import annotations
 

@@ -1,8 +1,8 @@
-"""The ballscrew commissioning through the whole stack, against physics.md §1.
+"""The ballscrew commissioning through the whole stack, against docs/physics.md §1.
 
 One run of ``cosim run ballscrew`` (default scenario, embedded virtual bus, fast path) is
 shared by the tests of this module. Every figure is measured as a user measures it: a chirp
-from the drive's measuring function, H1 FRF, rational fit. Tolerances are those of issue 2.
+from the drive's measuring function, H1 FRF, rational fit. Tolerances: see docs/physics.md §1.
 """
 
 from __future__ import annotations
@@ -100,7 +100,7 @@ def test_summary_json_has_the_documented_keys(run: CommissioningResult) -> None:
             assert key in node, path
             node = node[key]
         assert isinstance(node, (int, float)), path
-    # The analytic continuous model is physics.md's: the measurement stands beside it.
+    # The analytic continuous model is docs/physics.md's: the measurement stands beside it.
     cont = data["analytic"]["continuous"]
     assert cont["open_loop"]["motor_mode"]["wn_rad_s"] == pytest.approx(1553.6, abs=0.1)
     assert cont["velocity_loop"]["zeta"] == pytest.approx(0.1186, abs=5e-4)
@@ -147,7 +147,7 @@ def test_recording_reads_back_equal_to_the_run(run: CommissioningResult) -> None
     assert abs(plant_x[-1] - scale_x[-1]) < 1e-6
     assert np.ptp(plant_x) > 0.04  # the 50 mm move is in it
     # The 8 kHz drive trace of the three FRF experiments is in the recording too.
-    t_tr, torque = data["/ballscrew/x/trace/torque"]
+    t_tr, _torque = data["/ballscrew/x/trace/torque"]
     # 3 experiments x 2 sweeps x 4 s at 8 kHz, one sample per 125 µs tick within each sweep
     assert len(t_tr) == 3 * 2 * 4 * 8000
     steps = np.diff(t_tr)

@@ -1,8 +1,8 @@
-"""Analytic ballscrew model (cosim.analysis.ballscrew_model) against physics.md §1.
+"""Analytic ballscrew model (cosim.analysis.ballscrew_model) against docs/physics.md §1.
 
-The continuous values must equal the printed digits of physics.md §1. The discrete loops
+The continuous values must equal the printed digits of docs/physics.md §1. The discrete loops
 are checked against an independent per-tick simulation of the firmware algorithm of
-brief A (RK4 plant, backward-difference encoder velocity, Tustin PI).
+``fmus/common/drive_firmware.c`` (RK4 plant, backward-difference encoder velocity, Tustin PI).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ TICK_S = 125e-6
 def test_defaults_are_physics_md() -> None:
     assert (P.J_m, P.J_L, P.k, P.c, P.h_p) == (5.0853e-4, 2.6274e-4, 418.15, 0.0121, 0.020)
     assert (P.Ka, P.Kt, P.Kp, P.Ki, P.omega0) == (0.887, 0.72, 700.0, 500.0, 1553.6)
-    # Loop coefficients printed in physics.md: r_g·Ka·Kt·Kp = 1.4230, ·Ki = 1.0164.
+    # Loop coefficients printed in docs/physics.md: r_g·Ka·Kt·Kp = 1.4230, ·Ki = 1.0164.
     assert round(P.r_g * P.loop_gain * P.Kp, 4) == 1.4230
     assert round(P.r_g * P.loop_gain * P.Ki, 4) == 1.0164
 
@@ -58,7 +58,7 @@ def test_open_loop_modes_to_the_printed_digits() -> None:
     assert round(ar["wn_rad_s"], 1) == 1261.5
     assert round(100 * ar["zeta"], 2) == 1.83
     assert round(mm["f_Hz"], 1) == 247.3
-    # Pole −34.92 ± j1553.2 (physics.md).
+    # Pole −34.92 ± j1553.2 (docs/physics.md).
     ev = np.linalg.eigvals(open_loop_ss().A)
     pole = ev[np.argmax(ev.imag)]
     assert (round(pole.real, 2), round(pole.imag, 1)) == (-34.92, 1553.2)
@@ -108,7 +108,8 @@ def _firmware_simulation(
     v_set: np.ndarray, p: BallscrewParameters, tick_s: float, acc_gain_s: float,
     substeps: int = 16,
 ) -> dict[str, np.ndarray]:
-    """Per-tick firmware (brief A, steps 1–5, without quantisation) on an RK4 plant.
+    """Per-tick firmware (steps 1–5 of ``fmus/common/drive_firmware.c``, without quantisation)
+    on an RK4 plant.
 
     Written independently of the state-space code: full state [θm, θL, ωm, ωL].
     Returns values at each tick start (before that tick's torque is applied).
@@ -166,7 +167,7 @@ def test_discrete_values_and_their_shift() -> None:
     assert d["open_loop"]["motor_mode"]["wn_rad_s"] == pytest.approx(
         c["open_loop"]["motor_mode"]["wn_rad_s"], rel=1e-9)
     assert d["open_loop"]["table_antiresonance"]["wn_rad_s"] == pytest.approx(1262.2, abs=0.1)
-    # The brief's expected discrete velocity loop: ≈ 1301 rad/s, ζ ≈ 13 %.
+    # The expected discrete velocity loop: ≈ 1301 rad/s, ζ ≈ 13 %.
     assert d["velocity_loop"]["wn_rad_s"] == pytest.approx(1301.4, abs=0.1)
     assert 100 * d["velocity_loop"]["zeta"] == pytest.approx(13.12, abs=0.01)
     ad = d["velocity_loop_active_damping"]
@@ -245,7 +246,7 @@ def test_every_parameter_of_the_variable_table_is_accounted_for() -> None:
     """Each parameter of fmus/ballscrew/variables.toml is used by the model, checked as
     nonlinear, without effect on the linear dynamics, or a firmware parameter; the lists
     name no parameter the table does not have. At the start values the model is
-    physics.md's and nothing is reported."""
+    docs/physics.md's and nothing is reported."""
     values = _table_parameters()
     groups = [set(MODELLED_PARAMETERS), set(NONLINEAR_PARAMETERS), set(IRRELEVANT_PARAMETERS)]
     assert sum(len(g) for g in groups) == len(set().union(*groups))  # disjoint

@@ -17,11 +17,11 @@ import pytest
 
 from cosim.cli import main
 from cosim.cnc.job import CncJobResult
-from cosim.machines import load_machine
-from cosim.machines import run_cnc as run_cnc_job
 from cosim.errors import ScenarioError
 from cosim.machine import VirtualMachine
 from cosim.machine_server import MachineServer
+from cosim.machines import load_machine
+from cosim.machines import run_cnc as run_cnc_job
 from cosim.scenario import Scenario, load_scenario
 
 _channel = itertools.count()

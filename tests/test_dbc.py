@@ -28,7 +28,7 @@ from drivers.cia402 import OperationMode
 
 QUIET = ["output.rerun=false", "output.report=false"]
 V_CMD_M_S = 0.05  # velocity program amplitude
-PITCH_M = 0.020  # ballscrew.toml plant.h_p (physics.md §1)
+PITCH_M = 0.020  # ballscrew.toml plant.h_p (docs/physics.md §1)
 COUNTS = 1 << 20  # ballscrew.toml drive.encoder_counts
 RATED_NM = 5.0  # ballscrew.toml drive.rated_torque_Nm
 SCALE_RES_M = 1e-7  # ballscrew.toml drive.scale_resolution_m

@@ -1,4 +1,4 @@
-"""Seeded fault injection on the in-process bus (issue 5, "Fault injection").
+"""Seeded fault injection on the in-process bus (``[bus.faults]``).
 
 Every test runs a real :class:`CommissioningSession` of the ballscrew (CSV, enabled, a
 velocity program) with ``[bus.faults]`` rules from the scenario, and checks the fault's

@@ -1,4 +1,4 @@
-"""The ballscrew FMU: FMI glue behaviour and the plant physics (physics.md §1)."""
+"""The ballscrew FMU: FMI glue behaviour and the plant physics (docs/physics.md §1)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ from fmus.build import FMUS_DIR, ensure_fmu
 TICK_NS = 125_000
 TICK_S = 125e-6
 REFERENCE = FMUS_DIR / "ballscrew" / "reference"
-# physics.md §1 defaults
+# docs/physics.md §1 defaults
 J_M, J_L, K_T, C, H_P = 5.0853e-4, 2.6274e-4, 418.15, 0.0121, 0.020
 R_G = H_P / (2.0 * math.pi)
 
@@ -203,7 +203,7 @@ def test_friction_too_stiff_for_rk4_is_refused(fmu_path: Path) -> None:
 
 
 def linear_model(k: float = K_T) -> ct.StateSpace:
-    """Two-inertia model of physics.md §1: states [θm, ωm, θL, ωL], input T_m; outputs
+    """Two-inertia model of docs/physics.md §1: states [θm, ωm, θL, ωL], input T_m; outputs
     ωm, x_table, v_table, a_table."""
     a = np.array(
         [
@@ -321,7 +321,7 @@ def test_free_vibration_of_the_fmu_has_the_open_loop_mode(fmu_path: Path) -> Non
 
 
 def _k_formula(x_nut: float, preloaded: bool = True) -> float:
-    """Series/parallel stiffness (brief A §2, DIN 69051-6), independent of the C code."""
+    """Series/parallel stiffness (docs/physics.md §1, DIN 69051-6), independent of the C code."""
     k_b, k_s, length, k_n, k_c = 6000.0, 1437.0, 0.82, 1300.0, 6500.0
 
     def series(*ks: float) -> float:

@@ -1,12 +1,12 @@
-"""The press-brake FMU (fmus/pressbrake): physics against physics.md §3, solver, bad input.
+"""The press-brake FMU (fmus/pressbrake): physics against docs/physics.md §3, solver, bad input.
 
-Figures and tolerances (defaults, physics.md §3; formulas in cosim.analysis.hydraulics):
+Figures and tolerances (defaults, docs/physics.md §3; formulas in cosim.analysis.hydraulics):
 
 * hydraulic natural frequency by FRF about mid-stroke: the formula
-  √(β(A_A²/V_A + A_B²/V_B)/m) within 5 % (the brief; measured 0.03 %) and the FMU's own
+  √(β(A_A²/V_A + A_B²/V_B)/m) within 5 % (measured 0.03 %) and the FMU's own
   linearisation within 1 %;
-* force capacity stalled at the bottom stop at full opening: p_s·A_A within 2 % (the
-  brief) and exactly p_supply·A_A − p_T·A_B within 0.1 %;
+* force capacity stalled at the bottom stop at full opening: p_s·A_A within 2 % and
+  exactly p_supply·A_A − p_T·A_B within 0.1 %;
 * no-load speed: the textbook 69 mm/s is K·√(p_s/2)/A_A, the speed of a symmetric
   cylinder; with a (nearly) symmetric cylinder and no load the FMU runs at it within 2 %
   (supply droop −1.2 %, tank pressure −0.7 %). The real differential cylinder runs at
@@ -178,7 +178,7 @@ def test_table_defaults_are_physics_md_section_3() -> None:
     }
     for name, value in expected.items():
         assert t[name].start == pytest.approx(value, rel=1e-12), name
-    # physics.md: A_A = 0.03142, A_B = 0.01602 m² (bore 200, rod 140 mm)
+    # docs/physics.md: A_A = 0.03142, A_B = 0.01602 m² (bore 200, rod 140 mm)
     assert A_A == pytest.approx(0.03142, rel=2e-4) and A_B == pytest.approx(0.01602, rel=2e-4)
     # 3° over the 2.6 m span is the 136 mm stroke difference; the stop sits beyond it
     assert 2.6 * math.tan(math.radians(3.0)) == pytest.approx(0.136, abs=5e-4)
@@ -218,7 +218,7 @@ def test_formulas_reproduce_physics_md_values() -> None:
 
 
 def test_linearisation_damping_and_gain_limit_at_hold() -> None:
-    # physics.md: ζ_h ≈ 0.007 from leakage and viscous friction; K_v < 2ζ_h·ω_h ≈ 9 1/s
+    # docs/physics.md: ζ_h ≈ 0.007 from leakage and viscous friction; K_v < 2ζ_h·ω_h ≈ 9 1/s
     sys = hyd.linearise(0.125, 0.0, include_coulomb=False)
     mode = hyd.hydraulic_mode(sys)
     assert mode.wn_rad_s == pytest.approx(hyd.natural_frequency(0.125), rel=1e-3)
@@ -335,7 +335,7 @@ def test_hydraulic_natural_frequency_by_frf(fmu_path: Path) -> None:
     assert 0.10 < y_mean < 0.15  # about mid-stroke
     assert coherence > 0.8
     f_formula = hyd.natural_frequency(y_mean) / (2 * math.pi)  # 82.5 Hz at y = 0.129 m
-    assert f_meas == pytest.approx(f_formula, rel=0.05)  # the brief's tolerance
+    assert f_meas == pytest.approx(f_formula, rel=0.05)  # within 5 %
     # the FMU's own linearisation at the operating point (K_c of the open valve included)
     lin = hyd.hydraulic_mode(hyd.linearise(y_mean, 0.2))  # spool ≈ u0 = 0.2
     assert f_meas == pytest.approx(lin.f_Hz, rel=0.01)
@@ -358,7 +358,7 @@ def test_force_capacity_stalled_at_bottom_stop(make_rig: Callable[..., Rig], p_s
     assert abs(rig["v1"][-1]) < 1e-5
     for side in ("1", "2"):
         force = rig["F_hyd" + side][-1]
-        # the brief: p_s·A_A within 2 % (655 kN at 210 bar, 589 kN at 189 bar)
+        # p_s·A_A within 2 % (655 kN at 210 bar, 589 kN at 189 bar)
         assert force == pytest.approx(p_s * A_A, rel=0.02)
         # exactly: cap side at supply, rod side at tank
         assert force == pytest.approx(rig["p_supply"][-1] * A_A - 3e5 * A_B, rel=1e-3)

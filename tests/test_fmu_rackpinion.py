@@ -1,4 +1,4 @@
-"""The rack-and-pinion FMU: glue checks, plant physics against its linearisation (physics.md
+"""The rack-and-pinion FMU: glue checks, plant physics against its linearisation (docs/physics.md
 §2), the modal table, the backlash dead zone and parameter errors."""
 
 from __future__ import annotations
@@ -24,7 +24,7 @@ TICK_NS = 125_000
 TICK_S = 125e-6
 CYCLE_NS = 1_000_000
 REFERENCE = FMUS_DIR / "rackpinion" / "reference"
-R = 0.002  # m/rad, physics.md §2
+R = 0.002  # m/rad, docs/physics.md §2
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,7 @@ def test_defaults_are_the_table2_plant(fmu_path: Path) -> None:
         assert expected["n_modes"] == 2
         for name, value in expected.items():
             assert fmu.get(name) == pytest.approx(value, rel=1e-15), name
-        # physics.md §2 numbers, independent of the model module
+        # docs/physics.md §2 numbers, independent of the model module
         assert fmu.get("J_m1") / fmu.get("r_pinion") ** 2 == pytest.approx(625.0)
         assert fmu.get("k_mesh2") / fmu.get("k_mesh1") == pytest.approx(0.95)
         assert math.sqrt(fmu.get("mode2_k") / fmu.get("mode2_m")) / (2 * math.pi) == (

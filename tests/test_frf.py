@@ -151,14 +151,14 @@ def test_frf_from_model_continuous_and_discrete() -> None:
 @pytest.mark.parametrize(
     ("kwargs", "match"),
     [
-        (dict(u=np.ones(100), y=np.ones(99)), "u has 100 samples but y has 99"),
-        (dict(u=np.r_[np.ones(50), np.nan, np.ones(49)], y=np.ones(100)), r"u holds 1 non-finite"),
-        (dict(u=np.arange(100.0), y=np.r_[np.ones(98), np.inf, 1.0]), r"y holds 1 non-finite"),
-        (dict(u=np.ones(100), y=np.ones(100)), "no power"),
-        (dict(u=np.arange(100.0), y=np.ones(100), fs_Hz=0.0), r"fs_Hz = 0.0"),
-        (dict(u=np.arange(100.0), y=np.ones(100), fs_Hz=np.nan), r"fs_Hz = nan"),
-        (dict(u=np.arange(100.0), y=np.ones(100), nperseg=200), r"nperseg = 200"),
-        (dict(u=np.arange(100.0), y=np.ones(100), nperseg=50, noverlap=50), r"noverlap = 50"),
+        ({"u": np.ones(100), "y": np.ones(99)}, "u has 100 samples but y has 99"),
+        ({"u": np.r_[np.ones(50), np.nan, np.ones(49)], "y": np.ones(100)}, r"u holds 1 non-finite"),
+        ({"u": np.arange(100.0), "y": np.r_[np.ones(98), np.inf, 1.0]}, r"y holds 1 non-finite"),
+        ({"u": np.ones(100), "y": np.ones(100)}, "no power"),
+        ({"u": np.arange(100.0), "y": np.ones(100), "fs_Hz": 0.0}, r"fs_Hz = 0.0"),
+        ({"u": np.arange(100.0), "y": np.ones(100), "fs_Hz": np.nan}, r"fs_Hz = nan"),
+        ({"u": np.arange(100.0), "y": np.ones(100), "nperseg": 200}, r"nperseg = 200"),
+        ({"u": np.arange(100.0), "y": np.ones(100), "nperseg": 50, "noverlap": 50}, r"noverlap = 50"),
     ],
 )
 def test_h1_rejects_bad_data(kwargs: dict, match: str) -> None:

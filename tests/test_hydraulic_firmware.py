@@ -1,11 +1,11 @@
-"""Hydraulic axis firmware inside the press-brake FMU (issue 4, drive part, FMU level).
+"""Hydraulic axis firmware inside the press-brake FMU (the drive part, at FMU level).
 
 Both controllers (``hy1_``/``hy2_``, fmus/pressbrake/hydraulic_axis.c) run in the FMU at the
 125 µs drive tick; the test writes their position targets once per 1 ms bus cycle (no CAN).
 The Python twin (drivers/hydraulic_firmware.py) steps the same FMU one tick at a time with
 the firmware disabled, driving ``u1``/``u2`` itself.
 
-Figures (defaults, physics.md §3; measured values in the brief's report):
+Figures (defaults, docs/physics.md §3):
 
 * fast path and Python twin agree to 1e-9 over a whole bending cycle (measured: identical);
 * bending cycle, Y1 4 mm / Y2 10 mm into the sheet (6 mm offset, 0.132° tilt): final depth
@@ -14,7 +14,7 @@ Figures (defaults, physics.md §3; measured values in the brief's report):
   pressure below the 200 bar limit;
 * pressure limit 95 bar (the bend needs ≈ 99 / 105 bar): pA never exceeds it by more than
   1 bar and the ram stops short of the depth; force limit 150 kN in press mode likewise;
-* a plain P loop (Kv 8 1/s, physics.md's bound 2ζ_h·ω_h ≈ 9 1/s, no integral, no pressure
+* a plain P loop (Kv 8 1/s, docs/physics.md's bound 2ζ_h·ω_h ≈ 9 1/s, no integral, no pressure
   feedback) misses the depth by more than 0.01 mm — the reason for the integral action.
 """
 
@@ -103,7 +103,7 @@ def _move(x0_m: float, x1_m: float, v_max_m_s: float, acc_m_s2: float) -> np.nda
 
 @dataclass
 class BendProgram:
-    """CNC bending cycle targets per 1 ms cycle (the CNC part of issue 4, test-side)."""
+    """CNC bending cycle targets per 1 ms cycle (the CNC part of the press brake, test-side)."""
 
     y1: np.ndarray
     y2: np.ndarray
@@ -289,7 +289,7 @@ def test_bending_cycle_reaches_depth_and_tilt(bend: dict[str, np.ndarray]) -> No
     tilt_prog = math.asin((DEPTH2_M - DEPTH1_M) / SPAN_M)
     assert abs(bend["tilt"][j] - tilt_prog) < 2 * 0.01e-3 / SPAN_M
     assert abs(bend["tilt"]).max() < math.radians(3.0)
-    # the ram really bent the sheet: cylinder force ≈ F_bend(d) − m g (physics.md §3), less
+    # the ram really bent the sheet: cylinder force ≈ F_bend(d) − m g (docs/physics.md §3), less
     # the elastic springback of a few-µm overshoot (k_sheet_unload 1e9 N/m: 1 kN per µm)
     for side, depth in (("hy1_force", DEPTH1_M), ("hy2_force", DEPTH2_M)):
         d = depth - SHEET_TOP_M
@@ -374,7 +374,7 @@ def test_integral_action_removes_the_load_error(fmu_path: Path) -> None:
     # defaults (PI + pressure feedback): back within one 5 µm encoder count
     dy = _load_step(fmu_path, {})
     assert abs(dy[-1]) < 5e-6 and dy.max() > 50e-6  # it did deflect first
-    # a plain P loop at physics.md's bound (Kv 8 < 2ζ_h·ω_h ≈ 9 1/s) keeps a load error
+    # a plain P loop at docs/physics.md's bound (Kv 8 < 2ζ_h·ω_h ≈ 9 1/s) keeps a load error
     # beyond the bending tolerance (measured ≈ 0.1 mm)
     plain = {f"hy{i}_{k}": v for i in (1, 2) for k, v in (("Kv", 8.0), ("Ki", 0.0), ("K_dpf", 0.0))}
     assert _load_step(fmu_path, plain)[-1] > 10e-6

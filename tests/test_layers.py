@@ -1,15 +1,18 @@
 """The packages' layering, read from the source with :mod:`ast` (nothing is imported).
 
-Layers, lowest first: the core (clock, errors, exit codes), the protocol and the drive
-(:mod:`drivers`), the plant FMUs' build (:mod:`fmus`), and on top the co-simulation
-(:mod:`cosim`: the plant layer, the CNC, commissioning, the command line). A layer imports
+Layers, lowest first: the plant FMUs' build with the firmware templates (:mod:`fmus`, whose
+gain limits the drive's Python firmware shares), the core (clock, errors, exit codes), the
+protocol and the drive (:mod:`drivers`), and on top the co-simulation (:mod:`cosim`: the
+plant layer, the CNC, commissioning, the machine types, the command line). A layer imports
 only the layers below it:
 
 (a) no module of ``drivers/`` or ``fmus/`` imports :mod:`cosim`;
 (b) ``fmus/`` imports neither :mod:`drivers` nor :mod:`cosim`;
 (c) no two modules import each other, directly or through others (no import cycle).
 
-Every ``import x`` and ``from x import y`` counts, at module level and inside functions or
+Stand-alone scripts kept beside data (a folder without ``__init__.py``, e.g. the
+generators of ``fmus/<plant>/reference/``) are tools on top of every layer: (a) and (b)
+leave them out. Every ``import x`` and ``from x import y`` counts, at module level and inside functions or
 classes; relative imports are resolved against the importing module. ``from pkg import
 name`` depends on the module ``pkg.name`` when that module exists, else on ``pkg``. A
 package's ``__init__`` that runs when one of its submodules is imported is not counted as
@@ -273,11 +276,28 @@ def cycle_report(imports: list[Import], root: Path = ROOT) -> list[str]:
     return paragraphs
 
 
+def in_package(path: Path, root: Path = ROOT) -> bool:
+    """True when ``path`` is a module of a package (every folder from the top-level package
+    down to it has an ``__init__.py``); False for a stand-alone script kept beside data, such
+    as ``fmus/<plant>/reference/make_reference.py``, which regenerates a plant's reference
+    results with the whole tool and is never imported."""
+    rel = path.resolve().relative_to(root.resolve())
+    folder = root
+    for part in rel.parts[:-1]:
+        folder = folder / part
+        if not (folder / "__init__.py").is_file():
+            return False
+    return True
+
+
 def layer_violations(imports: Iterable[Import], root: Path = ROOT) -> list[str]:
-    """Imports that break rules (a) and (b) of the module docstring, as messages."""
+    """Imports of package modules that break rules (a) and (b) of the module docstring, as
+    messages (stand-alone scripts, :func:`in_package`, are tools on top of every layer)."""
     forbidden = {"drivers": {"cosim"}, "fmus": {"cosim", "drivers"}}
     out = []
     for imp in imports:
+        if not in_package(imp.path, root):
+            continue
         banned = forbidden.get(imp.source.split(".")[0], set())
         if imp.target.split(".")[0] in banned:
             guard = " (under TYPE_CHECKING)" if imp.type_checking else ""
@@ -344,3 +364,9 @@ def test_no_import_cycles(imports: list[Import]) -> None:
     """(c): the module graph (runtime imports, TYPE_CHECKING left out) has no cycle."""
     report = cycle_report(imports)
     assert not report, f"{len(report)} import cycles:\n\n" + "\n\n".join(report)
+
+
+def test_only_stand_alone_scripts_are_left_out_of_the_layer_rules() -> None:
+    assert in_package(ROOT / "cosim" / "machines" / "registry.py")
+    assert in_package(ROOT / "fmus" / "build.py")
+    assert not in_package(ROOT / "fmus" / "rackpinion" / "reference" / "make_reference.py")

@@ -1,6 +1,6 @@
 """The paper's LFT prediction (cosim.analysis.lft): the lower LFT itself, the two-step P-PI
 cascade against the independent linear model, the identification experiment against the
-closed-loop FMU, and the issue's LFT check (identify P at low gains, predict Kp 0.5 and 5
+closed-loop FMU, and the LFT check (identify P at low gains, predict Kp 0.5 and 5
 within 3 % of peak magnitude over 25–100 Hz)."""
 
 from __future__ import annotations
@@ -47,7 +47,7 @@ LOW_GAINS = rm.ControllerSettings(Kp=0.05, Ti_s=0.050, Kv=rm.kv_from_m_per_min_p
 
 
 def _rel(a: np.ndarray, b: np.ndarray) -> float:
-    """max |a − b| over max |b|: the error "in % of peak magnitude" of the issue's check."""
+    """max |a − b| over max |b|: the error "in % of peak magnitude" of the LFT check."""
     return float(np.abs(a - b).max() / np.abs(b).max())
 
 
@@ -187,7 +187,7 @@ def _fmu_run(c: rm.ControllerSettings, M_T_Nm: float, inp: str, lines_Hz: np.nda
              period: int, n_periods: int) -> dict[str, np.ndarray]:  # fmt: skip
     """The closed-loop FMU (fast path, both drives CSV, the slave following, the preload
     PI at M_T) with the CNC's P loop on the scale latched one cycle earlier
-    (DESIGN.md "One bus cycle"). One input excited by a periodic multisine on
+    (docs/architecture.md "One bus cycle"). One input excited by a periodic multisine on
     ``lines_Hz``: the tool-tip force per tick (F_exc) or a torque chirp on one drive's
     torque command (excitation point TORQUE). Returns the DFT of the last period of the
     per-tick traces (end of each tick; torque: held during it) and of the excitation."""
@@ -328,10 +328,10 @@ def fmu_low_gains() -> MimoFrf:
 def test_lft_check_through_the_fmu(
     kp: float, fmu_closed_loops: dict[float, MimoFrf], fmu_low_gains: MimoFrf
 ) -> None:
-    """The issue's LFT check on simulated experiments: P identified from the FMU's
+    """The LFT check on simulated experiments: P identified from the FMU's
     low-gain experiment (Kp 0.05, Ti 50 ms, Kv 1, M_T 10 %; shaker and torque chirps run
     one at a time, 7 periods settle), the loop predicted at Kp 0.5 and 5 and compared with
-    the FMU's own closed loop at those gains: within 3e-3 of peak (the issue asks 3 %;
+    the FMU's own closed loop at those gains: within 3e-3 of peak (the bound is 3 %;
     measured 1.5e-4 / 2.6e-4), and within 1e-4 of the linear model (measured 4e-5 /
     3e-5). The low-gain loop itself differs from both by ~60 %."""
     T_low = fmu_low_gains
@@ -417,7 +417,7 @@ def test_identification_with_the_wrong_controller_is_biased() -> None:
 
 @pytest.mark.parametrize("kp", [0.5, 5.0])
 def test_lft_check_prediction_from_low_gain_identification(kp: float) -> None:
-    """The issue's LFT check. "Measured" closed-loop FRFs of the low-gain experiment
+    """The LFT check. "Measured" closed-loop FRFs of the low-gain experiment
     (Kp 0.05, Ti 50 ms, Kv 1, preload PI 0.1/50 ms; M_T 10 % sets only the operating point)
     with 1 % complex noise on every element (seeded), P identified from them, the loop
     predicted at Kp 0.5 and 5 (Ti 10 ms, Kv 1) and compared with the direct model

@@ -1,7 +1,7 @@
 """Rational and modal fits (cosim.analysis.modal) on FRFs synthesised from known systems.
 
-Tolerances from the brief: ω_n within 0.3 % and ζ within 3 % (relative) on noisy FRFs
-with a ~125 µs delay. The reference values are physics.md §1 (two-inertia ballscrew) and
+Tolerances: ω_n within 0.3 % and ζ within 3 % (relative) on noisy FRFs
+with a ~125 µs delay. The reference values are docs/physics.md §1 (two-inertia ballscrew) and
 §2 (rack-and-pinion tool-tip modes).
 """
 
@@ -28,7 +28,7 @@ from cosim.analysis.modal import (
 )
 from cosim.errors import AnalysisError
 
-# physics.md §1
+# docs/physics.md §1
 J_M, J_L, K, C = 5.0853e-4, 2.6274e-4, 418.15, 0.0121
 TICK_S = 125e-6
 WN_MOTOR, ZETA_MOTOR = 1553.63, 0.022479  # from the eigenvalues of the two-inertia model
@@ -97,7 +97,7 @@ def test_two_inertia_Gm_with_delay_and_noise(seed: int) -> None:
 
 def test_without_delay_term_the_fit_is_biased() -> None:
     # The delay matters: with fit_delay=False the phase of 125 µs biases the mode (why the
-    # brief asks for a delay term). This guards the delay term against being a no-op.
+    # fit has a delay term). This guards the delay term against being a no-op.
     f = np.linspace(20.0, 1000.0, 1961)
     frf = _noisy(frf_from_model(_Gm(), f), 125e-6, 0.005, 0)
     fit = fit_rational(frf, (80.0, 500.0), 2, 2, integrator=True, fit_delay=False)
@@ -172,7 +172,7 @@ def test_table_side_Gt(seed: int) -> None:
 @pytest.mark.parametrize("seed", [0, 1])
 def test_closed_loop_like_frf(seed: int) -> None:
     # Complex pair (1320 rad/s, ζ 11.86 %) + real pole (−2554) + zero pair (1261.5, 1.83 %),
-    # unit DC gain: the velocity loop seen at the motor encoder (physics.md §1).
+    # unit DC gain: the velocity loop seen at the motor encoder (docs/physics.md §1).
     wn, zeta, p_real = 1320.16, 0.11858, 2554.29
     num = np.polymul([p_real * wn**2 / WN_ZERO**2], _pair(WN_ZERO, ZETA_ZERO))
     den = np.polymul(_pair(wn, zeta), [1.0, p_real])
@@ -188,7 +188,7 @@ def test_closed_loop_like_frf(seed: int) -> None:
 
 
 def test_active_damping_like_frf_and_peak_attenuation() -> None:
-    # Active damping (physics.md §1): pair −788.9 ± j1619.0 (ω 1801, ζ 43.8 %), real −1372.5.
+    # Active damping (docs/physics.md §1): pair −788.9 ± j1619.0 (ω 1801, ζ 43.8 %), real −1372.5.
     f = np.linspace(10.0, 1000.0, 1981)
     zeros = _pair(WN_ZERO, ZETA_ZERO)
     ad = ct.tf(np.polymul([1372.5 * 1801.0**2 / WN_ZERO**2], zeros),
@@ -198,7 +198,7 @@ def test_active_damping_like_frf_and_peak_attenuation() -> None:
     # Peak ratio of two known second-order FRFs: 1/(2ζ√(1−ζ²)) each.
     lo = frf_from_model(ct.tf([1.0], [1.0 / 1320.0**2, 2 * 0.1 / 1320.0, 1.0]), f)
     hi = frf_from_model(ct.tf([1.0], [1.0 / 1320.0**2, 2 * 0.4 / 1320.0, 1.0]), f)
-    q = lambda z: 1.0 / (2 * z * np.sqrt(1 - z * z))  # noqa: E731
+    q = lambda z: 1.0 / (2 * z * np.sqrt(1 - z * z))
     expected = 20 * np.log10(q(0.1) / q(0.4))
     assert peak_attenuation_dB(lo, hi, (10.0, 1000.0)) == pytest.approx(expected, abs=0.01)
     assert peak_attenuation_dB(hi, lo, (10.0, 1000.0)) == pytest.approx(-expected, abs=0.01)
@@ -229,7 +229,7 @@ def _compliance(modes: list[tuple[float, float, float]], f: np.ndarray) -> np.nd
 
 @pytest.mark.parametrize("kind", ["compliance", "accelerance"])
 def test_fit_modes_two_close_modes_stiffness_and_mass(kind: str) -> None:
-    # Rack-and-pinion tool tip (physics.md §2): 32 Hz (1000 kg, ζ 3 %) and the ram mode
+    # Rack-and-pinion tool tip (docs/physics.md §2): 32 Hz (1000 kg, ζ 3 %) and the ram mode
     # 35.71 Hz (483 kg, ζ 3.2 %, k = ω²m = 24.31 N/µm), plus a stiff out-of-band mode.
     true = [(32.0, 0.03, 1000.0), (35.71, 0.032, 483.0)]
     f = np.linspace(20.0, 120.0, 2001)

@@ -1,5 +1,5 @@
 """The torque-equalisation (preload) controller: its eight transfer functions against the
-corrected expressions of physics.md §2, the C fast path against the Python path, and the
+corrected expressions of docs/physics.md §2, the C fast path against the Python path, and the
 static preload torques in a closed-loop FMU run."""
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ COUNTS = 2**31 - 1  # encoder increments: the quantised feedback is periodic but
 
 def _corrected(M: np.ndarray, S: np.ndarray, Q: np.ndarray, ktm: float,
                kts: float) -> dict[str, np.ndarray]:  # fmt: skip
-    """The eight expressions of physics.md §2, written out here independently."""
+    """The eight expressions of docs/physics.md §2, written out here independently."""
     D = 1 + ktm * M * Q + kts * Q * S
     return {
         "tau1/phi_set": M * (2 * kts * Q * S + 1) / D,
@@ -370,7 +370,7 @@ def test_ten_percent_preload_gives_plus_and_minus_seven_Nm(fmu_path: Path) -> No
     M_T = tension_torque_Nm(10.0)
     assert M_T == 7.0
     tau = _standstill(fmu_path, M_T)
-    # mean of the last second within 2 % (brief); measured 6.99989 / -6.99989 N m
+    # mean of the last second within 2 %; measured 6.99989 / -6.99989 N m
     assert np.mean(tau[0]) == pytest.approx(7.0, rel=0.02)
     assert np.mean(tau[1]) == pytest.approx(-7.0, rel=0.02)
     # and it stays there (no slow drift or limit cycle): every tick within 2 %

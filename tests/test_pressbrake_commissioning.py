@@ -1,9 +1,9 @@
-"""``cosim run pressbrake``: the two hydraulic axes on CAN and the CNC bending cycle (issue 4).
+"""``cosim run pressbrake``: the two hydraulic axes on CAN and the CNC bending cycle.
 
 The full job runs once (module fixture, ≈ 5 s): both drives brought up by SDO in CSP and
 enabled through CiA 402, the bending cycle of the shipped scenario (Y1 4 mm / Y2 10 mm into
-the sheet, 0.132° tilt), the plant-level FRF of the hydraulic mode. Tolerances are the
-issue's: depth within 0.01 mm on both sides, tilt within two encoder counts over the span,
+the sheet, 0.132° tilt), the plant-level FRF of the hydraulic mode. Tolerances:
+depth within 0.01 mm on both sides, tilt within two encoder counts over the span,
 no overshoot into the sheet beyond 0.05 mm, supply within 210 bar ± 10 %, the cap pressure
 below the controllers' 200 bar limit, ω_h within 5 % of √(β(A_A²/V_A + A_B²/V_B)/m) ≈ 83 Hz.
 Then: the bad inputs refused before anything runs, the Y1/Y2 deviation stop of both axes,
@@ -21,7 +21,6 @@ import numpy as np
 import pytest
 
 from cosim.analysis import hydraulics as hyd
-from cosim.machines import run_commissioning
 from cosim.commissioning.pressbrake import (
     ENTITY,
     BendCycle,
@@ -35,6 +34,7 @@ from cosim.commissioning.session import CommissioningSession
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
 from cosim.hydraulic_plant import HydraulicChannel
+from cosim.machines import run_commissioning
 from cosim.rerun_read import read_transform_3d
 from cosim.scenario import load_scenario
 from drivers.cia402 import State

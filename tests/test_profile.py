@@ -36,7 +36,7 @@ def test_long_move_reaches_all_limits_with_the_hand_computed_duration() -> None:
     p = JerkLimitedProfile(0.0, 0.1, 0.5, 5.0, 100.0)
     assert p.duration_s == pytest.approx(0.35, abs=1e-12)
     assert p.segment_durations_s == pytest.approx((0.05, 0.05, 0.05, 0.05, 0.05, 0.05, 0.05))
-    _, pos, vel, acc, _ = _check_limits(p)
+    _, _pos, vel, acc, _ = _check_limits(p)
     assert np.max(vel) == pytest.approx(0.5, rel=1e-9)
     assert np.max(acc) == pytest.approx(5.0, rel=1e-9)
     assert np.min(acc) == pytest.approx(-5.0, rel=1e-9)
@@ -68,7 +68,7 @@ def test_derivatives_are_consistent() -> None:
 )
 def test_short_moves(dist: float, v_reached: bool, a_reached: bool) -> None:
     p = JerkLimitedProfile(0.0, dist, 0.5, 5.0, 100.0)
-    _, pos, vel, acc, _ = _check_limits(p)
+    _, _pos, _vel, _acc, _ = _check_limits(p)
     assert (p.v_peak_m_s >= 0.5 * (1 - EPS)) is v_reached
     assert (p.a_peak_m_s2 >= 5.0 * (1 - EPS)) is a_reached
     # The distance is covered exactly and the peak is hit (time-optimal for the limits).
@@ -96,8 +96,8 @@ def test_symmetry_and_negative_direction() -> None:
     assert fwd.duration_s == pytest.approx(back.duration_s)
     _check_limits(back)
     t = np.linspace(0.0, fwd.duration_s, 1001)
-    pf, vf, af, jf = fwd.sample(t)
-    pb, vb, ab, jb = back.sample(t)
+    pf, vf, af, _jf = fwd.sample(t)
+    pb, vb, _ab, _jb = back.sample(t)
     np.testing.assert_allclose(pb - 0.3, -(pf - 0.2), atol=1e-15)
     np.testing.assert_allclose(vb, -vf, atol=1e-15)
     # The velocity profile is symmetric in time; acceleration antisymmetric.
@@ -159,7 +159,7 @@ def _lagged_move() -> tuple[np.ndarray, np.ndarray, np.ndarray, JerkLimitedProfi
 
 
 def test_following_error_of_a_pure_lag() -> None:
-    t, demand, actual, p = _lagged_move()
+    t, demand, actual, _p = _lagged_move()
     # In cruise the lag error is v·Δt = 0.5 m/s · 2 ms = 1 mm, the maximum of a pure lag.
     assert max_following_error(t, demand, actual) == pytest.approx(1e-3, rel=1e-3)
     # Restricted to the first 10 ms: jerk phase only, e ≈ j·t³/6 differences, small.
@@ -198,7 +198,7 @@ def test_settling_time_of_a_decaying_ring() -> None:
 
 
 def test_overshoot() -> None:
-    t, _, actual, p = _lagged_move()
+    _t, _, actual, _p = _lagged_move()
     ov = overshoot(actual, 0.0, 0.1)
     assert 0.0 < ov <= 20e-6 and ov == pytest.approx(np.max(actual) - 0.1)
     assert overshoot(0.2 - actual, 0.2, 0.1) == pytest.approx(ov)  # mirrored move

@@ -1,14 +1,15 @@
-"""The rack-and-pinion axis through the whole stack against the paper (physics.md §2).
+"""The rack-and-pinion axis through the whole stack against the paper (docs/physics.md §2).
 
 Each point is a full commissioning run: two CiA 402 drives brought up over the virtual bus,
 M_T written by SDO, the axis held by the CNC's position loop on the scale, a shaker chirp at
 the tool tip (25→100 Hz, 20 s, 4 sweeps, 70→60 N) traced synchronously, H1 accelerance and a
-two-mode fit. Tolerances are issue 3's.
+two-mode fit. Tolerances: see docs/physics.md §2.
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import json
 from pathlib import Path
 
@@ -35,7 +36,7 @@ def _simulated(result: SweepResult) -> list[dict]:
 def test_table2_damping_falls_with_kp_and_matches_the_paper(kp_sweep: SweepResult) -> None:
     rows = _simulated(kp_sweep)
     zetas = [r["zeta"] for r in rows]
-    assert all(a > b for a, b in zip(zetas, zetas[1:])), zetas  # monotonic fall
+    assert all(a > b for a, b in itertools.pairwise(zetas)), zetas  # monotonic fall
     for row in rows:
         assert abs(row["zeta"] - TABLE2_ZETA[row["Kp"]]) <= 0.003, row  # ±0.3 pp
         assert abs(row["f_Hz"] - 35.7) <= 0.01 * 35.7, row
@@ -124,8 +125,8 @@ def test_lft_prediction_matches_the_direct_simulation(kp_sweep: SweepResult, kp:
     sim_on_grid = np.interp(f_lft, f_sim, x_sim.real) + 1j * np.interp(f_lft, f_sim, x_sim.imag)
     peak = np.max(np.abs(sim_on_grid[band]))
     assert np.max(np.abs(x_lft[band] - sim_on_grid[band])) <= 0.03 * peak
-    lft = [r for r in kp_sweep.rows if r["Kp"] == kp and r["source"] == "lft"][0]
-    sim = [r for r in kp_sweep.rows if r["Kp"] == kp and r["source"] == "simulated"][0]
+    lft = next(r for r in kp_sweep.rows if r["Kp"] == kp and r["source"] == "lft")
+    sim = next(r for r in kp_sweep.rows if r["Kp"] == kp and r["source"] == "simulated")
     assert abs(lft["zeta"] - sim["zeta"]) < 0.002
     assert abs(lft["f_Hz"] - sim["f_Hz"]) < 0.05
 
@@ -143,8 +144,8 @@ def test_identified_plant_round_trips_through_uff58(kp_sweep: SweepResult, tmp_p
     again = run_sweep("rackpinion", [parse_param("Kp=5")], tmp_path / "from-uff",
                       overrides=["experiments.shaker.repeats=1", "experiments.shaker.duration_s=4",
                                  "experiments.shaker.settle_s=0.2"], jobs=1, plant_uff=uff)
-    lft_again = [r for r in again.rows if r["source"] == "lft"][0]
-    lft_first = [r for r in kp_sweep.rows if r["Kp"] == 5.0 and r["source"] == "lft"][0]
+    lft_again = next(r for r in again.rows if r["source"] == "lft")
+    lft_first = next(r for r in kp_sweep.rows if r["Kp"] == 5.0 and r["source"] == "lft")
     assert lft_again["zeta"] == pytest.approx(lft_first["zeta"], rel=1e-4)
     assert lft_again["f_Hz"] == pytest.approx(lft_first["f_Hz"], rel=1e-6)
 

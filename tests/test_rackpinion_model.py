@@ -1,4 +1,4 @@
-"""The linear rack-and-pinion model (cosim.analysis.rackpinion_model): physics.md §2 poles,
+"""The linear rack-and-pinion model (cosim.analysis.rackpinion_model): docs/physics.md §2 poles,
 the paper's Table 2 trend from the tool-tip compliance, static gains, and the model against
 a closed-loop FMU run."""
 
@@ -45,7 +45,7 @@ def _mode32(modes: list[Mode]) -> Mode:
 
 def test_continuous_closed_loop_poles_are_physics_md() -> None:
     """The 35 Hz closed-loop pole pair of the continuous loop (Ti 10 ms, Kv 1, preload PI
-    0.1 / 50 ms) is physics.md's 35.66/3.20 -> 35.75/2.92 -> 35.81/2.72 -> 35.82/2.66, and
+    0.1 / 50 ms) is docs/physics.md's 35.66/3.20 -> 35.75/2.92 -> 35.81/2.72 -> 35.82/2.66, and
     the 32 Hz mode stays at 32.00 Hz, 3.0 %. This pins the plant (2 % mesh damping of the
     motor's equivalent mass, the floating-frame ram) and the corrected controller."""
     ref = REF["continuous"]
@@ -163,7 +163,7 @@ def test_sampling_shifts_the_mode_only_slightly() -> None:
 def _fmu_compliance(fmu_path: Path, kp: float, lines_Hz: np.ndarray) -> np.ndarray:
     """Tool-tip compliance of the FMU in closed loop (fast path, both drives CSV, the slave
     following, preload 10 %), with the CNC's P loop (Kv 1 (m/min)/mm) on the scale at 1 kHz
-    using the value latched one cycle earlier (DESIGN.md "One bus cycle"). Periodic
+    using the value latched one cycle earlier (docs/architecture.md "One bus cycle"). Periodic
     multisine force at the tool tip per tick (F_exc), 0.5 s period, 6 periods; the last one
     analysed. Returns X_tool/F at the lines, x sampled at the end of each tick."""
     n_per, period, r, kv = 6, 4000, 0.002, 1000.0 / 60.0
@@ -288,7 +288,7 @@ def test_every_parameter_of_the_variable_table_is_accounted_for() -> None:
     """Each parameter of fmus/rackpinion/variables.toml is used by the model (a scalar or a
     modal-table column), checked as nonlinear, without effect on the linear dynamics, or a
     controller parameter; the lists name no parameter the table does not have. At the
-    start values the model is physics.md's and nothing is reported."""
+    start values the model is docs/physics.md's and nothing is reported."""
     values = _table_parameters()
     groups = [set(rm.MODELLED_PARAMETERS), set(rm.NONLINEAR_PARAMETERS),
               set(rm.IRRELEVANT_PARAMETERS)]  # fmt: skip

@@ -246,11 +246,10 @@ def test_exception_inside_with_keeps_what_was_logged(tmp_path: Path) -> None:
     class Boom(RuntimeError):
         pass
 
-    with pytest.raises(Boom, match="FMU fault"):
-        with RerunRecorder(path) as rec:
-            rec.series("/mill/x/velocity", t, v, unit="m/s")
-            rec.text_log("/mill/events", [t[-1]], ["drive fault"], level="ERROR")
-            raise Boom("FMU fault at tick 800")
+    with pytest.raises(Boom, match="FMU fault"), RerunRecorder(path) as rec:
+        rec.series("/mill/x/velocity", t, v, unit="m/s")
+        rec.text_log("/mill/events", [t[-1]], ["drive fault"], level="ERROR")
+        raise Boom("FMU fault at tick 800")
     assert rec.closed
     with pytest.raises(RecordingError, match="closed"):
         rec.series("/mill/x/velocity", t + 10**9, v)
@@ -277,7 +276,8 @@ def test_hard_kill_after_flush_keeps_flushed_data(tmp_path: Path) -> None:
         """
     )
     env = {**os.environ, "PYTHONPATH": str(REPO_ROOT)}
-    proc = subprocess.run([sys.executable, "-c", script], env=env, cwd=REPO_ROOT, timeout=60)
+    proc = subprocess.run([sys.executable, "-c", script], env=env, cwd=REPO_ROOT, timeout=60,
+                          check=False)  # it is killed: the return code is the point
     assert proc.returncode == -signal.SIGKILL
     with pytest.warns(Warning, match="no footer"):
         got = read_recording(path)
@@ -355,9 +355,8 @@ def test_rerun_misuse_raises_instead_of_warning() -> None:
     """rerun only warns on misuse outside strict mode; the recorder's calls must raise."""
     from cosim.rerun_log import _strict_rerun
 
-    with pytest.raises(RecordingError, match="rerun failed in probe"):
-        with _strict_rerun("probe"):
-            rr.Scalars.columns(scalars=["not", "a", "number"])
+    with pytest.raises(RecordingError, match="rerun failed in probe"), _strict_rerun("probe"):
+        rr.Scalars.columns(scalars=["not", "a", "number"])
     # Strict mode was scoped to the block: the process-wide setting is back afterwards.
     from rerun.error_utils import strict_mode
 

@@ -1,4 +1,4 @@
-"""An example of a user's own controller tested against the virtual machine (issue 5).
+"""An example of a user's own controller tested against the virtual machine.
 
 This file is written exactly as a user would write it: the controller below uses only
 python-can and canopen (no code of this project), and the ``feeddrive_machine`` fixture of the

@@ -5,7 +5,7 @@ Tolerances, and why:
 * against the exact linear solution (matrix exponential, zero-order hold, per communication
   step): max error / max |signal| <= 1e-6 per output and for the twist.  RK4 at <= 10 us on a
   1554 rad/s mode has a local error ~(w h)^5 / 120 ~ 1e-11, so the observed error is ~1e-9;
-  1e-6 is the brief's bound, comfortably above it;
+  1e-6 is the bound, comfortably above it;
 * free-free mode frequency sqrt(k (1/J_m + 1/J_L)): within 0.5 % from the simulated twist, both
   by a non-parametric FFT peak (zero-padded, resolution ~0.25 %, which sees the damped
   frequency, 0.03 % below the undamped one for zeta = 0.023) and by an AR(2) fit of the sampled

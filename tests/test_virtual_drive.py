@@ -1,6 +1,6 @@
 """VirtualServoDrive (drivers.virtual_drive) in lockstep against a fake firmware.
 
-The fake firmware is a rigid inertia (J_m + J_L of physics.md §1) behind the velocity PI of
+The fake firmware is a rigid inertia (J_m + J_L of docs/physics.md §1) behind the velocity PI of
 the drive algorithm, integrated in Python at the 125 µs tick. It is enough to check the
 CANopen node: latching, PDOs, state machine, faults, heartbeat and the measuring function.
 """
@@ -36,14 +36,14 @@ from drivers.virtual_drive import VirtualServoDrive
 NODE = 3
 CYCLE_NS = 1_000_000
 TICK_S = 125e-6
-INERTIA = 5.0853e-4 + 2.6274e-4  # J_m + J_L, kg m² (physics.md §1), the axis as one mass
+INERTIA = 5.0853e-4 + 2.6274e-4  # J_m + J_L, kg m² (docs/physics.md §1), the axis as one mass
 COUNTS = 1 << 20  # EDS default 0x608F.1
 FEED_M = 0.020  # EDS default 0x2200.2 = 20 000 000 nm
 M_PER_INC = FEED_M / COUNTS
 
 
 class RigidAxisFirmware(FirmwareChannel):
-    """Fake firmware: the drive algorithm of brief A on a rigid inertia, in Python."""
+    """Fake firmware: the drive firmware's algorithm on a rigid inertia, in Python."""
 
     ticks_per_cycle = 8
 

@@ -1,4 +1,4 @@
-"""Analytic (python-control) model of the textbook ballscrew drive, physics.md §1.
+"""Analytic (python-control) model of the textbook ballscrew drive, docs/physics.md §1.
 
 Two-inertia plant (text eqs. 6.88–6.93), with damping c *between* the inertias and the
 linear viscous friction to ground of the FMU (``fmus/ballscrew/model.c``): B_m at the motor
@@ -7,7 +7,7 @@ linear viscous friction to ground of the FMU (``fmus/ballscrew/model.c``): B_m a
     J_m θm'' + c(θm' − θL') + k(θm − θL) + B_m θm' = T_m
     J_L θL'' + c(θL' − θm') + k(θL − θm) + b_L r_g² θL' = 0
 
-Both friction terms are 0 by default (physics.md §1). The FMU's Coulomb friction and its
+Both friction terms are 0 by default (docs/physics.md §1). The FMU's Coulomb friction and its
 position-dependent stiffness are not linear: :func:`ballscrew_parameters_from_plant` maps
 the plant's parameter values onto this model and lists what it does not represent.
 
@@ -20,7 +20,7 @@ Velocity loop with indirect feedback: the PI acts on the linear velocity error
 K_i∫e)``. Active damping adds the table acceleration scaled by 1/ω0 to the feedback:
 ``e = v_set − r_g·ω_m − r_g·ω_L'/ω0``.
 
-The discrete loops model the drive firmware at its tick (brief A, "Firmware algorithm"):
+The discrete loops model the drive firmware at its tick (``fmus/common/drive_firmware.c``):
 the plant is held (ZOH) over each tick, the velocity feedback is the backward difference
 of the motor angle sampled at the tick start, the table acceleration is the plant's at the
 tick start, and the PI is Tustin-discretised; the torque computed at tick k is applied
@@ -66,7 +66,7 @@ __all__ = [
 
 @dataclass(frozen=True)
 class BallscrewParameters:
-    """Parameters of the ballscrew drive and its velocity loop (defaults: physics.md §1).
+    """Parameters of the ballscrew drive and its velocity loop (defaults: docs/physics.md §1).
 
     Attributes
     ----------
@@ -630,7 +630,7 @@ def analytic_summary(
     Parameters
     ----------
     p : BallscrewParameters
-        Plant and gains (default: physics.md §1).
+        Plant and gains (default: docs/physics.md §1).
     tick_s : float
         Drive tick for the discrete values, s (125 µs).
 

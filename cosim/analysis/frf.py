@@ -1,6 +1,6 @@
 """Frequency response functions: the H1 estimator with coherence, and model evaluation.
 
-A measured FRF comes from a simulated experiment run like the real one (DESIGN.md
+A measured FRF comes from a simulated experiment run like the real one (docs/architecture.md
 "Analysis"): an excitation ``u`` injected at a drive setpoint and one or more responses
 ``y`` traced at the drive tick. The H1 estimator (Bendat & Piersol, *Random Data*)
 
@@ -26,7 +26,7 @@ from scipy import signal
 
 from cosim.errors import AnalysisError
 
-__all__ = ["Frf", "h1_frf", "frf_from_model"]
+__all__ = ["Frf", "frf_from_model", "h1_frf"]
 
 
 @dataclass(frozen=True, eq=False)  # holds arrays: compare fields explicitly
@@ -312,9 +312,9 @@ def h1_frf(
         raise AnalysisError("u is constant: the input has no power, H1 is undefined")
 
     y2 = yy if yy.ndim == 2 else yy[:, None]
-    kw: dict[str, Any] = dict(
-        fs=fs_Hz, window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend
-    )
+    kw: dict[str, Any] = {
+        "fs": fs_Hz, "window": window, "nperseg": nperseg, "noverlap": noverlap, "detrend": detrend
+    }
     f, Puu = signal.welch(uu, **kw)
     # csd(x, y) = conj(X)·Y averaged: that is G_uy, the numerator of H1.
     _, Puy = signal.csd(uu[None, :], y2.T, axis=-1, **kw)

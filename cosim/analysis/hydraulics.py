@@ -1,4 +1,4 @@
-"""Linearised hydraulics of the press-brake cylinders (physics.md §3): formulas and models.
+"""Linearised hydraulics of the press-brake cylinders (docs/physics.md §3): formulas and models.
 
 The press-brake FMU (``fmus/pressbrake``) integrates the nonlinear model; this module holds
 the closed-form figures it must reproduce and a python-control small-signal model of one
@@ -223,7 +223,7 @@ def natural_frequency(y_m: float, params: PressBrakeParameters | None = None) ->
     """Hydraulic natural frequency of the differential cylinder, rad/s.
 
     ω_h = √(β(A_A²/V_A + A_B²/V_B)/m): both oil columns act as springs on the piston
-    (physics.md §3; 521 rad/s = 82.9 Hz at mid-stroke with the defaults).
+    (docs/physics.md §3; 521 rad/s = 82.9 Hz at mid-stroke with the defaults).
 
     Parameters
     ----------
@@ -264,7 +264,7 @@ def minimum_natural_frequency(
 ) -> tuple[float, float]:
     """Lowest ω_h over the stroke and where it occurs: (rad/s, y in m).
 
-    81 Hz at y = 157 mm with the defaults (physics.md §3): the position a position-loop
+    81 Hz at y = 157 mm with the defaults (docs/physics.md §3): the position a position-loop
     gain must be designed for.
     """
     p = _p(params)
@@ -299,7 +299,7 @@ def stall_force(
     """Cylinder force stalled at full opening: p_s·A_A − p_T·A_B, N.
 
     With the valve open and no flow, the cap side reaches supply and the rod side tank
-    pressure: 655 kN at 210 bar and 589 kN at −10 % (189 bar), physics.md §3 "Capacity".
+    pressure: 655 kN at 210 bar and 589 kN at −10 % (189 bar), docs/physics.md §3 "Capacity".
 
     Parameters
     ----------
@@ -329,7 +329,7 @@ def valve_flow_gain(Q_rated_m3_s: float, dp_valve_Pa: float) -> float:
     """Flow gain per edge K = Q_rated/√(Δp_valve/2), m³/(s·√Pa).
 
     A servovalve is rated at a total drop across both edges (70 bar: 35 bar per edge);
-    75.7 L/min at 70 bar gives K = 6.75e-7 (physics.md §3).
+    75.7 L/min at 70 bar gives K = 6.75e-7 (docs/physics.md §3).
 
     Raises
     ------
@@ -488,7 +488,7 @@ def linearise(
     ``opening = 0`` it is the hold condition (K_c = 0). There the tanh Coulomb friction
     linearises to F_c/v_s = 2e6 N·s/m and overdamps the mode; without it
     (``include_coulomb=False``) only leakage and viscous friction damp it, ζ_h ≈ 0.008
-    (physics.md: ≈ 0.007).
+    (docs/physics.md: ≈ 0.007).
 
     Parameters
     ----------
@@ -655,7 +655,7 @@ def position_gain_limit(zeta_h: float, omega_h_rad_s: float) -> float:
 
     The valve-cylinder is an integrator with the lightly damped hydraulic pole pair; the P
     loop's crossover must stay below the resonance peak (≈ 9 1/s for ζ_h ≈ 0.008 and
-    521 rad/s, physics.md §3).
+    521 rad/s, docs/physics.md §3).
 
     Raises
     ------

@@ -8,7 +8,7 @@ lower linear fractional transformation (paper eq. 3)::
 
 :func:`lower_lft` evaluates it batched over frequency. The controller is the P-PI cascade of
 :mod:`cosim.analysis.rackpinion_controller` (the eight corrected transfer functions of
-physics.md §2, Tustin at the 8 kHz tick, the position P loop at 1 kHz with its transport
+docs/physics.md §2, Tustin at the 8 kHz tick, the position P loop at 1 kHz with its transport
 delay), so any (Kp, Ti, Kv, M_T) can be predicted from one measured ``P``:
 
 * :func:`predict_closed_loop` / :func:`predict_compliance` close the velocity loop first

@@ -157,7 +157,7 @@ def fit_modes(
         raise AnalysisError(f"frf_kind = {frf_kind!r}; use one of {sorted(_KIND_POWER)}")
     n_lin = 2 * n_modes + (2 if residuals else 0)
     f, H, w = band_points(frf, band_Hz, weights, 2 * n_modes + n_lin)
-    s = 1j * 2.0 * np.pi * f
+    s: NDArray[np.complex128] = np.asarray(1j * 2.0 * np.pi * f, dtype=np.complex128)
     Hc = H / s ** _KIND_POWER[frf_kind]
     rw = np.sqrt(w) / np.abs(Hc)  # relative error, weighted
 

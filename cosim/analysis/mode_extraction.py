@@ -98,7 +98,7 @@ def fit_dominant_mode(
     The default model suits the closed velocity loop measured at the motor: a zero pair
     (the table anti-resonance), the dominant pole pair, and two more poles for the fast
     real pole above the band and, in the 8 kHz loop, the fast pole pair that the
-    encoder-differentiated feedback adds (−6839 ± j741 rad/s for physics.md §1). A
+    encoder-differentiated feedback adds (−6839 ± j741 rad/s for docs/physics.md §1). A
     surplus pole moves far out of the band and does no harm; with ``n_poles=3`` the
     sampled loop's mode comes out ~0.2 % high. See :func:`fit_rational` for the
     parameters.

@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cosim.errors import AnalysisError
 
-__all__ = ["max_following_error", "settling_time", "overshoot"]
+__all__ = ["max_following_error", "overshoot", "settling_time"]
 
 
 def _series(name: str, x: ArrayLike, n: int | None = None) -> NDArray[np.float64]:

@@ -1,4 +1,5 @@
-"""The P-PI cascade with torque equalisation of the rack-and-pinion axis, as FRFs (physics.md §2).
+"""The P-PI cascade with torque equalisation of the rack-and-pinion axis, as FRFs
+(docs/physics.md §2).
 
 Velocity PIs M (master) and S (slave) on the motor velocities (rad/s), the
 torque-equalisation PI Q with weights K_TM, K_TS (:mod:`drivers.preload`), and a position P
@@ -74,7 +75,7 @@ class ControllerSettings:
         Position loop sampling period, s (1 kHz).
     position_delay_cycles : int
         Bus cycles between latching the scale and applying the command (1 in lockstep:
-        DESIGN.md "One bus cycle").
+        docs/architecture.md "One bus cycle").
     sampled : bool
         False: continuous controllers, no holds and delays (the paper's idealisation).
     """
@@ -213,7 +214,7 @@ def position_controller_frf(
 
     ``Kv/r`` continuous; sampled at the bus cycle ``T``: the command is computed from the
     scale value latched ``d`` cycles earlier and held over the cycle,
-    ``Kv/r·e^{−jω·d·T}·H_zoh(jω, T)`` (DESIGN.md "One bus cycle"; as in
+    ``Kv/r·e^{−jω·d·T}·H_zoh(jω, T)`` (docs/architecture.md "One bus cycle"; as in
     :func:`cosim.analysis.rackpinion_model.closed_loop_frf`).
 
     Returns
@@ -260,7 +261,7 @@ def excitation_gain_frf(
     The chirp ``e_i`` is added to drive i's torque command, which the equalisation
     controller feeds back (as the firmware does: ``fmus/common/drive_firmware.c`` adds the
     torque excitation before the preload probes it). It therefore enters like a change of
-    the tension torque by ``−K_TM·e1 + K_TS·e2`` besides its direct path (physics.md §2,
+    the tension torque by ``−K_TM·e1 + K_TS·e2`` besides its direct path (docs/physics.md §2,
     ``e_Q = M_T − (K_TM·τ1 − K_TS·τ2)``)::
 
         τ_cmd = K_core·y + (I + K_MT,core·[−K_TM, K_TS])·e,    u = H_u·τ_cmd

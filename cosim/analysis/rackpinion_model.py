@@ -1,4 +1,4 @@
-"""Linear model of the rack-and-pinion master–slave axis with its P-PI cascade (physics.md §2).
+"""Linear model of the rack-and-pinion master–slave axis with its P-PI cascade (docs/physics.md §2).
 
 **Plant** (:mod:`cosim.analysis.rackpinion_plant`: the FMU ``fmus/rackpinion`` without
 backlash, or with every pinion engaged). Two motors (angles θ1, θ2) drive one carriage
@@ -24,13 +24,13 @@ the linear scale.
 Two evaluations:
 
 * :func:`closed_loop_ss` is the continuous-time closed loop (python-control state space);
-  its poles are the values physics.md quotes (35.66 Hz, 3.20 % at Kp 0.5, ...).
+  its poles are the values docs/physics.md quotes (35.66 Hz, 3.20 % at Kp 0.5, ...).
 * :func:`closed_loop_frf` follows the paper's prediction method: the plant FRF matrix ``P``
   closed with the lower LFT ``F_l(P, K) = P11 + P12·K·(I − P22·K)⁻¹·P21``, velocity loop
   first, then position loop (:func:`cosim.analysis.lft.predict_closed_loop` of the model's
   P), each controller Tustin-discretised at its own rate (8 kHz, 1 kHz) and evaluated at
-  ``z = exp(jωT)``. As run by the firmware (brief F, model.c) the torque is held over each
-  tick (factor ``H_zoh(jω) = (1 − e^{−jωT})/(jωT)``), the velocity feedback is the
+  ``z = exp(jωT)``. As run by the firmware (``fmus/rackpinion/model.c``) the torque is held
+  over each tick (factor ``H_zoh(jω) = (1 − e^{−jωT})/(jωT)``), the velocity feedback is the
   backward difference of the sampled motor angle (another ``H_zoh``), and the position
   command is computed from the scale value latched one bus cycle earlier and held over the
   cycle (``e^{−jω·d·T_pos}·H_zoh,pos``). Sampler aliasing is neglected (it is far below the

@@ -1,4 +1,4 @@
-"""Linear plant of the rack-and-pinion master–slave axis (physics.md §2).
+"""Linear plant of the rack-and-pinion master–slave axis (docs/physics.md §2).
 
 The FMU ``fmus/rackpinion`` without backlash, or with every pinion engaged. Two motors
 (angles θ1, θ2) drive one carriage (x_c) through mesh springs at the rack,
@@ -85,7 +85,7 @@ class ModeRow:
         return float(2.0 * self.zeta * np.sqrt(self.k * self.m))
 
 
-#: physics.md §2: the ram driven by the carriage, and the 32 Hz mode at the tool tip only.
+#: docs/physics.md §2: the ram driven by the carriage, and the 32 Hz mode at the tool tip only.
 DEFAULT_MODES: tuple[ModeRow, ...] = (
     ModeRow(448.0, 20.94e6, 0.0223, 1.0, 1.0),
     ModeRow(1000.0, 1000.0 * (2.0 * np.pi * 32.0) ** 2, 0.03, 1.0, 0.0),
@@ -94,7 +94,7 @@ DEFAULT_MODES: tuple[ModeRow, ...] = (
 
 @dataclass(frozen=True)
 class RackPinionParameters:
-    """Plant parameters (defaults: physics.md §2, "A plant that reproduces Table 2").
+    """Plant parameters (defaults: docs/physics.md §2, "A plant that reproduces Table 2").
 
     Attributes
     ----------

@@ -151,6 +151,13 @@ def _factorise(roots: NDArray[np.complex128], sign: int) -> list[tuple[_Factor, 
     return out
 
 
+def _roots(coefs: NDArray[np.float64], order: int) -> NDArray[np.complex128]:
+    """Roots of the polynomial with ascending coefficients ``coefs`` (none for order 0)."""
+    if not order:
+        return np.zeros(0, np.complex128)
+    return np.asarray(np.roots(coefs[::-1]), dtype=np.complex128)
+
+
 def _sk_fit(
     x: NDArray[np.complex128],
     Hc: NDArray[np.complex128],
@@ -301,7 +308,7 @@ def fit_rational(
     f, H, w = band_points(frf, band_Hz, weights, n_params)
     omega = 2.0 * np.pi * f
     w_ref = float(np.sqrt(omega[0] * omega[-1]))  # normalises s for conditioning
-    x = 1j * omega / w_ref
+    x: NDArray[np.complex128] = np.asarray(1j * omega / w_ref, dtype=np.complex128)
     sw = np.sqrt(w)
     if max_delay_s is None:
         max_delay_s = 0.25 / float(f[-1])
@@ -325,8 +332,8 @@ def fit_rational(
         b, a = _sk_fit(x, Hc, sw, n_zeros, n_poles)
         if not (np.all(np.isfinite(b)) and np.all(np.isfinite(a))) or b[-1] == 0:
             continue
-        zf = _factorise(np.roots(b[::-1]) if n_zeros else np.zeros(0, complex), +1)
-        pf = _factorise(np.roots(a[::-1]) if n_poles else np.zeros(0, complex), -1)
+        zf = _factorise(_roots(b, n_zeros), +1)
+        pf = _factorise(_roots(a, n_poles), -1)
         model = _LogModel([f for f, _ in zf + pf], integrator, fit_delay, float(tau))
         tau_c = float(np.clip(tau, -tau_max, tau_max))
         th0 = np.array([0.0] + [c for _, cs in zf + pf for c in cs]

@@ -4,7 +4,7 @@
 (from its :class:`~cosim.cnc.drive_config.DriveConfig`), builds the RPDO of each cycle from a
 controlword and an SI target, decodes the drive's TPDOs into SI actual values, tracks the
 drive's EMCY and heartbeat frames, and walks the CiA 402 state machine with cyclic
-controlwords. One cycle of the lockstep loop (DESIGN.md "One bus cycle")::
+controlwords. One cycle of the lockstep loop (docs/architecture.md "One bus cycle")::
 
     bus.send(axis.rpdo_frame(axis.next_controlword(), target_m, timestamp_s=t))
     bus.send(sync_frame(timestamp_s=t))

@@ -47,7 +47,7 @@ MODE_TARGET: dict[OperationMode, int] = {
 CONTROLWORD = (0x6040, 0, 16)
 STATUSWORD = (0x6041, 0, 16)
 POSITION_ACTUAL = (0x6064, 0, 32)
-_DRIVE_TICK_US = 125  # the bus cycle is a whole number of drive ticks (DESIGN.md "Time")
+_DRIVE_TICK_US = 125  # the bus cycle is a whole number of drive ticks (docs/architecture.md "Time")
 
 
 def interpolation_period(cycle_us: int) -> tuple[int, int]:

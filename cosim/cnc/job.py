@@ -33,14 +33,13 @@ import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Self
 
 import numpy as np
 
 from cosim.cnc.axis_node import CncAxisNode
 from cosim.cnc.bus_master import BusMaster
 from cosim.cnc.controller import CncController
-from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.plan import CncPlan, CncProgram, ReversingMoves
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of, feed_constants_of
@@ -105,12 +104,12 @@ class CncJobResult:
         """A few lines for the console."""
         s = self.summary
         lines = [
-            f"{s['machine']} over {s['bus']} ({s['stepping']}): {s['cycles']} cycles, "
-            f"{s['simulated_time_s']:.3f} s simulated at a real-time factor of "
-            f"{s['realtime_factor']:.1f}",
-            f"moves: {s['moves_done']}, max |following error| "
-            f"{s['max_following_error_m'] * 1e6:.2f} µm, end error "
-            f"{s['final_position_error_m'] * 1e6:+.2f} µm",
+            (f"{s['machine']} over {s['bus']} ({s['stepping']}): {s['cycles']} cycles, "
+             f"{s['simulated_time_s']:.3f} s simulated at a real-time factor of "
+             f"{s['realtime_factor']:.1f}"),
+            (f"moves: {s['moves_done']}, max |following error| "
+             f"{s['max_following_error_m'] * 1e6:.2f} µm, end error "
+             f"{s['final_position_error_m'] * 1e6:+.2f} µm"),
         ]
         if s.get("realtime"):
             rt = s["realtime"]
@@ -211,7 +210,7 @@ class CncJob:
                 self.master = LockstepMaster(clock, self.cnc, self.machine.drives,
                                              self.machine.plant, observers, pacer=self.pacer)
                 drives = self.machine.drives
-                serving = lambda i: drives[i].serving()  # noqa: E731
+                serving = lambda i: drives[i].serving()
             else:
                 self.cnc.stamp_tpdos_with_sync = True
                 self.master = BusMaster(clock, self.cnc, self.bus, observers, pacer=self.pacer,
@@ -403,7 +402,7 @@ class CncJob:
             except Exception:  # noqa: BLE001, S110 - closing must go on
                 pass
 
-    def __enter__(self) -> CncJob:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -217,7 +217,7 @@ class JerkLimitedProfile:
         self, period_ns: int, *, extra_ns: int = 0
     ) -> tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64],
                NDArray[np.float64], NDArray[np.float64]]:
-        """Sample the move on an integer-ns grid ``t = n·period_ns`` (DESIGN.md "Time").
+        """Sample the move on an integer-ns grid ``t = n·period_ns`` (docs/architecture.md "Time").
 
         Parameters
         ----------

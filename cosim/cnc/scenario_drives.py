@@ -16,13 +16,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from cosim.cnc.drive_config import DriveConfig
-from cosim.errors import ScenarioError
-from cosim.plant_check import feed_constant_m, read_plant_fmu
+from cosim.plant_check import feed_constant_m, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario, parse_pdo_mappings
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import FirmwareGains
 from drivers.od import SERVO_DRIVE_EDS
-from fmus.build import available_plants, ensure_fmu
 
 if TYPE_CHECKING:
     import can
@@ -50,24 +48,6 @@ def feed_constants_of(scenario: Scenario) -> list[float]:
         return [ax.feed_constant_m for ax in scenario.axes]
     md = read_plant_fmu(plant_fmu_path(scenario))
     return [feed_constant_m(md, scenario, i) for i in range(len(scenario.axes))]
-
-
-def plant_fmu_path(scenario: Scenario) -> Path:
-    """The plant FMU of the machine file: its path, or the shipped plant built on demand.
-
-    Raises
-    ------
-    ScenarioError
-        For an unknown shipped plant (the message lists the shipped ones).
-    """
-    if scenario.machine.fmu_is_path:
-        return Path(scenario.machine.fmu)
-    if scenario.machine.fmu not in available_plants():
-        raise ScenarioError(
-            f"machine.fmu = {scenario.machine.fmu!r} is neither a shipped plant "
-            f"({', '.join(available_plants())}) nor a path to an FMU (end it in .fmu)"
-        )
-    return ensure_fmu(scenario.machine.fmu)
 
 
 def drive_config_of(

@@ -7,6 +7,7 @@ from pathlib import Path
 from cosim.analysis.deviation import format_deviation_of, unmodelled_statement
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
+from cosim.commissioning.torque_axes_report import bus_table, move_table
 from cosim.report import Section, Table, event_table, write_report
 
 _ROWS = (
@@ -61,26 +62,11 @@ def write_ballscrew_report(result: CommissioningResult, out_dir: Path) -> Path:
         c_ad["peak_attenuation_dB"], format_deviation_of(c_ad, "peak_attenuation_dB", "dB"),
         d_ad["peak_attenuation_dB"], format_deviation_of(d_ad, "peak_attenuation_dB", "dB"),
     ]])  # fmt: skip
-    mv = s["move"]
-    move = Table(["quantity", "value"], [
-        ["distance [mm]", 1e3 * mv["distance_m"]],
-        ["profile duration [s]", mv["profile_duration_s"]],
-        ["position gain Kv [1/s]", mv["Kv_1_s"]],
-        ["position feedback", mv["position_feedback"]],
-        ["max following error [µm]", 1e6 * mv["max_following_error_m"]],
-        ["settling time after the profile end [ms]", 1e3 * mv["settling_time_s"]],
-        ["overshoot [µm]", 1e6 * mv["overshoot_m"]],
-    ])
+    move = move_table(s["move"])
     b = s["bus"]
-    bus = Table(["quantity", "value"], [
-        ["bit rate [bit/s]", b["bitrate"]],
-        ["measured mean load [%]", b["load_percent"]],
-        ["measured peak load (100 ms windows) [%]", b["load_percent_peak"]],
-        ["cyclic budget: PDOs + SYNC [%]", b["load_percent_cyclic_budget"]],
-        ["frames on the bus", b["frames"]],
-        ["frames ignored by the drive (unknown COB-ID / short RPDO)",
-         b["drive_counters"]["unknown_cob_id"] + b["drive_counters"]["rpdo_too_short"]],
-    ])
+    bus = bus_table(b, [
+        "frames ignored by the drive (unknown COB-ID / short RPDO)",
+        b["drive_counters"]["unknown_cob_id"] + b["drive_counters"]["rpdo_too_short"]])
     sentence = unmodelled_statement(s["analytic"].get("unmodelled_parameters", []))
     unmodelled = [sentence] if sentence else []
     load_text, load_tables = report_section(s)

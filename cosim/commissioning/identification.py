@@ -1,4 +1,4 @@
-"""The paper's open-loop identification on the virtual machine (paper §3.2, physics.md §2).
+"""The paper's open-loop identification on the virtual machine (paper §3.2, docs/physics.md §2).
 
 At low gains (Kv 1, Ti 50 ms, Kp 0.05, preload 10 %) three experiments are run over the bus,
 each traced synchronously at the drive tick with force, tool tip, both motor velocities, the

@@ -1,9 +1,9 @@
-"""Virtual commissioning of the electrohydraulic press brake (issue 4, physics.md §3).
+"""Virtual commissioning of the electrohydraulic press brake (docs/physics.md §3).
 
 Over the bus, as on the machine:
 
 1. **bring-up** of the two hydraulic axis drives Y1 (node ``drive.node_id``) and Y2 (the
-   next node) by SDO in CSP (the CiA 402-like mapping of :mod:`drivers.hydraulic_channel`:
+   next node) by SDO in CSP (the CiA 402-like mapping of :mod:`cosim.hydraulic_plant`:
    one 5 µm encoder count per increment), then 0x6080 (max speed) and 0x6085 (quick-stop
    deceleration) by SDO, and Operation enabled through the CiA 402 state machine;
 2. the **CNC bending cycle** at 1 kHz in CSP, one target per cylinder from the same time
@@ -55,7 +55,7 @@ from cosim.plant import PlantStepper
 from cosim.scenario import PressBrakeSection, Scenario
 from drivers.cia402 import OperationMode
 
-ENTITY = "/pressbrake/y"
+ENTITY = "/pressbrake/y1"  # the first axis of the machine file; Y2 is /pressbrake/y2
 PLOTS = {"bend": "bend_cycle.png"}
 #: Programmable tilt limit (the FMU's mechanical stop is 3.2°).
 MAX_TILT_RAD = math.radians(3.0)

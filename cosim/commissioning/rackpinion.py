@@ -1,4 +1,4 @@
-"""Virtual commissioning of the rack-and-pinion master–slave axis (the paper, physics.md §2).
+"""Virtual commissioning of the rack-and-pinion master–slave axis (the paper, docs/physics.md §2).
 
 Over the bus, as on the machine of the paper:
 
@@ -25,7 +25,7 @@ import math
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
@@ -101,10 +101,13 @@ class PositionHold:
 
 
 def mode_dict(m: Mode) -> dict[str, float]:
-    """A fitted mode as the summary and the sweep table report it (SI, ζ a fraction)."""
+    """A fitted mode as the summary and the sweep table report it (SI, ζ a fraction; a
+    modal stiffness or mass the fit could not give is NaN, null in JSON)."""
+    nan = float("nan")
+    k, mass = m.modal_stiffness_N_per_m, m.modal_mass_kg
     return {"f_Hz": m.f_Hz, "wn_rad_s": m.wn_rad_s, "zeta": m.zeta,
-            "modal_stiffness_N_per_m": m.modal_stiffness_N_per_m,
-            "modal_mass_kg": m.modal_mass_kg}
+            "modal_stiffness_N_per_m": nan if k is None else k,
+            "modal_mass_kg": nan if mass is None else mass}
 
 
 def tool_tip_frf(traces: dict[str, np.ndarray], tick_s: float, sweep_samples: int) -> Frf:
@@ -126,7 +129,8 @@ def tool_tip_frf(traces: dict[str, np.ndarray], tick_s: float, sweep_samples: in
 
 
 def fit_tool_tip_modes(
-    frf: Frf, band_Hz: tuple[float, float], n_modes: int, frf_kind: str = "accelerance"
+    frf: Frf, band_Hz: tuple[float, float], n_modes: int,
+    frf_kind: Literal["compliance", "mobility", "accelerance"] = "accelerance",
 ) -> tuple[Mode, list[Mode], Any]:
     """The 35 Hz tool-tip mode (fitted with its neighbours), all fitted modes, and the fit."""
     fit = fit_modes(frf, band_Hz, n_modes, frf_kind=frf_kind)
@@ -270,6 +274,7 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
     load_table = run_entry([axis.config for axis in session.cnc.axes], sc.bus.bitrate,
                            session.cnc.heartbeat_ms)
     session.load.stop()
+    assert frf.coherence is not None  # H1 always estimates it
     coh = frf.coherence[(frf.f_Hz >= band[0]) & (frf.f_Hz <= band[1])]
     summary: dict[str, Any] = {
         "machine": sc.machine.name,

@@ -19,10 +19,12 @@ when a step fails, so the recording keeps everything up to the fault.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
+from typing import Self
 
 import numpy as np
 
@@ -31,7 +33,7 @@ from cosim.cnc.bringup import BringUpReport
 from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of
-from cosim.errors import CommissioningError
+from cosim.errors import CommissioningError, ScenarioError
 from cosim.machine import VirtualMachine
 from cosim.master import LockstepMaster
 from cosim.observers import BusTrace, Progress, SignalRecorder
@@ -226,6 +228,22 @@ class CommissioningSession:
                                for n in (p.x_load, p.v_load, p.omega_m))))
         csv = OperationMode.CSV
         nan = math.nan
+        if len(picks) == 1:  # one axis: the tight path, no loop and no list per cycle
+            _, i_x, i_v, i_w = picks[0]
+            if min(i_x, i_v, i_w) < 0:
+                raise ScenarioError(f"axes[0] ({axes[0].name}): the recorded plant signals "
+                                    "need the x_load, v_load and omega_m ports")
+
+            def sample_one() -> tuple[float, ...]:
+                a = cnc.axes[0].actual  # the axis object is replaced at each bring-up
+                outputs = plant.outputs  # read from the FMU once per cycle
+                d = self.demand_m
+                x = a.scale_position_m
+                v_cmd = cnc.target if cnc.axes[0].config.mode is csv else 0.0
+                return (d, x, a.position_m, d - x, v_cmd, a.velocity_m_s, a.torque_Nm,
+                        float(a.statusword or 0), outputs[i_x], outputs[i_v], outputs[i_w])
+
+            return SignalRecorder(list(self._signal_units()), sample_one)
 
         def sample() -> tuple[float, ...]:
             outputs = plant.outputs  # read from the FMU once per cycle
@@ -330,7 +348,7 @@ class CommissioningSession:
         drive = self.machine.drives[node]
         parts: list[Measurement] = []
         cycle_s = self.master.clock.cycle_ns * 1e-9
-        n_cycles = int(math.ceil(duration_s / cycle_s)) + 2
+        n_cycles = math.ceil(duration_s / cycle_s) + 2
         for _ in range(repeats):
             self.sdo_write(
                 (OBJ_MEASURING, 3, int(Sweep.LINEAR_CHIRP)),
@@ -396,12 +414,10 @@ class CommissioningSession:
         """Close recorder, trace, buses and FMU (idempotent, in reverse order of opening)."""
         while self._closers:
             closer = self._closers.pop()
-            try:
+            with contextlib.suppress(Exception):  # closing must go on
                 closer()
-            except Exception:  # noqa: BLE001 - closing must go on
-                pass
 
-    def __enter__(self) -> CommissioningSession:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(

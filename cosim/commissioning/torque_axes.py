@@ -369,7 +369,7 @@ def _run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
         session.demand_m = start
     else:
         session.demands_m[r.index] = start
-    n_cycles = int(math.ceil((profile.duration_s + mv.dwell_s) / cycle_s))
+    n_cycles = math.ceil((profile.duration_s + mv.dwell_s) / cycle_s)
     on = "" if len(runs) == 1 else f"{r.name}: "
     session.event(f"{on}move {mv.distance_m} m from {start:.6f} m, {n_cycles} cycles")
     session.run(n_cycles, program)

@@ -31,6 +31,32 @@ def _get(d: dict[str, Any], path: tuple[str, ...]) -> dict[str, Any] | None:
     return d
 
 
+def move_table(mv: dict[str, Any]) -> Table:
+    """The point-to-point move of a summary's ``move`` section (SI values shown in mm, µm,
+    ms)."""
+    return Table(["quantity", "value"], [
+        ["distance [mm]", 1e3 * mv["distance_m"]],
+        ["profile duration [s]", mv["profile_duration_s"]],
+        ["position gain Kv [1/s]", mv["Kv_1_s"]],
+        ["position feedback", mv["position_feedback"]],
+        ["max following error [µm]", 1e6 * mv["max_following_error_m"]],
+        ["settling time after the profile end [ms]", 1e3 * mv["settling_time_s"]],
+        ["overshoot [µm]", 1e6 * mv["overshoot_m"]],
+    ])
+
+
+def bus_table(b: dict[str, Any], *extra: list[Any]) -> Table:
+    """The bus of a summary's ``bus`` section, with ``extra`` rows after it."""
+    return Table(["quantity", "value"], [
+        ["bit rate [bit/s]", b["bitrate"]],
+        ["measured mean load [%]", b["load_percent"]],
+        ["measured peak load (100 ms windows) [%]", b["load_percent_peak"]],
+        ["cyclic budget: PDOs + SYNC [%]", b["load_percent_cyclic_budget"]],
+        ["frames on the bus", b["frames"]],
+        *extra,
+    ])
+
+
 def _axis_sections(name: str, s: dict[str, Any], out_dir: Path, single: bool) -> list[Section]:
     modal = Table(["quantity", "ω_n [rad/s]", "f [Hz]", "ζ [%]"])
     for label, path in _ROWS:
@@ -47,16 +73,7 @@ def _axis_sections(name: str, s: dict[str, Any], out_dir: Path, single: bool) ->
         ]))
     else:
         text.append("The axis has no acceleration signal: no active damping was measured.")
-    mv = s["move"]
-    move = Table(["quantity", "value"], [
-        ["distance [mm]", 1e3 * mv["distance_m"]],
-        ["profile duration [s]", mv["profile_duration_s"]],
-        ["position gain Kv [1/s]", mv["Kv_1_s"]],
-        ["position feedback", mv["position_feedback"]],
-        ["max following error [µm]", 1e6 * mv["max_following_error_m"]],
-        ["settling time after the profile end [ms]", 1e3 * mv["settling_time_s"]],
-        ["overshoot [µm]", 1e6 * mv["overshoot_m"]],
-    ])
+    move = move_table(s["move"])
     fits = s["fits"]
     fit = Table(["fit", "rms log10 error"],
                 [[k, v] for k, v in fits["rms_log_error"].items()])
@@ -76,25 +93,21 @@ def write_torque_axes_report(result: CommissioningResult, out_dir: Path) -> Path
     single = len(axes) == 1
     analytic = s.get("analytic") or {}
     intro = [
-        f"Machine `{s['machine']}` (type `{s['machine_type']}`, plant FMU "
-        f"`{s['plant_fmu']}`), drive firmware on the **{s['firmware_path']}** path. "
-        f"Simulated {s['simulated_time_s']:.2f} s at a real-time factor of "
-        f"{s['realtime_factor']:.1f} (lockstep, one process).",
-        "Every value below is measured on the simulated axes through the bus, as on a real "
-        "machine: the drive's measuring function injects a chirp and traces at the drive "
-        "tick; H1 FRFs are fitted with a rational model.",
+        (f"Machine `{s['machine']}` (type `{s['machine_type']}`, plant FMU "
+         f"`{s['plant_fmu']}`), drive firmware on the **{s['firmware_path']}** path. "
+         f"Simulated {s['simulated_time_s']:.2f} s at a real-time factor of "
+         f"{s['realtime_factor']:.1f} (lockstep, one process)."),
+        ("Every value below is measured on the simulated axes through the bus, as on a real "
+         "machine: the drive's measuring function injects a chirp and traces at the drive "
+         "tick; H1 FRFs are fitted with a rational model."),
     ]
     if analytic.get("model") is None:
         intro.append(f"**No analytic model:** {analytic.get('note', 'none for this machine')}. "
                      "The figures stand alone; compare them with your own model.")
     b = s["bus"]
-    bus = Table(["quantity", "value"], [
-        ["bit rate [bit/s]", b["bitrate"]],
-        ["measured mean load [%]", b["load_percent"]],
-        ["measured peak load (100 ms windows) [%]", b["load_percent_peak"]],
-        ["cyclic budget: PDOs + SYNC [%]", b["load_percent_cyclic_budget"]],
-        ["frames on the bus", b["frames"]],
-    ])
+    bus = bus_table(b, [
+        "frames ignored by the first drive (unknown COB-ID / short RPDO)",
+        b["drive_counters"]["unknown_cob_id"] + b["drive_counters"]["rpdo_too_short"]])
     load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [Section("Summary", intro, [])]

@@ -20,7 +20,6 @@ from pathlib import Path
 from typing import Any
 
 from cosim.cnc.job import CncJobResult, run_cnc_job
-from cosim.cnc.scenario_drives import plant_fmu_path
 from cosim.commissioning.result import CommissioningResult
 from cosim.machines import ballscrew, pressbrake, rackpinion, torque_axes
 from cosim.machines.registry import (
@@ -31,7 +30,7 @@ from cosim.machines.registry import (
     machine_types,
     register,
 )
-from cosim.plant_check import check_plant, read_plant_fmu
+from cosim.plant_check import check_plant, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario, load_scenario
 
 #: The shipped machine types' modules (each registers its type on import).
@@ -109,14 +108,14 @@ def run_cnc(scenario: Scenario, out_dir: Path, **kwargs: Any) -> CncJobResult:
 
 
 __all__ = [
-    "run_cnc",
-    "run_commissioning",
     "ENTRY_POINT_GROUP",
-    "MachineType",
     "SHIPPED_TYPES",
+    "MachineType",
     "check_machine",
     "load_machine",
     "machine_type",
     "machine_types",
     "register",
+    "run_cnc",
+    "run_commissioning",
 ]

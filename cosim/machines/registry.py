@@ -100,7 +100,7 @@ def _load_entry_points() -> None:
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         try:
             obj = ep.load()
-        except Exception as err:  # noqa: BLE001 - a broken plug-in is named, not fatal
+        except Exception as err:
             raise ScenarioError(f"machine type plug-in {ep.name!r} ({ep.value}) does not "
                                 f"load: {err}") from err
         if not isinstance(obj, MachineType):

@@ -75,12 +75,11 @@ first mismatches.
 
 from __future__ import annotations
 
-from typing import Any
-
 import argparse
 import json
 import math
 from pathlib import Path
+from typing import Any
 
 from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_CODES_HELP, EXIT_OK, EXIT_USAGE
 from cosim.replay.compare import (
@@ -116,33 +115,33 @@ from cosim.replay.trace import (
 )
 
 __all__ = [
-    "NMT_COB_ID",
-    "SYNC_COB_ID",
     "EMCY_BASE",
-    "TIME_COB_ID",
-    "TPDO_BASES",
-    "RPDO_BASES",
-    "SDO_TX_BASE",
-    "SDO_RX_BASE",
     "HEARTBEAT_BASE",
     "MISMATCHES_LISTED",
-    "default_cnc_node_id",
-    "ReplayError",
-    "TraceFileError",
-    "Side",
-    "TraceFrame",
-    "read_trace",
-    "frame_side",
-    "describe_cob_id",
-    "Segment",
-    "SplitTrace",
-    "split_trace",
+    "NMT_COB_ID",
+    "RPDO_BASES",
+    "SDO_RX_BASE",
+    "SDO_TX_BASE",
+    "SYNC_COB_ID",
+    "TIME_COB_ID",
+    "TPDO_BASES",
     "Mismatch",
+    "ReplayError",
     "ReplayResult",
-    "replay_to_machine",
-    "replay_to_cnc",
+    "Segment",
+    "Side",
+    "SplitTrace",
+    "TraceFileError",
+    "TraceFrame",
+    "default_cnc_node_id",
+    "describe_cob_id",
+    "frame_side",
+    "read_trace",
     "register",
+    "replay_to_cnc",
+    "replay_to_machine",
     "run_replay_command",
+    "split_trace",
 ]
 
 # ---------------------------------------------------------------------------------- CLI

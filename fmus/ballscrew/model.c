@@ -1,4 +1,4 @@
-/* Ballscrew feed drive plant (physics.md §1, textbook §6.6), with the drive firmware.
+/* Ballscrew feed drive plant (docs/physics.md §1, textbook §6.6), with the drive firmware.
  *
  * Two-inertia torsional model, damping c between the inertias (text eqs. 6.88-6.93):
  *   J_m th_m'' = T_m - c(w_m - w_L) - k(th_m - th_L) - B_m w_m - T_c_m tanh(w_m/w_s)

@@ -1,4 +1,4 @@
-/* Drive firmware, one call per drive tick. See drive_firmware.h and brief section 2:
+/* Drive firmware, one call per drive tick. See drive_firmware.h. The steps:
  * encoder differentiation, optional acceleration feedback, CSP/CSV/CST setpoints,
  * Tustin velocity PI, current loop (gain or Tustin first-order lag), torque limit with
  * conditional anti-windup. Keep the operation order identical to
@@ -80,7 +80,7 @@ double drive_firmware_tick(DriveFirmwareState *s, const DriveFirmwareGains *g,
     }
     v_fb = g->feedback_scale * (theta_q - s->theta_q_prev) / dt_s;
     s->theta_q_prev = theta_q;
-    /* 2. active damping: table acceleration added to the feedback (physics.md §1) */
+    /* 2. active damping: table acceleration added to the feedback (docs/physics.md §1) */
     if (g->acc_gain_s != 0.0) v_fb += g->acc_gain_s * a_load;
     exc = (k < c->n_exc) ? c->exc[k] : 0.0;
     integrator_new = 0.0;

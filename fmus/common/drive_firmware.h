@@ -1,6 +1,6 @@
 /* Drive firmware: the per-tick current and velocity loops of a virtual servo drive.
  *
- * This is the "fast path" of DESIGN.md "Speed": it runs once per drive tick inside the
+ * This is the "fast path" of docs/architecture.md "Speed": it runs once per drive tick inside the
  * plant FMU, so Python crosses into C once per bus cycle. It is a plain struct and
  * function so a plant with several motors embeds one DriveFirmwareState per drive (its FMI
  * variables carry a name prefix such as fw1_ / fw2_). drivers/firmware.py:PythonFirmware

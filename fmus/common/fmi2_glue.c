@@ -543,7 +543,7 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
         return fail(m, "fmi2DoStep: communicationStepSize = %g s must be finite and > 0",
                     communicationStepSize);
     }
-    /* Integer time (DESIGN.md "Time"): compare in whole ns, never as float sums. */
+    /* Integer time (docs/architecture.md "Time"): compare in whole ns, never as float sums. */
     t_ns = llround(currentCommunicationPoint * 1e9);
     h_ns = llround(communicationStepSize * 1e9);
     now_ns = m->tick_count * m->tick_ns;

@@ -5,7 +5,7 @@
  *     v_ff = (x_t - x_prev)/(n dt); x_prev := x_t on the first active tick after OFF.
  *  2. position PI on the 0.005 mm encoder: e = x_ref - y_enc, v_cmd = v_ff + Kv e + Ki I.
  *     The encoder is not differentiated (one count per tick is 40 mm/s at 8 kHz).
- *  3. meter-in flow linearisation (physics.md §3 orifice law Q = K u sqrt(dp)): down
+ *  3. meter-in flow linearisation (docs/physics.md §3 orifice law Q = K u sqrt(dp)): down
  *     u = v_cmd A_A/(K sqrt(p_s - pA)), up u = v_cmd A_B/(K sqrt(p_s - pB)), dp floored at
  *     dp_min, so the velocity loop gain stays Kv whatever the load pressure;
  *     minus the dynamic force feedback K_dpf (F - F_lp), F = pA A_A - pB A_B,
@@ -16,7 +16,7 @@
  *     the direction e pushes, and only while |e| <= e_band.
  *
  * Why: leakage and viscous friction alone damp the ~83 Hz hydraulic mode with zeta_h ~
- * 0.007 (physics.md §3), which limits a plain P loop to Kv < 2 zeta_h w_h ~ 9 1/s, and a P
+ * 0.007 (docs/physics.md §3), which limits a plain P loop to Kv < 2 zeta_h w_h ~ 9 1/s, and a P
  * loop leaves a load error (tests: a 20 kN step at mid-stroke leaves ~0.1 mm with Kv = 8).
  * So position PI (defaults Kv = 30 1/s, Ki = 300 1/s^2):
  *  - the integral removes the load error (the 20 kN step is back within 0.3 um; bending

@@ -1,6 +1,7 @@
 /* Hydraulic axis firmware of the press brake: one controller per cylinder, run
- * at every drive tick inside the press-brake FMU (the fast path of DESIGN.md "Speed", like
- * fmus/common/drive_firmware.c for the servo drives) and commanded once per bus cycle.
+ * at every drive tick inside the press-brake FMU and commanded once per bus cycle (the fast
+ * path of docs/architecture.md "Speed", like fmus/common/drive_firmware.c for the servo
+ * drives).
  * FMI variables carry the prefixes hy1_ / hy2_. drivers/hydraulic_firmware.py is the same
  * algorithm, operation for operation; the two agree to rounding
  * (tests/test_hydraulic_firmware.py). The control law and why it was chosen are in

@@ -1,4 +1,4 @@
-/* Electrohydraulic CNC press brake plant (physics.md §3, textbook §6.7).
+/* Electrohydraulic CNC press brake plant (docs/physics.md §3, textbook §6.7).
  *
  * Two servovalve-controlled differential cylinders Y1 (at -span/2) and Y2 (at +span/2)
  * carry one rigid ram with heave and tilt. y is measured DOWNWARDS from the top of the
@@ -11,7 +11,7 @@
  *   12 p                       supply (accumulator) pressure (Pa)
  *   13 eps                     pump displacement fraction
  *
- * Per side (physics.md §3 "Model, per cylinder"):
+ * Per side (docs/physics.md §3 "Model, per cylinder"):
  *   spool    xv'' = w_v^2 (sat(u) - xv) - 2 zeta_v w_v xv',  metering opening x = sat(xv)
  *   flows    ssqrt(d) = d / (d^2 + dp_lin^2)^(1/4): sgn(d) sqrt|d| for |d| >> dp_lin,
  *            linear (slope 1/sqrt(dp_lin)) below, smooth everywhere
@@ -142,7 +142,7 @@ static double stop_force(double pen, double vin, double k, double c, double ramp
     return f > 0.0 ? f : 0.0;
 }
 
-/* Sheet load on loading (physics.md §3 F_bend), N. */
+/* Sheet load on loading (docs/physics.md §3 F_bend), N. */
 static double bend_loading(const ModelVariables *v, double delta) {
     return v->F_b * (1.0 - exp(-delta / v->delta_0)) * (1.0 + v->bend_hardening * delta / v->delta_h);
 }

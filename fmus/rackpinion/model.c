@@ -1,4 +1,4 @@
-/* Rack-and-pinion master-slave feed drive (physics.md §2, "A plant that reproduces
+/* Rack-and-pinion master-slave feed drive (docs/physics.md §2, "A plant that reproduces
  * Table 2"), with the drive firmware of both motors and the preload controller.
  *
  * Two motors drive one carriage through pinions on a rack. Mesh deflection of pinion i at

@@ -1,6 +1,6 @@
 /* Torque-equalisation (preload) controller of a master-slave double-pinion drive.
  *
- * physics.md §2, corrected structure of the paper's Fig. 1 (eqs. 7-14 with the errata):
+ * docs/physics.md §2, corrected structure of the paper's Fig. 1 (eqs. 7-14 with the errata):
  *     e_Q = M_T - (K_TM tau1 - K_TS tau2),   u = Q e_Q,   Q = Kp (1 + 1/(Ti s))
  * and u is added to the master's speed setpoint and subtracted from the slave's, so the
  * static torques settle at tau1 = +M_T, tau2 = -M_T (no net axis force).

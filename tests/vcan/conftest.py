@@ -1,4 +1,4 @@
-"""Fixtures of the tests that need a real SocketCAN ``vcan0`` (issue 5, "vcan tests in CI").
+"""Fixtures of the tests that need a real SocketCAN ``vcan0`` (run in CI by ``.ci/vcan-vm``).
 
 Every test under tests/vcan/ gets the ``vcan`` marker and is skipped, with the reason and the
 way to get a vcan0, when the kernel has none; with ``FEEDDRIVE_REQUIRE_VCAN=1`` (set by

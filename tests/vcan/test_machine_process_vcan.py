@@ -1,5 +1,5 @@
 """``cosim machine ballscrew --bus socketcan:vcan0`` in its own process, driven by a controller
-written with python-can alone, and its trace captured (issue 5: vcan tests, trace capture).
+written with python-can alone, and its trace captured.
 
 The controller below is a user's minimal CiA 402 master on raw frames: NMT (CiA 301 §7.2.8.3),
 expedited SDO (CiA 301 §7.2.4.3), RPDO2 = controlword 0x6040 + target velocity 0x60FF, SYNC,

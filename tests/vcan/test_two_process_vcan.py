@@ -26,7 +26,6 @@ import pytest
 
 from cosim.machines import load_machine
 from cosim.machines import run_cnc as run_cnc_job
-from cosim.scenario import load_scenario
 
 from .conftest import CosimProcess
 

@@ -1,7 +1,7 @@
 """Regenerate the ballscrew reference results from the linear model (no FMU involved).
 
 The reference is the exact zero-order-hold discretisation (python-control
-``sample_system(..., 'zoh')``) of the two-inertia model of physics.md §1 with the default
+``sample_system(..., 'zoh')``) of the two-inertia model of docs/physics.md §1 with the default
 parameters, driven by a fixed torque multisine held over each 125 µs tick. The FMU
 integrates the same model with RK4 sub-steps, so it must match to about 1e-6 relative
 (tests/test_fmu_ballscrew.py uses 1e-5).
@@ -19,7 +19,7 @@ import control as ct
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-#: Default parameters (physics.md §1): J_m, J_L in kg m², k in N m/rad, c in N m s/rad.
+#: Default parameters (docs/physics.md §1): J_m, J_L in kg m², k in N m/rad, c in N m s/rad.
 J_M, J_L, K_T, C, H_P = 5.0853e-4, 2.6274e-4, 418.15, 0.0121, 0.020
 TICK_S = 125e-6
 N_TICKS = 800

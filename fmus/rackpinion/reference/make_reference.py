@@ -1,13 +1,13 @@
 """Regenerate the rack-and-pinion reference results from the linear model (no FMU involved).
 
 The reference is the exact zero-order-hold discretisation (python-control
-``sample_system(..., 'zoh')``) of the linear plant of physics.md §2 with the default
+``sample_system(..., 'zoh')``) of the linear plant of docs/physics.md §2 with the default
 parameters (``cosim.analysis.rackpinion_model.plant_ss``: two motors, mesh springs, carriage,
 ram and 32 Hz mode), driven by fixed multisines of both motor torques and the tool-tip force
 held over each 125 µs tick. The FMU integrates the same model with RK4, so it matches to
 about 1e-7 of each signal's peak (tests/test_fmu_rackpinion.py allows 1e-6).
 
-The expected modal values (``modes.toml``) are physics.md's and the paper's; they are
+The expected modal values (``modes.toml``) are docs/physics.md's and the paper's; they are
 checked by tests/test_rackpinion_model.py and are not written by this script.
 
 Run from the repository root::
