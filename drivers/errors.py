@@ -17,3 +17,11 @@ class ProtocolError(DriversError, RuntimeError):
 
 class FirmwareError(DriversError, ValueError):
     """A drive firmware parameter or command is invalid."""
+
+
+class EdsWarning(DriversError, UserWarning):
+    """Root of the warnings of an EDS file that loads with an assumption.
+
+    Each message names the file, the section and what was assumed. The subclasses in
+    :mod:`drivers.od` tell the cases apart, so a caller can filter one of them.
+    """

@@ -117,3 +117,23 @@ def test_cosim_list_shows_types_and_machines(capsys: pytest.CaptureFixture[str])
     assert main(["list"]) == 0
     out = capsys.readouterr().out
     assert "torque_axes" in out and "drives y1@1, y2@2" in out
+
+
+def test_the_command_line_starts_without_the_analysis_stack() -> None:
+    """``cosim machine``, ``cnc``, ``busload`` ... and a loaded machine file need no
+    python-control, SciPy, matplotlib or Rerun: the machine types load their jobs when they
+    run (the serving process starts in a fraction of a second, also in an emulated VM)."""
+    import subprocess
+    import sys
+
+    script = (
+        "import sys, cosim.cli\n"
+        "cosim.cli.build_parser()\n"
+        "from cosim.machines import load_machine\n"
+        "load_machine('ballscrew')\n"
+        "print(sorted(m for m in ('control', 'scipy', 'matplotlib', 'rerun') "
+        "if m in sys.modules))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                         timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

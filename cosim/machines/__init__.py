@@ -17,10 +17,8 @@ checks it against its machine type (:mod:`cosim.machines.registry`) and its plan
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from cosim.cnc.job import CncJobResult, run_cnc_job
-from cosim.commissioning.result import CommissioningResult
 from cosim.machines import ballscrew, pressbrake, rackpinion, torque_axes
 from cosim.machines.registry import (
     ENTRY_POINT_GROUP,
@@ -32,6 +30,10 @@ from cosim.machines.registry import (
 )
 from cosim.plant_check import check_plant, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario, load_scenario
+
+if TYPE_CHECKING:
+    from cosim.cnc.job import CncJobResult
+    from cosim.commissioning.result import CommissioningResult
 
 #: The shipped machine types' modules (each registers its type on import).
 SHIPPED_TYPES = (torque_axes, ballscrew, rackpinion, pressbrake)
@@ -103,6 +105,8 @@ def run_commissioning(
 def run_cnc(scenario: Scenario, out_dir: Path, **kwargs: Any) -> CncJobResult:
     """``cosim cnc``: our CNC's job with the plan of the machine file's type
     (:func:`cosim.cnc.job.run_cnc_job`; ``kwargs`` are its keyword arguments)."""
+    from cosim.cnc.job import run_cnc_job  # loaded when it runs: other commands start fast
+
     return run_cnc_job(scenario, out_dir, plan=machine_type(scenario.machine.type).cnc_plan,
                        **kwargs)
 

@@ -5,15 +5,21 @@ damping it was commissioned with."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.cnc.plan import CncPlan
-from cosim.commissioning.ballscrew import run_ballscrew
-from cosim.commissioning.result import CommissioningResult
 from cosim.machines.registry import MachineType, register
 from cosim.scenario import Scenario
 
+if TYPE_CHECKING:
+    from cosim.commissioning.result import CommissioningResult
+
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    # The job (and its analysis: python-control, SciPy, matplotlib, Rerun) is loaded when it
+    # runs, so that every other command starts fast.
+    from cosim.commissioning.ballscrew import run_ballscrew
+
     return run_ballscrew(scenario, out_dir, progress=progress)
 
 

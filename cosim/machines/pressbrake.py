@@ -6,23 +6,21 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.cnc.axis_node import CncAxisNode
 from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.plan import CncPlan, CncProgram, JobOperations
-from cosim.commissioning.pressbrake import (
-    BendCycle,
-    bend_targets,
-    bring_up,
-    check_pressbrake,
-    drive_scenario,
-    plant_value,
-    run_pressbrake,
-)
-from cosim.commissioning.result import CommissioningResult
 from cosim.machines.registry import MachineType, register
 from cosim.scenario import Scenario
 from drivers.cia402 import OperationMode
+
+if TYPE_CHECKING:
+    from cosim.commissioning.pressbrake import BendCycle
+    from cosim.commissioning.result import CommissioningResult
+
+# The bending cycle, the checks and the job live in cosim.commissioning.pressbrake, loaded
+# when they are used (its analysis is heavy), so that every other command starts fast.
 
 
 class BendPrograms:
@@ -41,6 +39,8 @@ class BendPrograms:
     """
 
     def __init__(self, scenario: Scenario, cnc: CncAxisNode, t0_ns: int, cycle_ns: int) -> None:
+        from cosim.commissioning.pressbrake import bend_targets, plant_value
+
         self._targets = bend_targets(scenario.pressbrake, plant_value(scenario, "sheet_top"),
                                      cnc.axes[0].actual.position_m)
         self._sc = scenario
@@ -55,6 +55,8 @@ class BendPrograms:
         self._bend = self._new_bend()
 
     def _new_bend(self) -> BendCycle:
+        from cosim.commissioning.pressbrake import BendCycle
+
         return BendCycle(self._cnc, self._targets, self._sc.pressbrake.deviation_limit_m)
 
     def cycles_for(self, moves: int) -> int:
@@ -97,6 +99,8 @@ class PressBrakePlan(CncPlan):
 
     def bring_up(self, job: JobOperations, scenario: Scenario) -> None:
         """CSP, maximum speed and quick-stop deceleration by SDO, enable."""
+        from cosim.commissioning.pressbrake import bring_up
+
         bring_up(job, scenario)  # type: ignore[arg-type]  # the session's operations
 
     def program(
@@ -107,7 +111,21 @@ class PressBrakePlan(CncPlan):
 
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    from cosim.commissioning.pressbrake import run_pressbrake
+
     return run_pressbrake(scenario, out_dir, progress=progress)
+
+
+def _effective(scenario: Scenario) -> Scenario:
+    from cosim.commissioning.pressbrake import drive_scenario
+
+    return drive_scenario(scenario)
+
+
+def _check(scenario: Scenario) -> None:
+    from cosim.commissioning.pressbrake import check_pressbrake
+
+    check_pressbrake(scenario)
 
 
 MACHINE_TYPE = register(MachineType(
@@ -115,8 +133,8 @@ MACHINE_TYPE = register(MachineType(
     description="electrohydraulic press brake, two servo-valve cylinders: the CNC bending "
                 "cycle with the Y1/Y2 parallelism watch",
     commission=_commission,
-    effective=drive_scenario,
-    check=check_pressbrake,
+    effective=_effective,
+    check=_check,
     cnc_plan=PressBrakePlan(),
     firmware_paths=("fast",),
     drive_types=("hydraulic",),

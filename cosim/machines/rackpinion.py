@@ -6,12 +6,24 @@ torque M_T by SDO before it moves the axis."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.cnc.plan import CncPlan, JobOperations
-from cosim.commissioning.rackpinion import OBJ_TENSION_TORQUE, drive_scenario, run_rackpinion
-from cosim.commissioning.result import CommissioningResult
+from cosim.machine import OBJ_TENSION_TORQUE
 from cosim.machines.registry import MachineType, register
 from cosim.scenario import Scenario
+
+if TYPE_CHECKING:
+    from cosim.commissioning.result import CommissioningResult
+
+# The job and its settings live in cosim.commissioning.rackpinion, loaded when they are
+# used (its analysis is heavy), so that every other command starts fast.
+
+
+def _effective(scenario: Scenario) -> Scenario:
+    from cosim.commissioning.rackpinion import drive_scenario
+
+    return drive_scenario(scenario)
 
 
 class RackPinionPlan(CncPlan):
@@ -27,6 +39,8 @@ class RackPinionPlan(CncPlan):
 
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    from cosim.commissioning.rackpinion import run_rackpinion
+
     return run_rackpinion(scenario, out_dir, progress=progress)
 
 
@@ -35,7 +49,7 @@ MACHINE_TYPE = register(MachineType(
     description="rack-and-pinion axis, two motors in master-slave with electronic preload and "
                 "a flexible ram: tool-tip FRF, identification, LFT prediction",
     commission=_commission,
-    effective=drive_scenario,
+    effective=_effective,
     cnc_plan=RackPinionPlan(),
     firmware_paths=("fast",),
     firmware_path_reasons={

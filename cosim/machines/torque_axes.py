@@ -4,15 +4,26 @@ servo axes, e.g. a user's own machine (:mod:`cosim.commissioning.torque_axes`)."
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from cosim.cnc.plan import CncPlan
-from cosim.commissioning.result import CommissioningResult
-from cosim.commissioning.torque_axes import run_torque_axes
 from cosim.machines.registry import MachineType, register
 from cosim.scenario import Scenario
 
+if TYPE_CHECKING:
+    from cosim.commissioning.result import CommissioningResult
+
+
+def _check(scenario: Scenario) -> None:
+    from cosim.commissioning.torque_axes import check_torque_axes
+
+    check_torque_axes(scenario)
+
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
+    # loaded when it runs (the job's analysis is heavy): every other command starts fast
+    from cosim.commissioning.torque_axes import run_torque_axes
+
     return run_torque_axes(scenario, out_dir, progress=progress)
 
 
@@ -21,5 +32,6 @@ MACHINE_TYPE = register(MachineType(
     description="any torque-in plant FMU with independent servo axes (your own machine): "
                 "mechanics and velocity-loop FRFs, active damping, a move per axis",
     commission=_commission,
+    check=_check,
     cnc_plan=CncPlan(active_damping=True),
 ))
