@@ -15,9 +15,10 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any, Self
 
 from cosim.exit_codes import (
     EXIT_BUILD,
@@ -374,6 +375,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     register_inspect(sub)
 
+    from cosim.drive_check import register as register_drive_check
+
+    register_drive_check(sub)
+
     build = sub.add_parser("build-fmus", help="build the plant FMUs", epilog=_EPILOG)
     build.add_argument("--out", default=None,
                        help="folder for the .fmu files (default: where the runs load them: "
@@ -393,6 +398,38 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _UnsetDefaults:
+    """Collapse the EDS reader's one-per-object "no DefaultValue" warnings into one line per
+    file at the end of a command (a vendor EDS often leaves a hundred objects without a
+    default; ``cosim drive-check`` shows what the CNC does with the ones it uses)."""
+
+    def __enter__(self) -> Self:
+        from drivers.od import EdsUnsetWarning
+
+        self.counts: dict[str, int] = {}
+        self._show = warnings.showwarning
+        counts = self.counts
+        show = self._show
+
+        def collapse(message: Warning | str, category: type[Warning], filename: str,
+                     lineno: int, file: Any = None, line: str | None = None) -> None:
+            if issubclass(category, EdsUnsetWarning):
+                name = str(message).split(" [", 1)[0]
+                counts[name] = counts.get(name, 0) + 1
+                return
+            show(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = collapse
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        warnings.showwarning = self._show
+        for name, n in self.counts.items():
+            print(f"cosim: note: {name}: {n} object(s) have no DefaultValue; each holds the "
+                  "type's zero or its limit nearest zero (the real drive has its own value)",
+                  file=sys.stderr)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (see the module docstring)."""
     from cosim.errors import CommissioningError, CosimError, FmuCallError, ScenarioError
@@ -406,7 +443,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args))
+        with _UnsetDefaults():
+            return int(args.func(args))
     except ScenarioError as err:
         print(f"cosim: error: {err}", file=sys.stderr)
         return EXIT_USAGE

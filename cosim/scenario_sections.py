@@ -179,8 +179,13 @@ class DriveSection:
         ``["0x6041.0:16", "0x6064.0:32"]``); empty: the EDS defaults for the mode.
     manufacturer_objects : bool
         Write the virtual drive's manufacturer objects at bring-up (0x2000 gains, 0x2200
-        scaling, 0x2300 tension torque); set false for a real drive (its own tuning stays,
-        the CNC keeps the scaling to itself; 0x6072 and every CiA 402 object are written).
+        scaling, 0x2300 tension torque) and its rated torque 0x6076; set false for a real
+        drive: its own tuning and torque base stay (0x6076 is read, not written), the CNC
+        keeps the scaling to itself, and of the CiA 402 objects it writes only those the
+        drive's EDS has (``cosim drive-check`` lists them).
+    keep_mapping : bool
+        Keep the drive's own PDO mapping (its EDS defaults, at their PDO numbers): the CNC
+        writes no mapping parameter, only enables the PDOs it uses; ``rpdo``/``tpdo`` empty.
     gains : GainsSection
         Firmware gains, written by SDO at bring-up.
     """
@@ -197,6 +202,7 @@ class DriveSection:
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
     manufacturer_objects: bool = True
+    keep_mapping: bool = False
     gains: GainsSection = field(default_factory=GainsSection)
 
 

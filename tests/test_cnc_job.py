@@ -286,7 +286,7 @@ def test_real_drive_mode_writes_no_manufacturer_object(tmp_path: Path) -> None:
                              manufacturer_objects=manufacturer)
         indices = {w.index for w in bringup_writes(config)}
         assert (0x2000 in indices and 0x2200 in indices) is manufacturer
-        assert 0x6072 in indices and 0x6076 in indices and 0x608F in indices
+        assert 0x6072 in indices and 0x608F in indices and (0x6076 in indices) is manufacturer
     sc = _scenario(extra=("drive.manufacturer_objects=false", "experiments.move.dwell_s=0.05"))
     result = run_cnc_job(sc, tmp_path / "real", in_process=True, moves=1)
     assert result.ok, result.summary["error"]

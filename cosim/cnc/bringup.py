@@ -1,11 +1,16 @@
 """CiA 402 drive bring-up by SDO, as a CNC does it on a real drive (canopen on the bus).
 
-:func:`bring_up` puts the drive in pre-operational, configures its PDOs exactly as CiA 301
-prescribes (disable the PDO by COB-ID bit 31, clear the mapping count, write the entries, set
-the count, enable), writes the interpolation period 0x60C2, the SYNC period 0x1006, the mode
-0x6060, the scaling, the following error window, the heartbeat and (when given) the gains,
-reads every value back, and starts the node. canopen swallows exceptions raised in its
-callbacks and its ``op_mode`` setter does not raise, so only its plain SDO client is used and
+:func:`bring_up` follows the drive's bring-up plan (:mod:`cosim.cnc.bringup_plan`, made from
+its EDS; a drive the CNC cannot bring up is refused before a frame is sent). It puts the drive
+in pre-operational, reads its identity 0x1018:01..03 (where the EDS has it), its supported
+modes 0x6502 and, on a real drive, its rated torque 0x6076; configures its PDOs exactly as
+CiA 301 prescribes (disable the PDO by COB-ID bit 31, clear the mapping count, write the
+entries, set the count, enable; a fixed or kept mapping is read and compared instead); writes
+the interpolation period 0x60C2, the SYNC period 0x1006, the mode 0x6060, the scaling, the
+following error window, the heartbeat and (when given) the gains, as far as the EDS has them;
+reads every value back, reads the RPDO objects the CNC does not drive (sent with the drive's
+own value), and starts the node. canopen swallows exceptions raised in its callbacks and its
+``op_mode`` setter does not raise, so only its plain SDO client is used and
 every answer is checked here.
 
 canopen's :class:`canopen.Network` runs a python-can Notifier thread on the bus. The CNC
@@ -20,7 +25,7 @@ from __future__ import annotations
 
 import struct
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -30,10 +35,20 @@ import can
 import canopen
 from canopen.sdo.exceptions import SdoAbortedError, SdoCommunicationError
 
-from cosim.cnc.drive_config import DriveConfig, interpolation_period
+from cosim.cnc.bringup_plan import (
+    GAIN_SUBINDEX,
+    SYNC_EVERY_CYCLE,
+    BringUpPlan,
+    SdoRead,
+    SdoWrite,
+    mode_name,
+    plan_bringup,
+    where,
+)
+from cosim.cnc.drive_config import DriveConfig
 from cosim.errors import CommissioningError
 from drivers.cia402 import OperationMode, modes_from_bits
-from drivers.nmt import NmtCommand, consumer_entry
+from drivers.nmt import NmtCommand
 from drivers.od import (
     SERVO_DRIVE_EDS,
     DataType,
@@ -42,56 +57,10 @@ from drivers.od import (
     OdEntry,
     Value,
 )
-from drivers.pdo import (
-    COB_ID_INVALID,
-    PDO_COUNT,
-    RPDO_COMM_BASE,
-    RPDO_MAP_BASE,
-    TPDO_COMM_BASE,
-    TPDO_MAP_BASE,
-    MappingEntry,
-    default_rpdo_cob_id,
-    default_tpdo_cob_id,
-)
 
 #: CiA 402 device profile number in the low word of 0x1000.
 PROFILE_402 = 402
-#: Transmission type of the cyclic PDOs: synchronous, every SYNC (CiA 301 table 71).
-SYNC_EVERY_CYCLE = 1
-#: 0x2000 sub-index of each FirmwareGains field (see drivers/eds/servo_drive.eds).
-GAIN_SUBINDEX = {
-    "Kp": 1,
-    "Ki": 2,
-    "Ka": 3,
-    "Kt": 4,
-    "acc_gain_s": 5,
-    "current_tau_s": 6,
-    "Kv_pos": 7,
-}
 _NOTIFIER_CYCLE_S = 0.01  # canopen's default 1 s would make every session stop take 1 s
-
-
-@dataclass(frozen=True)
-class SdoWrite:
-    """One SDO download of the bring-up.
-
-    Attributes
-    ----------
-    index, subindex : int
-        Object.
-    value : int | float
-        Value written.
-    purpose : str
-        What the write does (for the report).
-    verify : bool
-        Read it back afterwards (transient writes, such as disabling a PDO, are not).
-    """
-
-    index: int
-    subindex: int
-    value: int | float
-    purpose: str
-    verify: bool = True
 
 
 @dataclass
@@ -103,16 +72,28 @@ class BringUpReport:
     node_id : int
     device_type : int
         0x1000.
-    vendor_id, product_code, revision : int
-        0x1018.1..3.
+    vendor_id, product_code, revision : int or None
+        0x1018.1..3; None where the EDS lacks the object or the drive aborted its read
+        (then :attr:`skipped` says so).
     supported_modes : tuple[OperationMode, ...]
-        From 0x6502.
-    mode_display : int
-        0x6061 after the mode write.
+        From 0x6502 (empty when the EDS lacks it).
+    mode_display : int or None
+        0x6061 after the mode write (None when the EDS lacks it).
     writes : list[SdoWrite]
         Every SDO download, in order.
     read_back : dict[tuple[int, int], int | float]
         Values read back after the writes.
+    skipped : list[str]
+        What the bring-up left out and why (optional objects the EDS lacks or has read-only,
+        identity objects the drive does not answer, ...), one line each.
+    rated_torque_mNm : int or None
+        0x6076 as read from a real drive (``manufacturer_objects`` false), the base of its ‰
+        torques; None when written (our virtual drive) or not in its EDS.
+    rpdo_values : dict[tuple[int, int], int | float]
+        The drive's values of the RPDO objects the CNC does not drive (read after the
+        writes; e.g. 0x6060 = the chosen mode); the cyclic exchange sends them.
+    plan : BringUpPlan or None
+        The plan the bring-up followed.
     sdo_transfers : int
         SDO uploads + downloads.
     wall_time_s : float
@@ -121,95 +102,48 @@ class BringUpReport:
 
     node_id: int
     device_type: int = 0
-    vendor_id: int = 0
-    product_code: int = 0
-    revision: int = 0
+    vendor_id: int | None = None
+    product_code: int | None = None
+    revision: int | None = None
     supported_modes: tuple[OperationMode, ...] = ()
-    mode_display: int = 0
+    mode_display: int | None = None
     writes: list[SdoWrite] = field(default_factory=list)
     read_back: dict[tuple[int, int], Value] = field(default_factory=dict)
+    skipped: list[str] = field(default_factory=list)
+    rated_torque_mNm: int | None = None
+    rpdo_values: dict[tuple[int, int], Value] = field(default_factory=dict)
+    plan: BringUpPlan | None = None
     sdo_transfers: int = 0
     wall_time_s: float = 0.0
 
-
-def _pdo_writes(
-    node_id: int,
-    comm_base: int,
-    map_base: int,
-    pdos: Sequence[Sequence[tuple[int, int, int]]],
-    cob_of: Callable[[int, int], int],
-    kind: str,
-) -> list[SdoWrite]:
-    writes: list[SdoWrite] = []
-    for n in range(1, PDO_COUNT + 1):
-        comm, mapping = comm_base + n - 1, map_base + n - 1
-        cob_id = cob_of(n, node_id)
-        # CiA 301 §7.2.2.3: disable, clear the count, write the entries, set the count, enable.
-        unused = n > len(pdos)
-        writes.append(SdoWrite(comm, 1, cob_id | COB_ID_INVALID, f"{kind}{n} disable", unused))
-        if n > len(pdos):
-            continue
-        entries = [MappingEntry(*e) for e in pdos[n - 1]]
-        writes.append(SdoWrite(comm, 2, SYNC_EVERY_CYCLE, f"{kind}{n} transmission type"))
-        writes.append(SdoWrite(mapping, 0, 0, f"{kind}{n} clear mapping", verify=False))
-        for sub, entry in enumerate(entries, 1):
-            writes.append(
-                SdoWrite(
-                    mapping,
-                    sub,
-                    entry.raw,
-                    f"{kind}{n} entry {sub}: 0x{entry.index:04X}:{entry.subindex:02X}/{entry.bits}",
-                )
-            )
-        writes.append(SdoWrite(mapping, 0, len(entries), f"{kind}{n} mapping count"))
-        writes.append(SdoWrite(comm, 1, cob_id, f"{kind}{n} enable"))
-    return writes
+    @property
+    def rated_torque_Nm(self) -> float | None:
+        """The drive's own rated torque, N m, when it was read (see
+        :attr:`rated_torque_mNm`)."""
+        if self.rated_torque_mNm is None or self.rated_torque_mNm <= 0:
+            return None
+        return self.rated_torque_mNm * 1e-3
 
 
-def bringup_writes(config: DriveConfig) -> list[SdoWrite]:
-    """The SDO downloads of :func:`bring_up`, in order (pure; no bus traffic)."""
-    node = config.node_id
-    writes = _pdo_writes(
-        node, RPDO_COMM_BASE, RPDO_MAP_BASE, config.rpdos, default_rpdo_cob_id, "RPDO"
-    )
-    writes += _pdo_writes(
-        node, TPDO_COMM_BASE, TPDO_MAP_BASE, config.tpdos, default_tpdo_cob_id, "TPDO"
-    )
-    value, index = interpolation_period(config.cycle_us)
-    writes += [
-        SdoWrite(0x60C2, 1, value, "interpolation time period value"),
-        SdoWrite(0x60C2, 2, index, "interpolation time index"),
-        SdoWrite(0x1006, 0, config.cycle_us, "communication cycle period, µs"),
-        SdoWrite(0x6060, 0, int(config.mode), f"modes of operation: {config.mode.name}"),
-        SdoWrite(0x608F, 1, config.encoder_counts_per_rev, "encoder increments per revolution"),
-    ]
-    if config.manufacturer_objects:  # the virtual drive's scaling objects (its EDS)
-        writes += [
-            SdoWrite(0x2200, 1, config.scale_resolution_nm, "linear scale resolution, nm"),
-            SdoWrite(0x2200, 2, config.feed_constant_nm, "feed constant, nm/rev"),
-        ]
-    writes += [
-        SdoWrite(0x6076, 0, config.rated_torque_mNm, "motor rated torque, mN m"),
-        SdoWrite(0x6065, 0, config.following_error_window_inc, "following error window, inc"),
-        SdoWrite(0x6066, 0, config.following_error_timeout_ms, "following error time out, ms"),
-        SdoWrite(0x1017, 0, config.heartbeat_ms, "producer heartbeat time, ms"),
-    ]
-    if config.heartbeat_consumer_ms:
-        writes.append(
-            SdoWrite(
-                0x1016,
-                1,
-                consumer_entry(config.cnc_node_id, config.heartbeat_consumer_ms),
-                f"consume CNC heartbeat (node {config.cnc_node_id})",
-            )
-        )
-    if config.gains is not None:
-        if config.manufacturer_objects:
-            for name, sub in GAIN_SUBINDEX.items():
-                writes.append(
-                    SdoWrite(0x2000, sub, float(getattr(config.gains, name)), f"gain {name}"))
-        writes.append(SdoWrite(0x6072, 0, config.max_torque_permille, "max torque, ‰"))
-    return writes
+def bringup_writes(config: DriveConfig, *, rated_torque_mNm: int | None = None
+                   ) -> list[SdoWrite]:
+    """The SDO downloads of :func:`bring_up`, in order (pure; no bus traffic).
+
+    Parameters
+    ----------
+    config : DriveConfig
+        The drive.
+    rated_torque_mNm : int, optional
+        0x6076 as read from a real drive (see :func:`~cosim.cnc.bringup_plan.plan_bringup`).
+
+    Raises
+    ------
+    cosim.cnc.bringup_plan.BringUpRefusedError
+        If the CNC cannot bring the drive up from its EDS (every missing object named).
+    """
+    plan = plan_bringup(config, rated_torque_mNm=rated_torque_mNm)
+    plan.raise_if_refused()
+    return plan.writes
 
 
 class SdoSession:
@@ -252,8 +186,15 @@ class SdoSession:
         self._node: canopen.RemoteNode | None = None
         self._eds_path = Path(eds_path)
 
+    @property
+    def types_path(self) -> Path:
+        """The EDS the object types come from."""
+        return self._eds_path
+
     def __enter__(self) -> Self:
-        od = canopen.objectdictionary.import_od(str(self._eds_path), self.node_id)
+        # The SDO client transfers raw bytes; the types come from our own EDS parser, so a
+        # vendor EDS that canopen's importer cannot read still works.
+        od = canopen.ObjectDictionary()
         network = canopen.Network(self.bus)
         network.NOTIFIER_CYCLE = _NOTIFIER_CYCLE_S
         try:
@@ -298,7 +239,7 @@ class SdoSession:
         except OdAccessError as err:
             raise CommissioningError(
                 f"node {self.node_id}: 0x{index:04X}:{subindex:02X} is not in "
-                f"{self._eds_path.name}; pass data_type"
+                f"{self._eds_path.name}, the drive's EDS: the CNC does not know its type"
             ) from err
 
     def _codec(self, index: int, subindex: int, data_type: DataType | None) -> OdEntry:
@@ -399,30 +340,30 @@ def bring_up(bus: can.BusABC, config: DriveConfig, *, timeout_s: float = 1.0) ->
 
     Raises
     ------
+    cosim.cnc.bringup_plan.BringUpRefusedError
+        Before any frame is sent, if the CNC cannot bring the drive up from its EDS (every
+        missing or refused object named).
     cosim.errors.CommissioningError
         If the node is not a CiA 402 drive, does not support the mode, aborts a write (the
-        message names the object and the abort code), or a read-back differs.
+        message names the object and the abort code), a read-back differs, or a fixed or kept
+        PDO mapping on the drive is not the one its EDS gives.
     """
     t0 = time.perf_counter()
-    report = BringUpReport(node_id=config.node_id)
+    plan = plan_bringup(config)
+    plan.raise_if_refused()
+    report = BringUpReport(node_id=config.node_id, plan=plan)
     node = config.node_id
     with SdoSession(bus, node, eds_path=config.eds_path, timeout_s=timeout_s) as sdo:
         sdo.nmt(NmtCommand.ENTER_PRE_OPERATIONAL)
-        report.device_type = int(sdo.read(0x1000, 0))
-        if report.device_type & 0xFFFF != PROFILE_402:
-            raise CommissioningError(
-                f"node {node}: device type 0x{report.device_type:08X} is not a CiA 402 device"
-            )
-        report.vendor_id = int(sdo.read(0x1018, 1))
-        report.product_code = int(sdo.read(0x1018, 2))
-        report.revision = int(sdo.read(0x1018, 3))
-        report.supported_modes = modes_from_bits(int(sdo.read(0x6502, 0)))
-        if config.mode not in report.supported_modes:
-            raise CommissioningError(
-                f"node {node}: mode {config.mode.name} is not in 0x6502 "
-                f"({', '.join(m.name for m in report.supported_modes)})"
-            )
-        writes = bringup_writes(config)
+        report.skipped = list(plan.skipped)
+        for r in plan.reads:
+            if not r.after_writes:
+                _take(report, r, _read(sdo, r, report), config)
+        if report.rated_torque_mNm is not None:  # 0x6072 in ‰ of the drive's own
+            plan = plan_bringup(config, rated_torque_mNm=report.rated_torque_mNm)
+            plan.raise_if_refused()
+            report.plan = plan
+        writes = plan.writes
         for w in writes:
             sdo.write(w.index, w.subindex, w.value)
             report.writes.append(w)
@@ -437,16 +378,84 @@ def bring_up(bus: can.BusABC, config: DriveConfig, *, timeout_s: float = 1.0) ->
                     f"node {node}: read-back of 0x{w.index:04X}:{w.subindex:02X} "
                     f"({w.purpose}) is {value!r}, wrote {w.value!r}"
                 )
-        report.mode_display = int(sdo.read(0x6061, 0))
-        if report.mode_display != int(config.mode):
-            raise CommissioningError(
-                f"node {node}: 0x6061 shows mode {report.mode_display} after writing "
-                f"0x6060 = {int(config.mode)}"
-            )
+        for r in plan.reads:
+            if r.after_writes:
+                _take(report, r, _read(sdo, r, report), config)
         sdo.nmt(NmtCommand.START)
         report.sdo_transfers = sdo.transfers
     report.wall_time_s = time.perf_counter() - t0
     return report
+
+
+def _read(sdo: SdoSession, r: SdoRead, report: BringUpReport) -> Value | None:
+    """One planned read; an optional one the drive aborts is reported, not fatal."""
+    try:
+        value = sdo.read(r.index, r.subindex, data_type=r.data_type)
+    except CommissioningError as err:
+        code = getattr(err, "abort_code", None)
+        if r.needed or code is None:  # a needed object, or no answer at all
+            raise
+        report.skipped.append(
+            f"{where(r.index, r.subindex)} {r.purpose}: the drive aborted the read with SDO "
+            f"abort code 0x{code:08X}; not read"
+        )
+        return None
+    if r.expected is not None and value != r.expected:
+        shown = f"0x{value:08X}" if isinstance(value, int) else repr(value)
+        raise CommissioningError(
+            f"node {sdo.node_id}: 0x{r.index:04X}:{r.subindex:02X} ({r.purpose}) reads "
+            f"{shown} on the drive, its EDS ({sdo.types_path.name}) gives "
+            f"0x{r.expected:08X}: the CNC would decode the PDO wrongly"
+        )
+    return value
+
+
+def _take(report: BringUpReport, r: SdoRead, value: Value | None, config: DriveConfig
+          ) -> None:
+    """Put a read value where it belongs in ``report``, and check what must hold."""
+    node = config.node_id
+    if value is None:
+        return
+    key = (r.index, r.subindex)
+    if key == (0x1000, 0):
+        report.device_type = int(value)
+        if report.device_type & 0xFFFF != PROFILE_402:
+            raise CommissioningError(
+                f"node {node}: device type 0x{report.device_type:08X} is not a CiA 402 device"
+            )
+    elif r.index == 0x1018:
+        field_name = {1: "vendor_id", 2: "product_code", 3: "revision"}.get(r.subindex)
+        if field_name is not None:
+            setattr(report, field_name, int(value))
+    elif key == (0x6502, 0):
+        report.supported_modes = modes_from_bits(int(value))
+        if config.mode not in report.supported_modes:
+            raise CommissioningError(
+                f"node {node}: mode {config.mode.name} is not in 0x6502 "
+                f"({', '.join(m.name for m in report.supported_modes) or 'no mode'})"
+            )
+    elif key == (0x6076, 0):
+        report.rated_torque_mNm = int(value)
+        if report.rated_torque_mNm <= 0:
+            report.skipped.append(
+                f"0x6076 motor rated torque reads {value!r} on the drive; the CNC takes "
+                f"rated_torque_Nm = {config.rated_torque_Nm:g} N m")
+            report.rated_torque_mNm = None
+    elif key == (0x608F, 1):
+        if int(value) != config.encoder_counts_per_rev:
+            report.skipped.append(
+                f"0x608F:01 encoder increments reads {value!r} on the drive; the CNC scales "
+                f"positions with encoder_counts_per_rev = {config.encoder_counts_per_rev}: "
+                "check it against the drive's position unit")
+    elif key == (0x6061, 0):
+        report.mode_display = int(value)
+        if report.mode_display != int(config.mode):
+            raise CommissioningError(
+                f"node {node}: 0x6061 shows mode {mode_name(report.mode_display)} after "
+                f"writing 0x6060 = {int(config.mode)} ({config.mode.name})"
+            )
+    elif r.after_writes:  # an RPDO object the CNC does not drive
+        report.rpdo_values[key] = value
 
 
 def write_sdo(
@@ -491,3 +500,17 @@ def read_sdo(
     """
     with SdoSession(bus, node_id, eds_path=eds_path, timeout_s=timeout_s) as sdo:
         return sdo.read(index, subindex, data_type=data_type)
+
+
+__all__ = [
+    "GAIN_SUBINDEX",  # re-exported from cosim.cnc.bringup_plan
+    "PROFILE_402",
+    "SYNC_EVERY_CYCLE",
+    "BringUpReport",
+    "SdoSession",
+    "SdoWrite",
+    "bring_up",
+    "bringup_writes",
+    "read_sdo",
+    "write_sdo",
+]

@@ -37,6 +37,17 @@ from drivers.cia402 import State
 STOP_CYCLES = 2000
 
 
+def state_name(state: State | int | None) -> str:
+    """A drive state by name (``QUICK_STOP_ACTIVE``), for messages; ``no statusword yet``
+    before the first TPDO."""
+    if state is None:
+        return "no statusword yet"
+    try:
+        return State(state).name
+    except ValueError:
+        return f"state {int(state)} (not a CiA 402 state)"
+
+
 class Stepper(Protocol):
     """What the controller needs of a master (LockstepMaster, BusMaster)."""
 
@@ -123,11 +134,14 @@ class CncController:
                 report = bring_up(self.bus, config, timeout_s=timeout_s)
             while self.bus.recv(0.0) is not None:  # SDO answers canopen already consumed
                 pass
-            axes.append(CyclicAxis(config))
+            axes.append(CyclicAxis(config, rpdo_values=report.rpdo_values,
+                                   rated_torque_Nm=report.rated_torque_Nm))
             self.event(
                 f"bring-up node {config.node_id}: {report.sdo_transfers} SDO transfers, "
                 f"mode {config.mode.name}, NMT operational"
             )
+            for text in report.skipped:
+                self.event(f"bring-up node {config.node_id}: {text}", "WARN")
         cnc.set_axes(axes)
         cnc.goal = State.OPERATION_ENABLED
         assert report is not None
@@ -151,7 +165,8 @@ class CncController:
         cnc.acknowledge_fault()
         n = self.master.run_cycles(max_cycles, lambda: cnc.enabled)
         if not cnc.enabled:
-            states = ", ".join(f"node {a.node_id}: {a.actual.state}" for a in cnc.axes)
+            states = ", ".join(f"node {a.node_id}: {state_name(a.actual.state)}"
+                               for a in cnc.axes)
             raise CommissioningError(
                 f"drives not Operation enabled after {max_cycles} cycles ({states})"
             )

@@ -12,6 +12,13 @@ controlwords. One cycle of the lockstep loop (docs/architecture.md "One bus cycl
     while (msg := bus.recv(0)) is not None:
         axis.on_frame(msg)
 
+The RPDO is the one the configuration puts first (its number and CAN-ID from the EDS
+layout, RPDO1 by default). Objects mapped in it that the CNC does not drive (0x6060 in many
+vendors' default RPDO, a velocity offset) are sent with the drive's own value, read at
+bring-up (:attr:`cosim.cnc.bringup.BringUpReport.rpdo_values`), or before that with the
+chosen mode for 0x6060 and the EDS default for the others: never a 0 the drive did not ask
+for.
+
 A NaN or infinite target is refused with :class:`~cosim.errors.CommissioningError` naming
 the value; the axis then latches a quick stop: the caller sends
 :meth:`CyclicAxis.quick_stop_frame` for the cycle at hand, and every following
@@ -23,11 +30,12 @@ continue.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import can
 
-from cosim.cnc.drive_config import MODE_TARGET, DriveConfig
+from cosim.cnc.drive_config import MODE_TARGET, DriveConfig, initial_rpdo_value
 from cosim.errors import CommissioningError
 from drivers.cia402 import (
     CW_QUICK_STOP,
@@ -40,7 +48,7 @@ from drivers.emcy import EMCY_BASE, EmcyMessage, parse_emcy
 from drivers.errors import ProtocolError
 from drivers.nmt import HEARTBEAT_BASE, NmtState
 from drivers.od import DataType, ObjectDictionary, OdAccessError, Value
-from drivers.pdo import PdoCodec, build_codec, default_rpdo_cob_id, default_tpdo_cob_id
+from drivers.pdo import PdoCodec, build_codec
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoResponse, download_request, parse_response
 
 #: COB-ID of SYNC (CiA 301 0x1005 default).
@@ -108,6 +116,18 @@ class CyclicAxis:
     ----------
     config : DriveConfig
         The axis as configured at bring-up (node, mode, mappings, scaling).
+    rpdo_values : dict, optional
+        ``(index, subindex) -> value`` of the RPDO objects the CNC does not drive, as read
+        from the drive at bring-up; default: 0x6060 the chosen mode, others the EDS default.
+    rated_torque_Nm : float, optional
+        The drive's own rated torque 0x6076 as read at bring-up, N m: the base of its ‰
+        torques; default ``config.rated_torque_Nm``.
+
+    Raises
+    ------
+    cosim.errors.CommissioningError
+        If the RPDO lacks the controlword or the mode's target (the bring-up plan refuses
+        such a drive first, naming the objects).
 
     Attributes
     ----------
@@ -121,30 +141,50 @@ class CyclicAxis:
         Answers to :meth:`sdo_write_frame` requests, in arrival order.
     """
 
-    def __init__(self, config: DriveConfig) -> None:
+    def __init__(
+        self,
+        config: DriveConfig,
+        *,
+        rpdo_values: Mapping[tuple[int, int], Value] | None = None,
+        rated_torque_Nm: float | None = None,
+    ) -> None:
         self.config = config
         node = config.node_id
         self._types = ObjectDictionary.from_eds(config.eds_path, node)
         type_of = self._type_of
-        self._rpdo_cob_id = default_rpdo_cob_id(1, node)
-        rpdo = config.rpdos[0]
-        self._rpdo_codec = build_codec(rpdo, type_of)
         target_index = MODE_TARGET[config.mode]
+        rpdo = config.rpdos[0] if config.rpdos else ()
         objects = [e[:2] for e in rpdo]
+        for needed in (0x6040, target_index):
+            if (needed, 0) not in objects:
+                raise CommissioningError(
+                    f"axis node {node}: the RPDO ({config.eds_path.name}) lacks "
+                    f"0x{needed:04X}, needed for {config.mode.name}"
+                )
+        self._rpdo_cob_id = config.rpdo_cob_ids[0]
+        self._rpdo_codec = build_codec(rpdo, type_of)
         self._cw_slot = objects.index((0x6040, 0))
         self._target_slot = objects.index((target_index, 0))
-        self._rpdo_values: list[int | float] = [0] * len(rpdo)
+        given = rpdo_values or {}
+        self._rpdo_values: list[int | float] = []
+        for slot, (index, subindex) in enumerate(objects):
+            value: Value = 0
+            if slot not in (self._cw_slot, self._target_slot):
+                value = given.get((index, subindex),
+                                  initial_rpdo_value(self._types, config.mode, index, subindex))
+            self._rpdo_values.append(value if isinstance(value, (int, float)) else 0)
         self._tpdo: dict[int, _TpdoDecoder] = {}
-        for n, mapping in enumerate(config.tpdos, 1):
+        for cob_id, mapping in zip(config.tpdo_cob_ids, config.tpdos, strict=True):
             codec = build_codec(mapping, type_of)
             fields = tuple(_FIELD_OF.get((e[0], e[1])) for e in mapping)
-            self._tpdo[default_tpdo_cob_id(n, node)] = _TpdoDecoder(codec, fields)
+            self._tpdo[cob_id] = _TpdoDecoder(codec, fields)
         self._emcy_cob_id = EMCY_BASE + node
         self._heartbeat_cob_id = HEARTBEAT_BASE + node
         self._sdo_tx_cob_id = SDO_TX_BASE + node
         self._m_per_inc = config.m_per_inc
         self._scale_m = config.scale_resolution_m
-        self._permille_per_Nm = 1000.0 / config.rated_torque_Nm
+        rated = rated_torque_Nm if rated_torque_Nm and rated_torque_Nm > 0 else None
+        self._permille_per_Nm = 1000.0 / (rated or config.rated_torque_Nm)
         self._mode = config.mode
         self.actual = AxisActuals()
         self.emcy: list[EmcyMessage] = []
@@ -159,6 +199,8 @@ class CyclicAxis:
         self.sync_time_s: float | None = None
 
     def _type_of(self, index: int, subindex: int) -> DataType:
+        if index < 0x20 and (index, subindex) not in self._types:
+            return DataType(index)  # a dummy entry of a fixed mapping (CiA 301)
         return self._types.entry(index, subindex).data_type
 
     # -- outgoing

@@ -1,9 +1,15 @@
 """What the CNC configures in one CiA 402 drive at bring-up (:class:`DriveConfig`).
 
-The PDO mappings default to the drive's EDS (the single source of truth): the RPDO is the
-EDS default RPDO that carries the mode's target (CSP 0x607A, CSV 0x60FF, CST 0x6071), the
-TPDOs are the EDS default TPDOs that are enabled. The CNC always sends its RPDO as RPDO1
-(COB-ID 0x200 + node) and configures the drive accordingly.
+The PDO layout comes from the drive's EDS (the single source of truth, :func:`eds_pdos`):
+the number of RPDOs and TPDOs is what the EDS has (0x1400../0x1600.., 0x1800../0x1A00..), and
+a mapping whose entries are read-only there (a fixed mapping) is kept and decoded through.
+By default the CNC's RPDO is the EDS default RPDO that carries the controlword and the
+mode's target (CSP 0x607A, CSV 0x60FF, CST 0x6071), configured into the first RPDO whose
+mapping is writable (RPDO1, COB-ID 0x200 + node), or a fixed RPDO that carries both at its own
+number; the TPDOs are the EDS default TPDOs that are enabled and not empty. With
+``keep_mapping`` the drive's own default mapping is used as it is, at its own PDO numbers.
+What the EDS lacks for the mode is not raised here: :func:`cosim.cnc.bringup_plan.plan_bringup`
+lists every missing object in one refusal.
 
 Scaling follows the drive's units: position in motor encoder increments (0x608F), the
 feed constant (0x2200.2, nm/rev) converts increments to metres of table travel, the linear
@@ -15,21 +21,23 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 from cosim.errors import ScenarioError
 from drivers.busload import PeriodicFrame
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import FirmwareGains
-from drivers.od import SERVO_DRIVE_EDS, ObjectDictionary, OdAccessError
+from drivers.od import SERVO_DRIVE_EDS, DataType, ObjectDictionary, OdAccessError, type_bits
 from drivers.pdo import (
+    COB_ID_MASK_11,
     MAX_ENTRIES,
     MAX_PDO_BITS,
-    PDO_COUNT,
     RPDO_COMM_BASE,
+    RPDO_FUNCTION_CODES,
     RPDO_MAP_BASE,
     TPDO_COMM_BASE,
+    TPDO_FUNCTION_CODES,
     TPDO_MAP_BASE,
-    MappingEntry,
     cob_id_valid,
 )
 
@@ -65,19 +73,155 @@ def interpolation_period(cycle_us: int) -> tuple[int, int]:
     raise ScenarioError(f"cycle_us={cycle_us} cannot be coded in 0x60C2 (value ≤ 255)")
 
 
-def _eds_defaults(
-    od: ObjectDictionary, comm_base: int, map_base: int
-) -> list[tuple[bool, Mapping]]:
-    """(enabled, mapping) of each default PDO in the EDS."""
-    result = []
-    for n in range(PDO_COUNT):
-        count = int(od.get(map_base + n, 0))
-        raws = [int(od.get(map_base + n, s)) for s in range(1, count + 1)]
-        entries = tuple(
-            (m.index, m.subindex, m.bits) for m in (MappingEntry.from_raw(r) for r in raws)
-        )
-        result.append((cob_id_valid(int(od.get(comm_base + n, 1))), entries))
-    return result
+#: PDOs per direction CiA 301 allows (0x1400..0x15FF, 0x1800..0x19FF).
+_MAX_PDOS = 512
+
+
+@dataclass(frozen=True)
+class EdsPdo:
+    """One PDO as the drive's EDS defines it.
+
+    Attributes
+    ----------
+    kind : {"RPDO", "TPDO"}
+        Direction (RPDO: CNC to drive).
+    number : int
+        PDO number, 1-based (0x1400 + number − 1 is its communication parameter).
+    comm_index, map_index : int
+        Communication and mapping parameter objects.
+    can_id : int
+        11-bit CAN-ID of the default COB-ID (``$NODEID`` resolved); 0 when the EDS gives none.
+    cob_flags : int
+        Bits 29 and 30 of the default COB-ID (extended frame, no RTR), kept when the CNC
+        writes the COB-ID.
+    enabled : bool
+        The default COB-ID is valid (bit 31 clear).
+    mapping : tuple of (index, sub-index, bits)
+        The default mapping (sub-index 0 entries of the mapping parameter).
+    fixed : bool
+        The mapping cannot be written: sub-index 0 or an entry is not writable in the EDS.
+    capacity : int
+        Entry sub-indices of the mapping parameter in the EDS (at most 8).
+    transmission_type : int or None
+        Default transmission type (sub-index 2), None when the EDS has none.
+    cob_writable, transmission_writable : bool
+        Sub-index 1 / 2 of the communication parameter is writable.
+    """
+
+    kind: Literal["RPDO", "TPDO"]
+    number: int
+    comm_index: int
+    map_index: int
+    can_id: int
+    cob_flags: int
+    enabled: bool
+    mapping: Mapping
+    fixed: bool
+    capacity: int
+    transmission_type: int | None
+    cob_writable: bool
+    transmission_writable: bool
+
+    @property
+    def name(self) -> str:
+        """``RPDO1``, ``TPDO2``, ..."""
+        return f"{self.kind}{self.number}"
+
+
+def pdo_can_id(kind: Literal["RPDO", "TPDO"], number: int, node_id: int, eds_can_id: int = 0
+               ) -> int:
+    """CAN-ID of PDO ``number`` of ``node_id``: the predefined connection set for PDOs 1..4
+    (CiA 301 §7.3.5), else the CAN-ID of the EDS default COB-ID."""
+    codes = RPDO_FUNCTION_CODES if kind == "RPDO" else TPDO_FUNCTION_CODES
+    if 1 <= number <= len(codes):
+        return codes[number - 1] + node_id
+    return eds_can_id
+
+
+def eds_pdos(od: ObjectDictionary, *, rx: bool) -> tuple[EdsPdo, ...]:
+    """The RPDOs (``rx``) or TPDOs of an EDS: every number whose communication and mapping
+    parameters both exist, in number order, with their defaults and access rights."""
+    comm_base, map_base = (RPDO_COMM_BASE, RPDO_MAP_BASE) if rx else (TPDO_COMM_BASE,
+                                                                     TPDO_MAP_BASE)
+    kind: Literal["RPDO", "TPDO"] = "RPDO" if rx else "TPDO"
+    result: list[EdsPdo] = []
+    for n in range(_MAX_PDOS):
+        comm, mapping = comm_base + n, map_base + n
+        if comm not in od.objects or mapping not in od.objects:
+            continue
+        subs = od.objects[mapping].subs
+        entry_subs = sorted(s for s in subs if 1 <= s <= MAX_ENTRIES)
+        count = int(subs[0].default) if 0 in subs and isinstance(subs[0].default, int) else 0
+        entries: list[MappingTuple] = []
+        for s in range(1, count + 1):
+            if s not in subs or not isinstance(subs[s].default, int):
+                break
+            raw = int(subs[s].default)
+            entries.append(((raw >> 16) & 0xFFFF, (raw >> 8) & 0xFF, raw & 0xFF))
+        fixed = 0 not in subs or not subs[0].writable or any(
+            not subs[s].writable for s in entry_subs)
+        comm_subs = od.objects[comm].subs
+        cob = comm_subs.get(1)
+        cob_default = int(cob.default) if cob is not None and isinstance(cob.default, int) else 0
+        kind_of = comm_subs.get(2)
+        transmission = (int(kind_of.default) if kind_of is not None
+                        and isinstance(kind_of.default, int) else None)
+        result.append(EdsPdo(
+            kind=kind, number=n + 1, comm_index=comm, map_index=mapping,
+            can_id=cob_default & COB_ID_MASK_11, cob_flags=cob_default & (3 << 29),
+            enabled=cob is not None and cob_id_valid(cob_default), mapping=tuple(entries),
+            fixed=fixed, capacity=len(entry_subs), transmission_type=transmission,
+            cob_writable=cob is not None and cob.writable,
+            transmission_writable=kind_of is not None and kind_of.writable,
+        ))
+    return tuple(result)
+
+
+def object_bits(od: ObjectDictionary, index: int, subindex: int = 0) -> int | None:
+    """Bits of ``index:subindex`` in the EDS (a dummy entry 0x0001..0x0007 has the size of
+    its data type); None when the object is absent or not of a fixed size."""
+    if index < 0x20 and (index, subindex) not in od:
+        try:
+            return type_bits(DataType(index))
+        except ValueError:
+            return None
+    if (index, subindex) not in od:
+        return None
+    return od.entry(index, subindex).bits
+
+
+def initial_rpdo_value(od: ObjectDictionary, mode: OperationMode, index: int, subindex: int
+                       ) -> int | float:
+    """What the CNC sends for an RPDO object it does not drive until the bring-up has read the
+    drive's value: 0x6060 the chosen mode, another object its EDS default (0 for a dummy
+    entry or an object of no numeric default)."""
+    if (index, subindex) == (0x6060, 0):
+        return int(mode)
+    if (index, subindex) in od:
+        value = od.get(index, subindex)
+        if isinstance(value, (int, float)):
+            return value
+    return 0
+
+
+def _carries(mapping: Mapping, *indices: int) -> bool:
+    objects = {(e[0], e[1]) for e in mapping}
+    return all((i, 0) in objects for i in indices)
+
+
+def _own_tpdos(od: ObjectDictionary) -> tuple[Mapping, Mapping]:
+    """The CNC's own TPDO layout from the objects the EDS has: TPDO1 statusword, position
+    actual value (and torque actual value), TPDO2 velocity actual value."""
+
+    def mappable(index: int) -> MappingTuple | None:
+        bits = object_bits(od, index)
+        if bits is None or not od.entry(index, 0).pdo_mappable:
+            return None
+        return (index, 0, bits)
+
+    first = [m for m in (mappable(0x6041), mappable(0x6064), mappable(0x6077)) if m]
+    second = [m for m in (mappable(0x606C),) if m]
+    return tuple(first), tuple(second)
 
 
 @dataclass(frozen=True)
@@ -120,8 +264,23 @@ class DriveConfig:
         The drive's EDS.
     manufacturer_objects : bool
         Write the virtual drive's manufacturer objects at bring-up (0x2200 scale resolution
-        and feed constant, 0x2000 gains). False for a real drive, whose manufacturer objects
-        differ: the CNC then keeps the scaling to itself, and the drive keeps its own tuning.
+        and feed constant, 0x2000 gains) and its rated torque 0x6076. False for a real drive,
+        whose manufacturer objects differ: the CNC then keeps the scaling to itself, the
+        drive keeps its own tuning, and 0x6076 is read, never written (it is the base of the
+        drive's ‰ torques).
+    keep_mapping : bool
+        Keep the drive's own PDO mapping (the EDS defaults, at their own PDO numbers): the
+        CNC writes no mapping parameter, only enables the PDOs it uses (synchronous) and
+        disables the others. ``rpdo`` and ``tpdo`` must then be None.
+
+    Attributes
+    ----------
+    rpdo_numbers, tpdo_numbers : tuple of int
+        The PDO number of each resolved mapping (``rpdos[0]`` is the RPDO the CNC sends).
+    rpdo_cob_ids, tpdo_cob_ids : tuple of int
+        Their CAN-IDs.
+    rpdo_from_eds, tpdo_from_eds : bool
+        The mappings come from the EDS (not from ``rpdo`` / ``tpdo``).
 
     Raises
     ------
@@ -146,6 +305,13 @@ class DriveConfig:
     heartbeat_consumer_ms: int = 0
     eds_path: Path = field(default=SERVO_DRIVE_EDS)
     manufacturer_objects: bool = True
+    keep_mapping: bool = False
+    rpdo_numbers: tuple[int, ...] = field(init=False, default=())
+    tpdo_numbers: tuple[int, ...] = field(init=False, default=())
+    rpdo_cob_ids: tuple[int, ...] = field(init=False, default=())
+    tpdo_cob_ids: tuple[int, ...] = field(init=False, default=())
+    rpdo_from_eds: bool = field(init=False, default=True)
+    tpdo_from_eds: bool = field(init=False, default=True)
 
     def __post_init__(self) -> None:
         if not isinstance(self.node_id, int) or not 1 <= self.node_id <= 127:
@@ -167,20 +333,50 @@ class DriveConfig:
         od = ObjectDictionary.from_eds(self.eds_path, self.node_id)
         self._check_timing()
         self._check_scaling()
-        rpdo = self.rpdo if self.rpdo is not None else self._default_rpdo(od, mode)
-        tpdo = self.tpdo if self.tpdo is not None else self._default_tpdo(od)
-        object.__setattr__(self, "rpdo", self._normalise("rpdo", rpdo, od, rx=True))
-        object.__setattr__(self, "tpdo", self._normalise("tpdo", tpdo, od, rx=False))
-        rx_objects = {e[:2] for pdo in self.rpdos for e in pdo}
-        tx_objects = {e[:2] for pdo in self.tpdos for e in pdo}
-        for needed, where in ((CONTROLWORD, "rpdo"), ((MODE_TARGET[mode], 0, 0), "rpdo")):
-            if needed[:2] not in rx_objects:
-                raise ScenarioError(
-                    f"{where} mapping {self.rpdo} lacks 0x{needed[0]:04X} needed for {mode.name}"
-                )
-        for needed in (STATUSWORD, POSITION_ACTUAL):
-            if needed[:2] not in tx_objects:
-                raise ScenarioError(f"tpdo mapping {self.tpdo} lacks 0x{needed[0]:04X}")
+        if self.keep_mapping and (self.rpdo is not None or self.tpdo is not None):
+            raise ScenarioError(
+                "keep_mapping=True keeps the drive's own PDO mapping: rpdo and tpdo must be "
+                f"empty (rpdo={self.rpdo}, tpdo={self.tpdo})"
+            )
+        rx_pdos, tx_pdos = eds_pdos(od, rx=True), eds_pdos(od, rx=False)
+        user_rpdo, user_tpdo = self.rpdo, self.tpdo
+        if self.rpdo is not None:
+            rpdo = self._normalise("rpdo", self.rpdo, od, rx=True, limit=len(rx_pdos))
+            rx_numbers = tuple(p.number for p in rx_pdos[:len(rpdo)])
+        else:
+            rpdo, rx_numbers = self._default_rpdo(od, rx_pdos, mode)
+        if self.tpdo is not None:
+            tpdo = self._normalise("tpdo", self.tpdo, od, rx=False, limit=len(tx_pdos))
+            tx_numbers = tuple(p.number for p in tx_pdos[:len(tpdo)])
+        else:
+            tpdo, tx_numbers = self._default_tpdo(od, tx_pdos)
+        object.__setattr__(self, "rpdo", rpdo)
+        object.__setattr__(self, "tpdo", tpdo)
+        object.__setattr__(self, "rpdo_numbers", rx_numbers)
+        object.__setattr__(self, "tpdo_numbers", tx_numbers)
+        rx_ids = {p.number: p.can_id for p in rx_pdos}
+        tx_ids = {p.number: p.can_id for p in tx_pdos}
+        object.__setattr__(self, "rpdo_cob_ids", tuple(
+            pdo_can_id("RPDO", n, self.node_id, rx_ids[n]) for n in rx_numbers))
+        object.__setattr__(self, "tpdo_cob_ids", tuple(
+            pdo_can_id("TPDO", n, self.node_id, tx_ids[n]) for n in tx_numbers))
+        object.__setattr__(self, "rpdo_from_eds", user_rpdo is None)
+        object.__setattr__(self, "tpdo_from_eds", user_tpdo is None)
+        # A machine file's own mapping must carry what the CNC drives and reads; what the
+        # EDS defaults lack is refused by the bring-up plan (every object in one message).
+        if not self.rpdo_from_eds:
+            rx_objects = {e[:2] for e in self.rpdos[0]}
+            for needed in (CONTROLWORD, (MODE_TARGET[mode], 0, 0)):
+                if needed[:2] not in rx_objects:
+                    raise ScenarioError(
+                        f"rpdo mapping {self.rpdo} lacks 0x{needed[0]:04X} needed for "
+                        f"{mode.name}"
+                    )
+        if not self.tpdo_from_eds:
+            tx_objects = {e[:2] for pdo in self.tpdos for e in pdo}
+            for needed in (STATUSWORD, POSITION_ACTUAL):
+                if needed[:2] not in tx_objects:
+                    raise ScenarioError(f"tpdo mapping {self.tpdo} lacks 0x{needed[0]:04X}")
         if self.gains is not None:
             self._check_gains(self.gains)
 
@@ -252,23 +448,54 @@ class DriveConfig:
                 f"rated_torque_Nm={self.rated_torque_Nm}, outside 1..65535 ‰"
             )
 
-    @staticmethod
-    def _default_rpdo(od: ObjectDictionary, mode: OperationMode) -> tuple[Mapping, ...]:
+    def _default_rpdo(
+        self, od: ObjectDictionary, pdos: tuple[EdsPdo, ...], mode: OperationMode
+    ) -> tuple[tuple[Mapping, ...], tuple[int, ...]]:
+        """The CNC's RPDO from the EDS, and its number (see the module docstring); empty when
+        no RPDO can carry the controlword and the target (the plan refuses it)."""
         target = MODE_TARGET[mode]
-        for _, entries in _eds_defaults(od, RPDO_COMM_BASE, RPDO_MAP_BASE):
-            if any(e[0] == target for e in entries) and any(e[0] == 0x6040 for e in entries):
-                return (entries,)
-        raise ScenarioError(f"the EDS has no default RPDO with 0x6040 and 0x{target:04X}")
+        carrying = [p for p in pdos if _carries(p.mapping, 0x6040, target)]
+        if self.keep_mapping:
+            return ((carrying[0].mapping,), (carrying[0].number,)) if carrying else ((), ())
+        writable = [p for p in pdos if not p.fixed]
+        if carrying and (carrying[0].fixed or not writable):
+            return (carrying[0].mapping,), (carrying[0].number,)
+        if writable:
+            if carrying:
+                return (carrying[0].mapping,), (writable[0].number,)
+            synthesised = tuple((index, 0, bits) for index in (0x6040, target)
+                                if (bits := object_bits(od, index)) is not None)
+            return (synthesised,), (writable[0].number,)
+        return ((pdos[0].mapping,), (pdos[0].number,)) if pdos else ((), ())
 
-    @staticmethod
-    def _default_tpdo(od: ObjectDictionary) -> tuple[Mapping, ...]:
-        return tuple(e for valid, e in _eds_defaults(od, TPDO_COMM_BASE, TPDO_MAP_BASE) if valid)
+    def _default_tpdo(
+        self, od: ObjectDictionary, pdos: tuple[EdsPdo, ...]
+    ) -> tuple[tuple[Mapping, ...], tuple[int, ...]]:
+        """The TPDOs from the EDS: its enabled, non-empty default TPDOs, renumbered into the
+        first writable TPDOs unless one is fixed or the mapping is kept. When they lack the
+        statusword or the position and the TPDOs are writable: the CNC's own layout, TPDO1
+        statusword, position (and torque), TPDO2 velocity."""
+        enabled = [p for p in pdos if p.enabled and p.mapping]
+        if self.keep_mapping or any(p.fixed for p in enabled):
+            return tuple(p.mapping for p in enabled), tuple(p.number for p in enabled)
+        writable = [p for p in pdos if not p.fixed]
+        carried = {e[:2] for p in enabled for e in p.mapping}
+        chosen = [p.mapping for p in enabled]
+        if not {STATUSWORD[:2], POSITION_ACTUAL[:2]} <= carried and writable:
+            chosen = [m for m in _own_tpdos(od) if m]
+        chosen = chosen[:len(writable)]
+        return tuple(chosen), tuple(p.number for p in writable[:len(chosen)])
 
     def _normalise(
-        self, name: str, pdos: tuple[Mapping, ...], od: ObjectDictionary, *, rx: bool
+        self, name: str, pdos: tuple[Mapping, ...], od: ObjectDictionary, *, rx: bool,
+        limit: int,
     ) -> tuple[Mapping, ...]:
-        if not 1 <= len(pdos) <= PDO_COUNT:
-            raise ScenarioError(f"{name}: {len(pdos)} PDOs, must be 1..{PDO_COUNT}")
+        if not 1 <= len(pdos) <= limit:
+            kind = "RPDOs" if rx else "TPDOs"
+            raise ScenarioError(
+                f"{name}: {len(pdos)} PDOs, must be 1..{limit} (the {kind} of "
+                f"{self.eds_path.name})"
+            )
         result: list[Mapping] = []
         for number, pdo in enumerate(pdos, 1):
             for item in pdo:
@@ -351,10 +578,10 @@ class DriveConfig:
         label = name or f"node{self.node_id}"
         frames = [
             PeriodicFrame(f"{label}.RPDO{n}", sum(e[2] for e in pdo) // 8, self.cycle_s)
-            for n, pdo in enumerate(self.rpdos, 1)
+            for n, pdo in zip(self.rpdo_numbers, self.rpdos, strict=True)
         ]
         frames += [
             PeriodicFrame(f"{label}.TPDO{n}", sum(e[2] for e in pdo) // 8, self.cycle_s)
-            for n, pdo in enumerate(self.tpdos, 1)
+            for n, pdo in zip(self.tpdo_numbers, self.tpdos, strict=True)
         ]
         return frames

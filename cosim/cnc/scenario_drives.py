@@ -15,6 +15,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cosim.cnc.bringup_plan import plan_bringup
 from cosim.cnc.drive_config import DriveConfig
 from cosim.plant_check import feed_constant_m, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario, parse_pdo_mappings
@@ -57,8 +58,10 @@ def drive_config_of(
     *,
     feed_m_per_rev: float,
     acc_gain_s: float = 0.0,
+    check_plan: bool = True,
 ) -> DriveConfig:
-    """The bring-up configuration of drive number ``axis`` of ``scenario``.
+    """The bring-up configuration of drive number ``axis`` of ``scenario``, checked against
+    the drive's EDS (:func:`cosim.cnc.bringup_plan.plan_bringup`) before any bus is opened.
 
     Parameters
     ----------
@@ -72,11 +75,17 @@ def drive_config_of(
         Load travel per motor revolution, m (:func:`feed_constants_of`, or the machine's).
     acc_gain_s : float
         Acceleration-feedback gain written to 0x2000.5, s (active damping; 0 off).
+    check_plan : bool
+        Refuse a drive the CNC cannot bring up from its EDS (False: leave that to the
+        caller, e.g. ``cosim drive-check``, which prints the whole plan).
 
     Raises
     ------
     ScenarioError
         On an invalid combination (the message names the field and value).
+    cosim.cnc.bringup_plan.BringUpRefusedError
+        With ``check_plan``, if needed objects are missing from the drive's EDS (a
+        ScenarioError too: every missing object and the EDS file named).
     """
     d = scenario.drive
     ax = scenario.axes[axis]
@@ -90,7 +99,7 @@ def drive_config_of(
     )
     rpdo = parse_pdo_mappings(d.rpdo, "drive.rpdo") or None
     tpdo = parse_pdo_mappings(d.tpdo, "drive.tpdo") or None
-    return DriveConfig(
+    config = DriveConfig(
         node_id=ax.node_id,
         mode=mode,
         rpdo=rpdo,
@@ -108,7 +117,11 @@ def drive_config_of(
         heartbeat_consumer_ms=d.heartbeat_consumer_ms,
         eds_path=Path(ax.eds or d.eds) if (ax.eds or d.eds) else SERVO_DRIVE_EDS,
         manufacturer_objects=d.manufacturer_objects,
+        keep_mapping=d.keep_mapping,
     )
+    if check_plan:
+        plan_bringup(config).raise_if_refused()
+    return config
 
 
 def cnc_node_for(scenario: Scenario, bus: can.BusABC, configs: list[DriveConfig]

@@ -1,0 +1,320 @@
+"""``cosim drive-check``: what our CNC would do to a drive, from the drive's EDS alone, and
+optionally what the live drive reports (read only).
+
+``cosim drive-check --eds FILE [--node N] [--mode CSV|CSP|CST] [--bus SPEC]``
+
+Offline it prints the bring-up plan (:func:`cosim.cnc.bringup_plan.plan_bringup`) for that
+EDS: what the CNC would write (object, value, why), read, map (the RPDO and TPDO layout),
+skip (and what that means), and what is missing or refused. The configuration is a real
+drive's with the ``[drive]`` and ``[cnc]`` defaults of a machine file
+(``manufacturer_objects = false``).
+
+With ``--bus`` it also reads the live drive: its identity 0x1018, the supported modes
+0x6502, the mode 0x6060/0x6061, the statusword 0x6041 and every PDO's communication and
+mapping parameters, compared with the EDS. It sends SDO uploads only: no SDO download, no
+NMT command, nothing that changes the drive.
+
+Exit codes: 0 the CNC can bring the drive up; 1 the live drive disagrees with what the CNC
+needs (device type, mode, a fixed or kept mapping); 2 the CNC could not bring that drive up
+(needed objects missing from the EDS), or bad usage; 4 the drive does not answer on the bus.
+"""
+
+from __future__ import annotations
+
+import argparse
+import configparser
+import sys
+from pathlib import Path
+from typing import Any
+
+from cosim.cnc.bringup import SdoSession
+from cosim.cnc.bringup_plan import BringUpPlan, PdoLayout, mapping_text, mode_name, where
+from cosim.cnc.bringup_plan import plan_bringup as _plan_bringup
+from cosim.cnc.drive_config import DriveConfig, eds_pdos
+from cosim.cnc.scenario_drives import drive_config_of
+from cosim.errors import CommissioningError
+from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_OK, EXIT_RUNTIME, EXIT_USAGE
+from cosim.scenario_sections import AxisSection, DriveSection, Scenario
+from drivers.cia402 import OperationMode, decode_statusword, modes_from_bits
+from drivers.errors import DriversError, ProtocolError
+from drivers.od import DataType, EdsError, ObjectDictionary, Value
+from drivers.pdo import COB_ID_INVALID, COB_ID_MASK_11
+
+#: Load travel per motor revolution the check assumes, m (it only scales 0x6065).
+CHECK_FEED_M_PER_REV = 0.010
+EXIT_HELP = ("exit codes: 0 the CNC can bring the drive up, 1 the live drive disagrees, "
+             "2 the CNC could not bring it up (or bad usage), 4 no answer on the bus")
+
+
+def check_config(eds: Path, node_id: int, mode: OperationMode) -> DriveConfig:
+    """The configuration ``cosim cnc`` would bring a real drive up with: the ``[drive]`` and
+    ``[cnc]`` defaults, ``manufacturer_objects = false``, the drive's EDS.
+
+    Raises
+    ------
+    cosim.errors.ScenarioError
+        For a node-ID outside 1..127 or an EDS that does not exist.
+    """
+    scenario = Scenario(axes=[AxisSection(node_id=node_id, eds=str(eds))],
+                        drive=DriveSection(eds=str(eds), manufacturer_objects=False))
+    return drive_config_of(scenario, mode, 0, feed_m_per_rev=CHECK_FEED_M_PER_REV,
+                           check_plan=False)
+
+
+def _value_text(index: int, subindex: int, value: float) -> str:
+    """COB-IDs and mapping entries in hex, other values as they are."""
+    if isinstance(value, float):
+        return f"{value:g}"
+    comm = 0x1400 <= index < 0x1600 or 0x1800 <= index < 0x1A00
+    mapping = 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00
+    if (comm and subindex == 1) or (mapping and subindex >= 1) or index == 0x1016:
+        return f"0x{value:08X}"
+    return str(value)
+
+
+def _entries_text(od: ObjectDictionary, entries: tuple[tuple[int, int, int], ...]) -> str:
+    parts = []
+    for index, subindex, bits in entries:
+        name = od.entry(index, subindex).name if (index, subindex) in od else "dummy"
+        parts.append(f"0x{index:04X}:{subindex:02X}/{bits} {name}")
+    return ", ".join(parts) or "empty"
+
+
+def _layout_line(od: ObjectDictionary, p: PdoLayout) -> str:
+    cob = f"0x{p.cob_id:03X}" if p.cob_id is not None else "-"
+    note = f" ({p.note})" if p.note else ""
+    entries = f": {_entries_text(od, p.entries)}" if p.entries else ""
+    return f"  {p.name:<6} {cob:<6} {p.action}{note}{entries}"
+
+
+def plan_text(plan: BringUpPlan) -> list[str]:
+    """The lines ``cosim drive-check`` prints for ``plan`` (offline part)."""
+    c = plan.config
+    od = ObjectDictionary.from_eds(plan.eds_path, c.node_id)
+    lines = [
+        f"drive-check of {plan.eds_path} for node {c.node_id}, {c.mode.name}",
+        (f"configuration: a real drive (manufacturer_objects = false) with the [drive] "
+         f"defaults: {c.encoder_counts_per_rev} inc/rev, rated torque "
+         f"{c.rated_torque_Nm:g} N m, cycle {c.cycle_us} µs, heartbeat {c.heartbeat_ms} ms, "
+         f"CNC heartbeat watched for {c.heartbeat_consumer_ms} ms"),
+        "",
+        "writes (object = value: why):",
+    ]
+    for w in plan.writes:
+        tag = "needed" if w.needed else "optional"
+        lines.append(f"  {where(w.index, w.subindex):<9} = "
+                     f"{_value_text(w.index, w.subindex, w.value):<11} {w.purpose} ({tag})")
+    lines += ["", "reads:"]
+    for r in plan.reads:
+        tag = "needed" if r.needed else "optional"
+        when = ", after the writes" if r.after_writes else ""
+        expect = (f", must be {_value_text(r.index, r.subindex, r.expected)}"
+                  if r.expected is not None else "")
+        lines.append(f"  {where(r.index, r.subindex):<9} {r.purpose} ({tag}{when}{expect})")
+    for kind, layouts in (("RPDO", plan.rpdos), ("TPDO", plan.tpdos)):
+        lines += ["", f"{kind} layout ({len(layouts)} in the EDS):"]
+        lines += [_layout_line(od, p) for p in layouts] or ["  none"]
+        if kind == "RPDO" and plan.rpdo_values:
+            values = ", ".join(
+                f"{where(i, s)} = " + (mode_name(int(v)) if (i, s) == (0x6060, 0) else repr(v))
+                for (i, s), v in plan.rpdo_values.items())
+            lines.append(f"  objects the CNC does not drive are sent with the drive's value, "
+                         f"read at bring-up (before: {values})")
+    lines += ["", "skipped:"]
+    lines += [f"  {text}" for text in plan.skipped] or ["  nothing"]
+    lines += ["", "missing / refused:"]
+    lines += [f"  {text}" for text in plan.refused] or ["  nothing"]
+    lines.append("")
+    if plan.ok:
+        lines.append(f"result: the CNC can bring this drive up in {c.mode.name}")
+    else:
+        lines.append(f"result: the CNC cannot bring this drive up in {c.mode.name}: "
+                     f"{len(plan.refused)} needed object(s) missing or refused "
+                     f"(exit code {EXIT_USAGE})")
+    return lines
+
+
+class _LiveReader:
+    """SDO uploads of the live check; an abort is a line, not an error."""
+
+    def __init__(self, sdo: SdoSession, lines: list[str]) -> None:
+        self.sdo = sdo
+        self.lines = lines
+
+    def read(self, index: int, subindex: int, label: str,
+             data_type: DataType | None = None) -> Value | None:
+        if data_type is None and (index, subindex) not in self.sdo.types:
+            return None
+        try:
+            return self.sdo.read(index, subindex, data_type=data_type)
+        except CommissioningError as err:
+            code = getattr(err, "abort_code", None)
+            if code is None:
+                raise
+            self.lines.append(f"  {where(index, subindex):<9} {label}: SDO abort 0x{code:08X}")
+            return None
+
+
+def live_check(bus: Any, plan: BringUpPlan, *, timeout_s: float = 1.0
+               ) -> tuple[list[str], list[str]]:
+    """Read the live drive (SDO uploads only) and compare it with what the CNC needs.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The bus the drive is on.
+    plan : BringUpPlan
+        The plan of its EDS.
+    timeout_s : float
+        SDO response timeout, s.
+
+    Returns
+    -------
+    lines, problems : list of str
+        What was read, and where the drive disagrees with the CNC's needs.
+
+    Raises
+    ------
+    cosim.errors.CommissioningError
+        If the drive does not answer (no SDO answer within ``timeout_s``) or the bus fails.
+    """
+    c = plan.config
+    od = ObjectDictionary.from_eds(plan.eds_path, c.node_id)
+    lines: list[str] = []
+    problems: list[str] = []
+    with SdoSession(bus, c.node_id, eds_path=c.eds_path, timeout_s=timeout_s) as sdo:
+        r = _LiveReader(sdo, lines)
+        device = r.read(0x1000, 0, "device type",
+                        None if (0x1000, 0) in od else DataType.UNSIGNED32)
+        if isinstance(device, int):
+            profile = device & 0xFFFF
+            lines.append(f"  0x1000    device type = 0x{device:08X} (profile {profile})")
+            if profile != 402:
+                problems.append(f"0x1000 device type 0x{device:08X} is not a CiA 402 device")
+        for sub, name in ((1, "vendor-ID"), (2, "product code"), (3, "revision number"),
+                          (4, "serial number")):
+            value = r.read(0x1018, sub, name)
+            if isinstance(value, int):
+                lines.append(f"  0x1018:{sub:02X} {name} = 0x{value:08X}")
+        bits = r.read(0x6502, 0, "supported drive modes")
+        if isinstance(bits, int):
+            modes = modes_from_bits(bits)
+            names = ", ".join(m.name for m in modes) or "none"
+            lines.append(f"  0x6502    supported drive modes = 0x{bits:08X}: {names}")
+            if c.mode not in modes:
+                problems.append(f"0x6502: the drive does not support {c.mode.name} ({names})")
+        for index, name in ((0x6060, "modes of operation"),
+                            (0x6061, "modes of operation display")):
+            value = r.read(index, 0, name)
+            if isinstance(value, int):
+                lines.append(f"  0x{index:04X}    {name} = {value} ({mode_name(value)})")
+        status = r.read(0x6041, 0, "statusword")
+        if isinstance(status, int):
+            try:
+                state = decode_statusword(status).name
+            except ProtocolError:
+                state = "no CiA 402 state"
+            lines.append(f"  0x6041    statusword = 0x{status:04X}: {state}")
+        used = {(p.kind, p.number): p for p in (*plan.rpdos, *plan.tpdos)}
+        for rx in (True, False):
+            for pdo in eds_pdos(od, rx=rx):
+                cob = r.read(pdo.comm_index, 1, f"{pdo.name} COB-ID")
+                kind = r.read(pdo.comm_index, 2, f"{pdo.name} transmission type")
+                count = r.read(pdo.map_index, 0, f"{pdo.name} mapping count")
+                entries: list[tuple[int, int, int]] = []
+                for sub in range(1, int(count) + 1 if isinstance(count, int) else 1):
+                    raw = r.read(pdo.map_index, sub, f"{pdo.name} mapping entry {sub}")
+                    if isinstance(raw, int):
+                        entries.append(((raw >> 16) & 0xFFFF, (raw >> 8) & 0xFF, raw & 0xFF))
+                state = ("-" if not isinstance(cob, int) else
+                         f"0x{cob & COB_ID_MASK_11:03X} "
+                         f"{'disabled' if cob & COB_ID_INVALID else 'enabled'}")
+                same = ("" if tuple(entries) == pdo.mapping
+                        else f" (the EDS default: {mapping_text(pdo.mapping)})")
+                kind_text = str(kind) if isinstance(kind, int) else "-"
+                lines.append(f"  {pdo.name:<6} {state}, transmission type {kind_text}: "
+                             f"{_entries_text(od, tuple(entries))}{same}")
+                layout = used.get((pdo.kind, pdo.number))
+                if (layout is not None and layout.action in ("fixed", "kept")
+                        and tuple(entries) != layout.entries):
+                    problems.append(
+                        f"{pdo.name}: the drive maps {mapping_text(tuple(entries))}, the CNC "
+                        f"decodes it as {mapping_text(layout.entries)} (its EDS default)")
+    return lines, problems
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run ``cosim drive-check`` (see the module docstring); returns the exit code."""
+    eds = Path(args.eds)
+    mode = OperationMode[args.mode]
+    try:
+        config = check_config(eds, args.node, mode)
+        plan = _plan_bringup(config)
+    except (EdsError, configparser.Error) as err:
+        print(f"cosim drive-check: {eds}: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    for line in plan_text(plan):
+        print(line)
+    if args.bus is None:
+        return EXIT_OK if plan.ok else EXIT_USAGE
+    from drivers.bus import open_bus
+
+    try:
+        bus = open_bus(args.bus)
+    except DriversError as err:
+        print(f"cosim drive-check: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    print()
+    print(f"the drive on {args.bus}, node {config.node_id} (read only: SDO uploads):")
+    try:
+        lines, problems = live_check(bus, plan, timeout_s=args.timeout)
+    except CommissioningError as err:
+        print(f"cosim drive-check: {err}", file=sys.stderr)
+        return EXIT_RUNTIME
+    finally:
+        bus.shutdown()
+    for line in lines:
+        print(line)
+    print()
+    if problems:
+        print(f"live check: {len(problems)} problem(s):")
+        for text in problems:
+            print(f"  {text}")
+    else:
+        print("live check: the drive agrees with its EDS where the CNC relies on it")
+    if not plan.ok:
+        return EXIT_USAGE
+    return EXIT_CHECK_FAILED if problems else EXIT_OK
+
+
+def register(subparsers: Any) -> argparse.ArgumentParser:
+    """Add ``drive-check`` to the ``cosim`` subcommands (``parser.add_subparsers()`` result).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        The subcommand's parser; its ``func`` default is :func:`run`.
+    """
+    parser: argparse.ArgumentParser = subparsers.add_parser(
+        "drive-check", help="what the CNC would write, read, map and skip on a drive, from "
+        "its EDS (and, with --bus, what the live drive reports, read only)",
+        description="Print the CNC's bring-up plan for a drive's EDS or DCF: the SDO writes "
+        "(object, value, why), the reads, the RPDO/TPDO layout, what is skipped and what is "
+        "missing. With --bus, also read the live drive's identity, modes, state and PDO "
+        "mappings by SDO upload; nothing is written.",
+        epilog=EXIT_HELP,
+    )
+    parser.add_argument("--eds", required=True, metavar="FILE", help="the drive's EDS or DCF")
+    parser.add_argument("--node", type=int, default=1, help="the drive's node-ID (default 1)")
+    parser.add_argument("--mode", choices=["CSP", "CSV", "CST"], default="CSV",
+                        help="cyclic synchronous mode the CNC would run (default CSV)")
+    parser.add_argument("--bus", metavar="SPEC", help="also read the live drive on this bus, "
+                        "e.g. socketcan:can0, pcan:PCAN_USBBUS1")
+    parser.add_argument("--timeout", type=float, default=1.0, metavar="SECONDS",
+                        help="SDO response timeout, s (default 1)")
+    parser.set_defaults(func=run)
+    return parser
+
+
+__all__ = ["CHECK_FEED_M_PER_REV", "check_config", "live_check", "plan_text", "register",
+           "run"]
