@@ -24,7 +24,8 @@ from cosim.scenario import Scenario
 from drivers.bus import BusSpec, open_bus
 from drivers.errors import BusConfigError
 from drivers.fault_bus import FaultInjector
-from drivers.virtual_drive import VirtualServoDrive
+from drivers.unit_scaling import DriveTwin, DriveUnits, shipped_gains
+from drivers.virtual_drive import DriveSetupError, OwnObjectsError, VirtualServoDrive
 
 
 def bus_spec_of(scenario: Scenario) -> BusSpec:
@@ -94,7 +95,22 @@ class VirtualMachine:
     cosim.plant_check.PlantShapeError
         If its variables do not fit the machine file (every problem listed at once).
     ScenarioError
-        If the FMU refuses a ``[plant]`` parameter at initialization.
+        If the FMU refuses a ``[plant]`` parameter at initialization; if a drive's EDS
+        (``axes[i].eds`` or ``drive.eds``) lacks our manufacturer objects while
+        ``drive.manufacturer_objects`` is true, or does not take the machine file's scaling.
+
+    Notes
+    -----
+    Each drive wears its axis's EDS (``axes[i].eds``, else ``drive.eds``, else the shipped
+    one) and is the twin of the machine file's drive
+    (:class:`drivers.unit_scaling.DriveTwin`): encoder increments ``axes[i].encoder_counts``
+    (else ``drive.encoder_counts``), the axis's feed, ``drive.scale_resolution_m``,
+    ``drive.rated_torque_Nm``, the shipped firmware gains overridden by ``[drive.gains]``,
+    and ``drive.quick_stop_decel_m_s2`` for a drive without a usable 0x6085. A vendor EDS
+    without our manufacturer objects (0x2000 gains, 0x2200 scaling, 0x2100 measuring
+    function, ...) needs ``drive.manufacturer_objects = false``: a CNC would otherwise write
+    our objects into the vendor's indices. An EDS that has our objects exactly (a DCF of
+    ours) is our drive either way.
 
     Attributes
     ----------
@@ -149,24 +165,54 @@ class VirtualMachine:
             FaultInjector([r.to_rule() for r in faults.rules], seed=faults.seed)
             if faults.rules else None
         )
+        d, g = scenario.drive, scenario.drive.gains
+        gains = replace(shipped_gains(), Kp=g.Kp, Ki=g.Ki, Ka=g.Ka, Kt=g.Kt,
+                        torque_limit_Nm=g.torque_limit_Nm, current_tau_s=g.current_tau_s)
         try:
-            for key, ax in zip(layout, scenario.axes, strict=True):
+            for i, (key, ax) in enumerate(zip(layout, scenario.axes, strict=True)):
+                eds = ax.eds or d.eds
+                eds_key = f"axes[{i}].eds" if ax.eds else "drive.eds"
+                twin = DriveTwin(
+                    DriveUnits(counts_per_rev=ax.encoder_counts or d.encoder_counts,
+                               feed_m_per_rev=self.feeds_m[i],
+                               scale_resolution_m=d.scale_resolution_m,
+                               rated_torque_Nm=d.rated_torque_Nm),
+                    gains=gains, quick_stop_decel_m_s2=d.quick_stop_decel_m_s2,
+                )
                 bus = open_bus(self.spec, preserve_timestamps=True)
                 if self.faults is not None:
                     bus = self.faults.wrap(bus, f"drive {ax.node_id}")
                 self.buses.append(bus)
-                self.drives.append(VirtualServoDrive(
-                    bus,
-                    ax.node_id,
-                    self.plant.channel(key),
-                    cycle_ns=self.clock.cycle_ns,
-                    tick_ns=self.clock.tick_ns,
-                ))
+                try:
+                    drive = VirtualServoDrive(
+                        bus,
+                        ax.node_id,
+                        self.plant.channel(key),
+                        eds_path=Path(eds) if eds else None,
+                        twin=twin,
+                        require_own_objects=d.manufacturer_objects,
+                        cycle_ns=self.clock.cycle_ns,
+                        tick_ns=self.clock.tick_ns,
+                    )
+                except OwnObjectsError as err:
+                    raise ScenarioError(
+                        f"{eds_key} = {eds!r} (axis {ax.name!r}, node {ax.node_id}): with "
+                        "drive.manufacturer_objects = true the CNC writes our manufacturer "
+                        f"objects, but {err}; for a vendor's EDS set "
+                        "drive.manufacturer_objects = false"
+                    ) from err
+                except DriveSetupError as err:
+                    raise ScenarioError(
+                        f"{eds_key} = {eds or 'the shipped EDS'!r} (axis {ax.name!r}, node "
+                        f"{ax.node_id}): the virtual drive refuses the machine file's drive: "
+                        f"{err}"
+                    ) from err
+                self.drives.append(drive)
         except BaseException:
             self.close()
             raise
         self.drive = self.drives[0]
-        if self.plant.slave.has_variable("pl_M_T"):
+        if self.plant.slave.has_variable("pl_M_T") and self.drive.own_objects:
             self._connect_tension_torque()
 
     def _connect_tension_torque(self) -> None:

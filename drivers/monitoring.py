@@ -7,9 +7,16 @@ check                                         EMCY code  objects
 ============================================  =========  ===================================
 following error (CSP): ``|0x607A − 0x6064|``  0x8611     window 0x6065 (0xFFFFFFFF = off),
 above the window for longer than the timeout             time-out 0x6066 ms
-torque limited for longer than 0x2001.1 ms    0x8311     0x2001.1 (0 = off)
+torque limited for longer than 0x2001.1 ms    0x8311     0x2001.1 (0 = off), our own drive
 a heartbeat producer of 0x1016 fell silent    0x8130     0x1016 consumer entries
 ============================================  =========  ===================================
+
+On a drive whose EDS lacks one of these objects (a vendor EDS) the check works on a
+device-internal stand-in (:meth:`drivers.od.ObjectDictionary.entry_or_internal`): no 0x6065
+switches the following-error check off, no 0x1016 watches no producer, and the torque-limit
+time 0x2001.1 is our manufacturer object, so a vendor drive has no torque-limit check (its
+0x2001, if any, means something else). Without 0x603F / 0x1014 the error code is kept
+internally and the EMCY goes to 0x80 + node-ID.
 
 It owns the drive's active errors, the error register 0x1001 and the EMCY producer (COB-ID
 0x1014; none in NMT stopped, CiA 301), and the :attr:`DriveMonitor.fault_log`. Detected
@@ -33,7 +40,7 @@ import can
 from drivers.emcy import REGISTER_BITS, EmcyCode, ErrorRegister, emcy_frame
 from drivers.firmware_api import Actuals
 from drivers.nmt import HeartbeatConsumer, NmtSlave, NmtState
-from drivers.od import ObjectDictionary
+from drivers.od import DataType, ObjectDictionary, OdEntry
 from drivers.pdo import can_id_of, cob_id_valid
 from drivers.unit_scaling import UnitScaling, clip_int16, wrap_int32
 
@@ -149,6 +156,9 @@ class DriveMonitor:
         Bus cycle, ns.
     send_frame : callable
         Puts one EMCY frame on the bus with the drive's current time (and counts it).
+    own_objects : bool
+        The object dictionary is our drive's (the torque-limit time 0x2001.1 exists); False
+        for a vendor EDS: no torque-limit check.
 
     Attributes
     ----------
@@ -157,7 +167,7 @@ class DriveMonitor:
     consumer : drivers.nmt.HeartbeatConsumer
         The heartbeat consumer of 0x1016.
     following_error_inc : int
-        Last following error, increments (0x60F4).
+        Last following error, position units (0x60F4; increments without a factor group).
     following_error_exceeded : bool
         The following error is beyond the window now (statusword bit 13 in CSP).
     """
@@ -170,6 +180,7 @@ class DriveMonitor:
         *,
         cycle_ns: int,
         send_frame: Callable[[can.Message], None],
+        own_objects: bool = True,
     ) -> None:
         self.od = od
         self.nmt = nmt
@@ -180,15 +191,17 @@ class DriveMonitor:
         self.fault_log: list[FaultRecord] = []
         self.consumer = HeartbeatConsumer()
         self._errors: dict[int, ErrorRegister] = {}  # active EMCY codes -> register bits
-        e = od.entry
-        self._e_error_code = e(0x603F)
-        self._e_error_register = e(0x1001)
-        self._e_emcy_cob = e(0x1014)
-        self._e_mode = e(0x6060)
-        self._e_target_position = e(0x607A)
-        self._e_fe_window = e(0x6065)
-        self._e_fe_timeout = e(0x6066)
-        self._e_torque_limit_time = e(0x2001, 1)
+        e = od.entry_or_internal
+        self._e_error_code = e(0x603F, 0, DataType.UNSIGNED16, 0)
+        self._e_error_register = e(0x1001, 0, DataType.UNSIGNED8, 0)
+        self._e_emcy_cob = e(0x1014, 0, DataType.UNSIGNED32, 0x80 + self.node_id)
+        self._e_target_position = e(0x607A, 0, DataType.INTEGER32, 0)
+        self._e_fe_window = e(0x6065, 0, DataType.UNSIGNED32, FOLLOWING_ERROR_OFF)
+        self._e_fe_timeout = e(0x6066, 0, DataType.UNSIGNED16, 0)
+        self._e_torque_limit_time = (
+            od.entry(0x2001, 1) if own_objects else
+            OdEntry(0x2001, 1, "internal torque limit time (off)", DataType.UNSIGNED16, "ro", 0)
+        )  # fmt: skip
         self._fe_ns = 0
         self._torque_limited_ns = 0
         self.following_error_inc = 0
@@ -245,7 +258,7 @@ class DriveMonitor:
             self._fe_ns = 0
             self.following_error_exceeded = False
             return
-        position = self.units.position_inc(actual)
+        position = self.units.position_pu(actual)
         fe = int(self._e_target_position.value) - position
         self.following_error_inc = fe
         window = int(self._e_fe_window.value)
@@ -255,11 +268,12 @@ class DriveMonitor:
             self._fe_ns = 0
             return
         self._fe_ns += self.cycle_ns
+        unit = self.units.position_unit
         timeout_ns = int(self._e_fe_timeout.value) * _NS_PER_MS
         if self._fe_ns > timeout_ns:
             faults.append(Fault(
                 EmcyCode.FOLLOWING_ERROR,
-                f"following error {fe} inc exceeds 0x6065 = {window} inc for "
+                f"following error {fe} {unit} exceeds 0x6065 = {window} {unit} for "
                 f"{self._fe_ns / _NS_PER_MS:.0f} ms (0x6066 = {timeout_ns // _NS_PER_MS} ms)",
                 struct.pack("<i", wrap_int32(fe)),
             ))  # fmt: skip

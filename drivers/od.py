@@ -1159,6 +1159,27 @@ class ObjectDictionary:
             )
         return entry
 
+    def entry_or_internal(
+        self, index: int, subindex: int, data_type: DataType, value: Value
+    ) -> OdEntry:
+        """The entry at ``index:subindex``, or, when the EDS lacks it, a device-internal
+        stand-in holding ``value``: outside the dictionary, so no SDO or PDO reaches it (a
+        drive keeps working on a vendor EDS without the object).
+
+        Parameters
+        ----------
+        index, subindex : int
+            Address.
+        data_type : DataType
+            Type of the stand-in.
+        value : int | float | str | bytes
+            Value (and default) of the stand-in.
+        """
+        if (index, subindex) in self:
+            return self.entry(index, subindex)
+        return OdEntry(index, subindex, f"internal 0x{index:04X}:{subindex:02X}", data_type,
+                       "ro", value, value=value)
+
     def get(self, index: int, subindex: int = 0) -> Value:
         """Current value (no access check)."""
         return self.entry(index, subindex).value

@@ -1,19 +1,26 @@
 """The virtual drive's PDO engine: mappings from the object dictionary, RPDOs latched at
 SYNC, TPDOs sent on SYNC (CiA 301 §7.2.2, §7.5.2.35-38).
 
-:class:`PdoEngine` owns the drive's four RPDOs and four TPDOs. It compiles each PDO from its
-communication (0x1400.. / 0x1800..) and mapping (0x1600.. / 0x1A00..) parameters into a
-:class:`drivers.pdo.PdoCodec`, and recompiles it whenever an SDO changes them; the OD hooks
-it installs refuse a change outside NMT pre-operational, a CAN-ID change of a valid PDO, a
-mapping change of a valid PDO, unmappable objects and mappings over 64 bits.
+:class:`PdoEngine` owns the PDOs the drive's EDS has: every PDO number whose communication
+(0x1400.. / 0x1800..) and mapping (0x1600.. / 0x1A00..) parameters both exist, up to the 512
+per direction of CiA 301 (four and four on our drive; a vendor drive may have fewer or more).
+It compiles each PDO into a :class:`drivers.pdo.PdoCodec`, and recompiles it whenever an SDO
+changes its parameters; the OD hooks it installs refuse a change outside NMT
+pre-operational, a CAN-ID change of a valid PDO, a mapping change of a valid PDO, unmappable
+objects and mappings over 64 bits. A *fixed* mapping (its entries read-only or constant in
+the EDS) is refused by the object dictionary itself, with SDO abort 0x06010002 (CiA 301: a
+static mapping is read-only); a PDO number the EDS lacks answers 0x06020000.
 
 Per bus cycle the drive hands it:
 
 * each RPDO frame of the right length (:meth:`PdoEngine.receive`): a synchronous RPDO
   (transmission type 0..240) is kept until the next SYNC, an event-driven one (254, 255)
   is written to its objects at once;
-* the SYNC: :meth:`PdoEngine.send_tpdos` sends the TPDOs that are due (type n: every n-th
-  SYNC) with the values the drive latched, then :meth:`PdoEngine.apply_pending` writes the
+* the SYNC: :meth:`PdoEngine.send_tpdos` sends the TPDOs that are due with the values the
+  drive latched (type n = 1..240: every n-th SYNC; type 0, synchronous acyclic, and the
+  event-driven types 254 and 255: at the SYNC after their data changed, and at the first
+  SYNC in operational: the drive's events are evaluated once per bus cycle; the event
+  timer and inhibit time are not modelled), then :meth:`PdoEngine.apply_pending` writes the
   RPDOs received before that SYNC.
 
 Length checks, counters and EMCY stay with the drive (:mod:`drivers.virtual_drive`).
@@ -39,19 +46,22 @@ from drivers.od import (
 from drivers.pdo import (
     COB_ID_EXTENDED,
     MAX_PDO_BITS,
-    PDO_COUNT,
     RPDO_COMM_BASE,
     RPDO_MAP_BASE,
     TPDO_COMM_BASE,
     TPDO_MAP_BASE,
     TRANSMISSION_EVENT_MANUFACTURER,
     TRANSMISSION_EVENT_PROFILE,
+    TRANSMISSION_SYNC_ACYCLIC,
     TRANSMISSION_SYNC_MAX,
     MappingEntry,
     PdoCodec,
     can_id_of,
     cob_id_valid,
 )
+
+#: PDOs per direction CiA 301 allows (0x1400..0x15FF, 0x1800..0x19FF).
+MAX_PDOS = 512
 
 
 @dataclass
@@ -61,7 +71,7 @@ class RxPdo:
     Attributes
     ----------
     number : int
-        PDO number, 1..4.
+        PDO number, 1..512.
     can_id : int
         11-bit CAN-ID.
     valid : bool
@@ -103,6 +113,8 @@ class TxPdo:
     ----------
     sync_count : int
         SYNCs since the last transmission (type n sends on every n-th SYNC).
+    last_sent : bytes or None
+        Payload of the last transmission (types 0, 254 and 255 send when it changes).
     """
 
     number: int
@@ -112,6 +124,7 @@ class TxPdo:
     entries: list[OdEntry]
     codec: PdoCodec | None
     sync_count: int = 0
+    last_sent: bytes | None = None
 
 
 class PdoEngine:
@@ -130,8 +143,11 @@ class PdoEngine:
 
     Attributes
     ----------
+    rpdo_numbers, tpdo_numbers : tuple of int
+        The PDO numbers the object dictionary has, ascending.
     rpdos, tpdos : list
-        :class:`RxPdo` / :class:`TxPdo` 1..4 (index 0 is PDO 1).
+        :class:`RxPdo` / :class:`TxPdo` in the order of those numbers (after
+        :meth:`build_all`).
     """
 
     def __init__(
@@ -146,19 +162,30 @@ class PdoEngine:
         self._send = send
         self._nmt_state = nmt_state
         self._changed = changed
+        self.rpdo_numbers = self._numbers(RPDO_COMM_BASE, RPDO_MAP_BASE)
+        self.tpdo_numbers = self._numbers(TPDO_COMM_BASE, TPDO_MAP_BASE)
         self.rpdos: list[RxPdo] = []
         self.tpdos: list[TxPdo] = []
+
+    def _numbers(self, comm_base: int, map_base: int) -> tuple[int, ...]:
+        objects = self.od.objects
+        return tuple(n + 1 for n in range(MAX_PDOS)
+                     if comm_base + n in objects and map_base + n in objects)
 
     # ------------------------------------------------------------------ set-up
 
     def install_hooks(self) -> None:
-        """Attach the validation and recompile hooks to 0x1400..0x1A03."""
+        """Attach the validation and recompile hooks to the PDO parameters the drive has."""
         add = self.od.add_hooks
-        for n in range(PDO_COUNT):
-            for base, is_rx in ((RPDO_COMM_BASE, True), (TPDO_COMM_BASE, False)):
-                add(base + n, validate=self._validate_comm(is_rx), changed=self._pdo_changed)
-            for base, is_rx in ((RPDO_MAP_BASE, True), (TPDO_MAP_BASE, False)):
-                add(base + n, validate=self._validate_map(is_rx), changed=self._pdo_changed)
+        for numbers, comm_base, map_base, is_rx in (
+            (self.rpdo_numbers, RPDO_COMM_BASE, RPDO_MAP_BASE, True),
+            (self.tpdo_numbers, TPDO_COMM_BASE, TPDO_MAP_BASE, False),
+        ):
+            for number in numbers:
+                add(comm_base + number - 1, validate=self._validate_comm,
+                    changed=self._pdo_changed)
+                add(map_base + number - 1, validate=self._validate_map(is_rx),
+                    changed=self._pdo_changed)
 
     def build_all(self) -> None:
         """Compile every PDO from the objects (after boot or reset).
@@ -168,12 +195,15 @@ class PdoEngine:
         drivers.od.EdsError
             If a mapping in the objects is invalid.
         """
-        for n in range(1, PDO_COUNT + 1):
+        self.rpdos, self.tpdos = [], []
+        for n in self.rpdo_numbers:
             self.build(n, rx=True)
+        for n in self.tpdo_numbers:
             self.build(n, rx=False)
 
     def build(self, number: int, *, rx: bool) -> None:
-        """Compile RPDO (``rx``) or TPDO ``number`` (1..4) from its parameters.
+        """Compile RPDO (``rx``) or TPDO ``number`` (one of :attr:`rpdo_numbers` /
+        :attr:`tpdo_numbers`) from its parameters.
 
         Raises
         ------
@@ -197,19 +227,11 @@ class PdoEngine:
             raise EdsError(f"0x{mapping:04X}: invalid PDO mapping: {err}") from err
         valid = cob_id_valid(cob_id)
         if rx:
-            pdos_rx = self.rpdos
             pdo = RxPdo(number, can_id_of(cob_id), valid, transmission, entries, codec)
-            if number <= len(pdos_rx):
-                pdos_rx[number - 1] = pdo
-            else:
-                pdos_rx.append(pdo)
+            _put(self.rpdos, self.rpdo_numbers, pdo)
         else:
-            pdos_tx = self.tpdos
             tpdo = TxPdo(number, can_id_of(cob_id), valid, transmission, entries, codec)
-            if number <= len(pdos_tx):
-                pdos_tx[number - 1] = tpdo
-            else:
-                pdos_tx.append(tpdo)
+            _put(self.tpdos, self.tpdo_numbers, tpdo)
 
     # ------------------------------------------------------------------ cyclic
 
@@ -251,14 +273,29 @@ class PdoEngine:
         for pdo in self.tpdos:
             if not pdo.valid or pdo.codec is None:
                 continue
-            pdo.sync_count += 1
-            if pdo.sync_count < pdo.transmission:
-                continue
-            pdo.sync_count = 0
-            data = pdo.codec.pack(*[entry.value for entry in pdo.entries])
+            transmission = pdo.transmission
+            if 1 <= transmission <= TRANSMISSION_SYNC_MAX:
+                pdo.sync_count += 1
+                if pdo.sync_count < transmission:
+                    continue
+                pdo.sync_count = 0
+                data = pdo.codec.pack(*[entry.value for entry in pdo.entries])
+            elif transmission in _ON_CHANGE:
+                data = pdo.codec.pack(*[entry.value for entry in pdo.entries])
+                if data == pdo.last_sent:
+                    continue
+            else:
+                continue  # 241..253: reserved or RTR-only, which this drive does not serve
+            pdo.last_sent = data
             self._send(pdo.can_id, data)
             sent += 1
         return sent
+
+    def restart_events(self) -> None:
+        """Forget the last payloads: the next SYNC sends every change-driven TPDO (entering
+        NMT operational)."""
+        for pdo in self.tpdos:
+            pdo.last_sent = None
 
     @staticmethod
     def _apply(pdo: RxPdo, data: bytes) -> None:
@@ -276,41 +313,35 @@ class PdoEngine:
                 f"(NMT state {state.name})"
             )
 
-    def _validate_comm(self, is_rx: bool) -> Callable[[OdEntry, Value], None]:
-        def validate(entry: OdEntry, value: Value) -> None:
-            self._require_pre_operational(entry)
-            value = int(value)
-            if entry.subindex == 1:
-                if value & COB_ID_EXTENDED:
-                    raise ValueRangeError(
-                        f"{entry.where()} = 0x{value:08X}: 29-bit CAN-IDs are not supported"
-                    )
-                can_id = can_id_of(value)
-                if can_id == 0 or value & 0x1FFFF800:
-                    raise ValueRangeError(f"{entry.where()} = 0x{value:08X}: invalid CAN-ID")
-                old = int(entry.value)
-                if cob_id_valid(old) and cob_id_valid(value) and can_id_of(old) != can_id:
-                    # CiA 301 §7.5.2.35: the CAN-ID may change only while the PDO is invalid.
-                    raise ValueRangeError(
-                        f"{entry.where()}: CAN-ID change 0x{can_id_of(old):03X} -> "
-                        f"0x{can_id:03X} while the PDO is valid"
-                    )
-            elif entry.subindex == 2:
-                allowed = value <= TRANSMISSION_SYNC_MAX if is_rx else 1 <= value <= 240
-                if is_rx and value in (TRANSMISSION_EVENT_MANUFACTURER, TRANSMISSION_EVENT_PROFILE):
-                    allowed = True
-                if not allowed:
-                    kinds = "0..240, 254, 255" if is_rx else "1..240 (synchronous)"
-                    raise ValueRangeError(
-                        f"{entry.where()} = {value}: supported transmission types are {kinds}"
-                    )
-
-        return validate
+    def _validate_comm(self, entry: OdEntry, value: Value) -> None:
+        self._require_pre_operational(entry)
+        value = int(value)
+        if entry.subindex == 1:
+            if value & COB_ID_EXTENDED:
+                raise ValueRangeError(
+                    f"{entry.where()} = 0x{value:08X}: 29-bit CAN-IDs are not supported"
+                )
+            can_id = can_id_of(value)
+            if can_id == 0 or value & 0x1FFFF800:
+                raise ValueRangeError(f"{entry.where()} = 0x{value:08X}: invalid CAN-ID")
+            old = int(entry.value)
+            if cob_id_valid(old) and cob_id_valid(value) and can_id_of(old) != can_id:
+                # CiA 301 §7.5.2.35: the CAN-ID may change only while the PDO is invalid.
+                raise ValueRangeError(
+                    f"{entry.where()}: CAN-ID change 0x{can_id_of(old):03X} -> "
+                    f"0x{can_id:03X} while the PDO is valid"
+                )
+        elif entry.subindex == 2 and not (value <= TRANSMISSION_SYNC_MAX
+                                          or value in _ON_CHANGE):
+            raise ValueRangeError(
+                f"{entry.where()} = {value}: supported transmission types are 0..240, "
+                "254, 255"
+            )
 
     def _validate_map(self, is_rx: bool) -> Callable[[OdEntry, Value], None]:
         def validate(entry: OdEntry, value: Value) -> None:
             self._require_pre_operational(entry)
-            comm = (RPDO_COMM_BASE if is_rx else TPDO_COMM_BASE) + (entry.index & 0xFF)
+            comm = (RPDO_COMM_BASE if is_rx else TPDO_COMM_BASE) + _offset(entry.index)
             if cob_id_valid(int(self.od.get(comm, 1))):
                 raise DeviceStateError(
                     f"{entry.where()}: mapping writable only while the PDO is invalid "
@@ -351,9 +382,28 @@ class PdoEngine:
 
     def _pdo_changed(self, entry: OdEntry, value: Value) -> None:
         index = entry.index
-        rx = index < TPDO_COMM_BASE
-        self.build((index & 0xFF) + 1, rx=rx)
+        self.build(_offset(index) + 1, rx=index < TPDO_COMM_BASE)
         self._changed()
 
 
-__all__ = ["PdoEngine", "RxPdo", "TxPdo"]
+#: TPDO transmission types sent when their data change (CiA 301 table 71: 0 synchronous
+#: acyclic, 254/255 event-driven).
+_ON_CHANGE = frozenset({TRANSMISSION_SYNC_ACYCLIC, TRANSMISSION_EVENT_MANUFACTURER,
+                        TRANSMISSION_EVENT_PROFILE})
+
+
+def _offset(index: int) -> int:
+    """PDO number − 1 of a PDO parameter index (0x1400.., 0x1600.., 0x1800.., 0x1A00..)."""
+    return (index - RPDO_COMM_BASE) % MAX_PDOS
+
+
+def _put(pdos: list, numbers: tuple[int, ...], pdo: RxPdo | TxPdo) -> None:
+    """Store ``pdo`` at its number's place in ``pdos`` (appended during build_all)."""
+    position = numbers.index(pdo.number)
+    if position < len(pdos):
+        pdos[position] = pdo
+    else:
+        pdos.append(pdo)
+
+
+__all__ = ["MAX_PDOS", "PdoEngine", "RxPdo", "TxPdo"]

@@ -35,19 +35,54 @@ CSV ramp to zero speed, then Fault with the firmware OFF): following error (CSP,
 leaving operational while powered (0x8100). :attr:`VirtualServoDrive.fault_log` keeps a
 message naming the offending value.
 
-Units on the bus (CiA 402 "user units" of this drive): position in motor encoder increments
-(0x608F: increments per revolution), velocity inc/s, torque in ‰ of the rated torque 0x6076
-(mN m), 0x6080 in rpm, 0x6085 in inc/s², 0x60E4.1 in linear-scale increments (0x2200.1 nm).
-The firmware works in its velocity unit, ``feedback_scale`` × rad/s with feedback_scale =
-feed constant (0x2200.2) / 2π, i.e. m/s of the motor-side linear axis.
+Units on the bus (CiA 402 "user units" of this drive, :mod:`drivers.unit_scaling`): position
+in position units (motor encoder increments, 0x608F increments per revolution, unless the
+EDS has the factor group 0x6091/0x6092), velocity in position units/s, torque in ‰ of the
+rated torque 0x6076 (mN m), 0x6080 in rpm, 0x6085 in position units/s², 0x60E4.1 in
+linear-scale increments (0x2200.1 nm). The firmware works in its velocity unit,
+``feedback_scale`` × rad/s with feedback_scale = feed / 2π, i.e. m/s of the motor-side
+linear axis.
+
+A vendor's EDS (the twin of a real drive)
+-----------------------------------------
+The drive runs on any CiA 402 EDS. From the EDS it takes its object dictionary (access
+rights, limits and defaults: it refuses by SDO abort what the vendor drive would refuse), its
+supported modes (0x6502: writing 0x6060 with a mode the EDS lacks is refused with abort
+0x06090030; a mode the EDS has but the firmware does not run, e.g. profile position, is
+accepted and faults when the drive is enabled in it: the firmware runs CSP, CSV and CST),
+its PDOs (how many, their default mappings, fixed mappings; :mod:`drivers.pdo_engine`), its
+identity 0x1018 and the rest of its objects as the file gives them.
+
+*Our own objects* are the manufacturer objects of the shipped EDS: 0x2000 firmware gains,
+0x2001 torque-limit time, 0x2100 measuring function, 0x2200 scaling (linear-scale resolution
+and feed constant), 0x2300 tension torque (:data:`OWN_OBJECTS`). The drive uses them only
+when the EDS has every one of them with our layout (:func:`own_object_mismatches`, as our
+EDS and its DCF copies do); a vendor uses those indices for its own objects, which the drive
+leaves alone. Without them, what the firmware needs comes from the machine file, passed in as
+a :class:`drivers.unit_scaling.DriveTwin`: the gains, the feed and the linear-scale
+resolution, the encoder increments when the EDS has no 0x608F and the rated torque when it has
+no 0x6076. The measuring function is then unavailable (a commissioning FRF needs our drive; a
+CNC's moves need none), and so is the torque-limit-time check.
+
+The twin is the machine file's drive, so the scaling objects the EDS has start at the
+machine file's values (they become their defaults, which NMT reset node restores):
+0x608F.1 = ``counts_per_rev`` × 0x608F.2 (read-only or not: the encoder the twin has) and
+0x6076 = ``rated_torque_Nm``; on our own drive also 0x2200 (scale resolution, feed), 0x2000
+(gains) and 0x6072 (the gains' torque limit). A CNC that writes no manufacturer object
+(``drive.manufacturer_objects = false``) then agrees with the drive on the units. A 0x60C2
+interpolation period the EDS leaves unset starts at the bus cycle. Objects a vendor EDS lacks
+are device-internal stand-ins, unreachable by SDO or PDO: no 0x6072 / 0x607D / 0x6080 means
+no such range check, no 0x6085 (or 0) ramps at the twin's ``quick_stop_decel_m_s2``, no
+0x60B1 / 0x60B2 offsets are zero. A drive without 0x6040 or 0x6041 is refused.
 
 The drive is assembled from parts, each in its own module:
 
 * :mod:`drivers.pdo_engine`: the PDOs (mappings, RPDO latch at SYNC, TPDO send);
 * :mod:`drivers.monitoring`: supervision (following error, torque limit, heartbeat
   consumer), errors and EMCY, the fault log and the stop ramp of the fault reaction;
-* :mod:`drivers.unit_scaling`: SI <-> drive units (and the firmware gains from 0x2000);
-* :mod:`drivers.measuring`: the measuring function (0x2100);
+* :mod:`drivers.unit_scaling`: SI <-> drive units (and the firmware gains from 0x2000 or
+  the twin);
+* :mod:`drivers.measuring`: the measuring function (0x2100, our own drive only);
 * :mod:`drivers.cia402`, :mod:`drivers.nmt`, :mod:`drivers.sdo`: state machine, NMT
   slave and heartbeat producer, SDO server.
 
@@ -94,9 +129,12 @@ from drivers.nmt import (
     heartbeat_frame,
 )
 from drivers.od import (
+    SERVO_DRIVE_EDS,
+    DataType,
     DeviceStateError,
     EdsError,
     ObjectDictionary,
+    OdAccessError,
     OdEntry,
     Value,
     ValueRangeError,
@@ -105,13 +143,71 @@ from drivers.pdo import COB_ID_EXTENDED, can_id_of
 from drivers.pdo_engine import PdoEngine, RxPdo
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoServer
 from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
-from drivers.unit_scaling import UnitScaling, wrap_int32
+from drivers.unit_scaling import GAIN_SUBINDEX, DriveTwin, UnitScaling, UnitsError, wrap_int32
 
 _NS_PER_MS = 1_000_000
+#: Our manufacturer objects (drivers/eds/servo_drive.eds): 0x2000 firmware gains, 0x2001
+#: torque-limit time, 0x2100 measuring function, 0x2200 scaling, 0x2300 tension torque.
+OWN_OBJECTS: tuple[int, ...] = (0x2000, 0x2001, 0x2100, 0x2200, 0x2300)
+#: The modes the firmware runs (:class:`drivers.firmware_api.FirmwareMode`).
+CYCLIC_MODES: tuple[OperationMode, ...] = (OperationMode.CSP, OperationMode.CSV,
+                                           OperationMode.CST)
+#: Objects without which a node is no CiA 402 drive.
+_REQUIRED = ((0x6040, 0, "controlword"), (0x6041, 0, "statusword"))
+#: Scaling objects written while the power stage is on are refused.
+_SCALING_INDICES = (0x608F, 0x6091, 0x6092, 0x2200)
+
+
+@functools.cache
+def _shipped_objects() -> ObjectDictionary:
+    return ObjectDictionary.from_eds(SERVO_DRIVE_EDS)
+
+
+def own_object_mismatches(od: ObjectDictionary) -> list[str]:
+    """How ``od``'s objects at :data:`OWN_OBJECTS` differ from ours.
+
+    Parameters
+    ----------
+    od : ObjectDictionary
+        A drive's objects (from its EDS).
+
+    Returns
+    -------
+    list of str
+        One line per difference: an object or sub-object absent or extra, or of another data
+        type or access; empty when ``od`` has our manufacturer objects (the drive then uses
+        them, see the module docstring).
+    """
+    ours = _shipped_objects().objects
+    found: list[str] = []
+    for index in OWN_OBJECTS:
+        ref = ours[index]
+        obj = od.objects.get(index)
+        if obj is None:
+            found.append(f"0x{index:04X} ({ref.name}) is absent")
+            continue
+        for sub in sorted(set(ref.subs) | set(obj.subs)):
+            mine, theirs = ref.subs.get(sub), obj.subs.get(sub)
+            where = f"0x{index:04X}:{sub:02X}"
+            if mine is None:
+                found.append(f"{where} ({theirs.name if theirs else ''}) is not ours")
+            elif theirs is None:
+                found.append(f"{where} ({mine.name}) is absent")
+            elif (theirs.data_type, theirs.readable, theirs.writable) != (
+                    mine.data_type, mine.readable, mine.writable):
+                found.append(f"{where} ({theirs.name}) is {theirs.data_type.name} "
+                             f"{theirs.access}, ours {mine.data_type.name} {mine.access}")
+    return found
 
 
 class DriveSetupError(DriversError, ValueError):
     """A :class:`VirtualServoDrive` constructor argument is invalid."""
+
+
+class OwnObjectsError(DriveSetupError):
+    """The EDS lacks our manufacturer objects (or has others at their indices) and the
+    caller requires them, or gave no :class:`~drivers.unit_scaling.DriveTwin` to do without
+    them; the message lists every difference."""
 
 
 @dataclass
@@ -147,7 +243,14 @@ class VirtualServoDrive:
     firmware : FirmwareChannel
         The drive firmware; the drive only calls its ABC methods.
     eds_path : Path, optional
-        EDS of the drive (default :data:`drivers.od.SERVO_DRIVE_EDS`).
+        EDS of the drive (default :data:`drivers.od.SERVO_DRIVE_EDS`): ours, or a vendor's
+        (see the module docstring).
+    twin : DriveTwin, optional
+        The machine file's data of the drive: its scaling objects start at these values, and
+        what the EDS lacks comes from it. Required when the EDS lacks our manufacturer
+        objects; None with our EDS: its defaults.
+    require_own_objects : bool
+        Refuse an EDS without our manufacturer objects (a CNC will write them).
     cycle_ns : int
         Bus cycle the master steps per SYNC; must equal ``ticks_per_cycle × tick_ns``.
     tick_ns : int
@@ -162,10 +265,20 @@ class VirtualServoDrive:
     boot_time_ns : int
         Simulation time of the boot-up frame.
 
+    Attributes
+    ----------
+    own_objects : bool
+        The EDS has our manufacturer objects (gains, scaling, measuring function).
+    units : UnitScaling
+        SI <-> drive units.
+
     Raises
     ------
     DriveSetupError
-        If node_id, cycle or tick are inconsistent.
+        If node_id, cycle or tick are inconsistent; if the EDS lacks 0x6040 or 0x6041, or
+        our manufacturer objects with ``require_own_objects`` (the message lists what
+        differs) or without a ``twin``; if a twin value does not fit its object's type or
+        limits, or the firmware refuses the gains at boot.
     drivers.od.EdsError
         If the EDS or its default PDO mapping is invalid.
     """
@@ -177,6 +290,8 @@ class VirtualServoDrive:
         firmware: FirmwareChannel,
         *,
         eds_path: Path | str | None = None,
+        twin: DriveTwin | None = None,
+        require_own_objects: bool = False,
         cycle_ns: int = BUS_CYCLE_NS,
         tick_ns: int = DRIVE_TICK_NS,
         standstill_rpm: float = 0.2,
@@ -205,6 +320,21 @@ class VirtualServoDrive:
         self._stop_hold_cycles = max(1, stop_hold_ms * _NS_PER_MS // cycle_ns)
         self._standstill_cycles = max(1, standstill_ms * _NS_PER_MS // cycle_ns)
         self.od = ObjectDictionary.from_eds(eds_path, node_id)
+        eds_name = Path(eds_path or SERVO_DRIVE_EDS).name
+        for index, sub, what in _REQUIRED:
+            if (index, sub) not in self.od:
+                raise DriveSetupError(f"{eds_name}: no 0x{index:04X} {what}: not a CiA 402 drive")
+        mismatches = own_object_mismatches(self.od)
+        #: The EDS has our manufacturer objects (0x2000, 0x2001, 0x2100, 0x2200, 0x2300).
+        self.own_objects = not mismatches
+        if mismatches and (require_own_objects or twin is None):
+            need = ("our manufacturer objects are required" if require_own_objects else
+                    "a drive without our manufacturer objects needs a DriveTwin (twin=...)")
+            raise OwnObjectsError(f"{eds_name}: {need}; " + "; ".join(mismatches))
+        self.twin = twin
+        if twin is not None:
+            self._take_twin(twin)
+        self._fill_interpolation_period()
         self.sdo = SdoServer(self.od)
         self.nmt = NmtSlave(node_id)
         self.state_machine = Cia402StateMachine()
@@ -214,8 +344,12 @@ class VirtualServoDrive:
         self._serving = False
         self._cycle_pending = False
         self._producer = HeartbeatProducer()
-        #: SI <-> drive units, cached from the objects.
-        self.units = UnitScaling(self.od, linear_axis=firmware.linear_axis)
+        try:
+            #: SI <-> drive units, cached from the objects.
+            self.units = UnitScaling(self.od, linear_axis=firmware.linear_axis, twin=twin,
+                                     own_objects=self.own_objects)
+        except (ValueRangeError, UnitsError) as err:
+            raise DriveSetupError(f"{eds_name}: the scaling objects give no unit: {err}") from err
         #: The PDOs.
         self.pdos = PdoEngine(
             self.od, send=self._send, nmt_state=lambda: self.nmt.state,
@@ -223,7 +357,8 @@ class VirtualServoDrive:
         )  # fmt: skip
         #: Supervision, errors, EMCY and the fault log.
         self.monitor = DriveMonitor(
-            self.od, self.nmt, self.units, cycle_ns=cycle_ns, send_frame=self._send_emcy
+            self.od, self.nmt, self.units, cycle_ns=cycle_ns, send_frame=self._send_emcy,
+            own_objects=self.own_objects,
         )
         self._ramp: StopRamp | None = None
         self._prev_position_target: int | None = None
@@ -237,27 +372,89 @@ class VirtualServoDrive:
 
     # ------------------------------------------------------------------ set-up
 
+    def _take_twin(self, twin: DriveTwin) -> None:
+        """The scaling objects the EDS has start at the twin's values (see the module
+        docstring): value and default, so that NMT reset node restores them."""
+        od, units = self.od, twin.units
+        values: list[tuple[int, int, Value, str]] = []
+        if (0x608F, 1) in od:
+            revolutions = 1
+            if (0x608F, 2) in od:
+                revolutions = int(od.get(0x608F, 2)) or 1
+                values.append((0x608F, 2, revolutions, "motor revolutions"))
+            values.append((0x608F, 1, units.counts_per_rev * revolutions,
+                           f"encoder_counts = {units.counts_per_rev} × 0x608F:02"))
+        values.append((0x6076, 0, round(units.rated_torque_Nm * 1e3),
+                       f"rated_torque_Nm = {units.rated_torque_Nm:g}"))
+        if self.own_objects:
+            gains = twin.firmware_gains
+            values += [
+                (0x2200, 1, round(units.scale_resolution_m * 1e9),
+                 f"scale_resolution_m = {units.scale_resolution_m:g}"),
+                (0x2200, 2, round(units.feed_m_per_rev * 1e9),
+                 f"feed = {units.feed_m_per_rev:g} m/rev"),
+                (0x6072, 0, round(gains.torque_limit_Nm / units.rated_torque_Nm * 1000.0),
+                 f"torque_limit_Nm = {gains.torque_limit_Nm:g} ‰ of the rated torque"),
+            ]
+            values += [(0x2000, sub, float(getattr(gains, name)), f"gain {name}")
+                       for name, sub in GAIN_SUBINDEX.items()]
+        for index, sub, value, what in values:
+            if (index, sub) not in od:
+                continue
+            entry = od.entry(index, sub)
+            try:
+                value = entry.check(value)
+            except OdAccessError as err:
+                raise DriveSetupError(
+                    f"{entry.where()}: the machine file's {what} gives {value!r}, which the "
+                    f"EDS refuses: {err.message}"
+                ) from err
+            entry.value = entry.default = value
+            entry.unset = False
+
+    def _fill_interpolation_period(self) -> None:
+        """A 0x60C2 the EDS leaves unset starts at the bus cycle (value · 10^index s)."""
+        od = self.od
+        if (0x60C2, 1) not in od or (0x60C2, 2) not in od:
+            return
+        value_entry, index_entry = od.entry(0x60C2, 1), od.entry(0x60C2, 2)
+        if not (value_entry.unset or index_entry.unset):
+            return
+        indices = (int(index_entry.value),) if not index_entry.unset else (-3, -4, -5, -6)
+        for index in indices:
+            unit_ns = 10 ** (index + 9)
+            if unit_ns >= 1 and self.cycle_ns % unit_ns == 0 and self.cycle_ns // unit_ns <= 255:
+                for entry, number in ((value_entry, self.cycle_ns // unit_ns),
+                                      (index_entry, index)):
+                    with contextlib.suppress(OdAccessError):
+                        entry.value = entry.default = entry.check(number)
+                return
+
     def _cache_entries(self) -> None:
-        e = self.od.entry
-        self._e_controlword = e(0x6040)
-        self._e_statusword = e(0x6041)
-        self._e_mode = e(0x6060)
-        self._e_mode_display = e(0x6061)
-        self._e_position = e(0x6064)
-        self._e_velocity = e(0x606C)
-        self._e_torque = e(0x6077)
-        self._e_scale = e(0x60E4, 1)
-        self._e_fe_actual = e(0x60F4)
-        self._e_target_position = e(0x607A)
-        self._e_target_velocity = e(0x60FF)
-        self._e_target_torque = e(0x6071)
-        self._e_velocity_offset = e(0x60B1)
-        self._e_torque_offset = e(0x60B2)
-        self._e_max_torque = e(0x6072)
-        self._e_pos_min = e(0x607D, 1)
-        self._e_pos_max = e(0x607D, 2)
-        self._e_max_speed = e(0x6080)
-        self._e_qs_decel = e(0x6085)
+        od, e = self.od, self.od.entry_or_internal
+        self._e_controlword = od.entry(0x6040)
+        self._e_statusword = od.entry(0x6041)
+        self._e_mode = e(0x6060, 0, DataType.INTEGER8, 0)
+        self._e_mode_display = e(0x6061, 0, DataType.INTEGER8, 0)
+        self._e_position = e(0x6064, 0, DataType.INTEGER32, 0)
+        self._e_velocity = e(0x606C, 0, DataType.INTEGER32, 0)
+        self._e_torque = e(0x6077, 0, DataType.INTEGER16, 0)
+        self._e_scale = e(0x60E4, 1, DataType.INTEGER32, 0)
+        self._e_fe_actual = e(0x60F4, 0, DataType.INTEGER32, 0)
+        self._e_target_position = e(0x607A, 0, DataType.INTEGER32, 0)
+        self._e_target_velocity = e(0x60FF, 0, DataType.INTEGER32, 0)
+        self._e_target_torque = e(0x6071, 0, DataType.INTEGER16, 0)
+        self._e_velocity_offset = e(0x60B1, 0, DataType.INTEGER32, 0)
+        self._e_torque_offset = e(0x60B2, 0, DataType.INTEGER16, 0)
+        self._e_max_torque = e(0x6072, 0, DataType.UNSIGNED16, 0)
+        self._e_pos_min = e(0x607D, 1, DataType.INTEGER32, 0)
+        self._e_pos_max = e(0x607D, 2, DataType.INTEGER32, 0)
+        self._e_max_speed = e(0x6080, 0, DataType.UNSIGNED32, 0)
+        self._e_qs_decel = e(0x6085, 0, DataType.UNSIGNED32, 0)
+        self._has_max_torque = (0x6072, 0) in od
+        self._has_qs_decel = (0x6085, 0) in od
+        self._supported_modes = (modes_from_bits(int(od.get(0x6502))) if (0x6502, 0) in od
+                                 else CYCLIC_MODES)
 
     def _install_hooks(self) -> None:
         self.pdos.install_hooks()
@@ -270,22 +467,29 @@ class VirtualServoDrive:
         add(0x605A, validate=self._validate_quick_stop_option,
             changed=lambda e, v: setattr(self.state_machine, "quick_stop_option_code", int(v)))
         add(0x6060, validate=self._validate_mode, changed=self._mode_changed)
-        for index in (0x2000, 0x6072, 0x6076, 0x608F, 0x2200):
+        scaling = [0x6072, 0x6076, 0x608F, 0x6091, 0x6092]
+        if self.own_objects:
+            scaling += [0x2000, 0x2200]
+            add(0x2100, validate=self._validate_measuring)
+        for index in scaling:
             add(index, validate=self._validate_gains, changed=self.units.refresh)
         add(0x6080, changed=self.units.refresh)
-        add(0x2100, validate=self._validate_measuring)
 
     def _apply_configuration(self) -> None:
         """Derive all run-time state from the object dictionary (after boot or reset)."""
+        od = self.od
         self.units.refresh()
-        self.state_machine.quick_stop_option_code = int(self.od.get(0x605A))
+        if (0x605A, 0) in od:
+            self.state_machine.quick_stop_option_code = int(od.get(0x605A))
         self._e_mode_display.value = self._e_mode.value
         try:
             self.firmware.set_gains(self.units.gains())
         except FirmwareError as err:
+            if self.twin is not None:
+                raise DriveSetupError(f"the firmware refuses the drive's gains: {err}") from err
             raise EdsError(f"EDS default gains are refused by the firmware: {err}") from err
         self.pdos.build_all()
-        self._producer.configure(int(self.od.get(0x1017)), self._now_ns)
+        self._producer.configure(int(od.get(0x1017)) if (0x1017, 0) in od else 0, self._now_ns)
         self._configure_consumer()
         self._rebuild_dispatch()
 
@@ -474,8 +678,13 @@ class VirtualServoDrive:
         Raises
         ------
         drivers.errors.ProtocolError
-            If the measuring function never ran.
+            If the measuring function never ran, or the drive has none (a vendor EDS).
         """
+        if not self.own_objects:
+            raise ProtocolError(
+                f"node {self.node_id}: no measuring function: the drive's EDS lacks our "
+                "manufacturer objects (0x2100); a commissioning FRF needs our drive's EDS"
+            )
         m = self._mf.measurement()
         if m is None:
             raise ProtocolError(f"node {self.node_id}: the measuring function (0x2100) never ran")
@@ -517,7 +726,8 @@ class VirtualServoDrive:
         table: dict[int, Callable[[can.Message], bool]] = {
             NMT_COB_ID: self._on_nmt,
             SDO_RX_BASE + self.node_id: self._on_sdo,
-            can_id_of(int(self.od.get(0x1005))): self._on_sync,
+            can_id_of(int(self.od.get(0x1005)) if (0x1005, 0) in self.od else 0x80):
+                self._on_sync,
         }
         for pdo in self.pdos.rpdos:
             if pdo.valid:
@@ -540,16 +750,8 @@ class VirtualServoDrive:
             self._reset(application=True)
         elif command is NmtCommand.RESET_COMMUNICATION:
             self._reset(application=False)
-        elif command is NmtCommand.START and not self._interpolation_period_ok():
-            self.nmt.state = before
-            value, index = int(self.od.get(0x60C2, 1)), int(self.od.get(0x60C2, 2))
-            self.monitor.record(
-                self._now_ns,
-                EmcyCode.PARAMETER_ERROR,
-                f"NMT start refused: 0x60C2 interpolation period {value}e{index} s does not "
-                f"match the bus cycle {self.cycle_ns} ns",
-            )
-            self.monitor.emcy(EmcyCode.PARAMETER_ERROR, struct.pack("<HB", 0x60C2, 1))
+        elif command is NmtCommand.START:
+            self._start_operational(before)
         elif (
             before is NmtState.OPERATIONAL
             and self.nmt.state is not NmtState.OPERATIONAL
@@ -561,7 +763,26 @@ class VirtualServoDrive:
             )
         return False
 
+    def _start_operational(self, before: NmtState) -> None:
+        """NMT start: refused (EMCY) when 0x60C2 does not match the bus cycle; else the
+        change-driven TPDOs send at the next SYNC."""
+        if self._interpolation_period_ok():
+            if before is not NmtState.OPERATIONAL:
+                self.pdos.restart_events()
+        else:
+            self.nmt.state = before
+            value, index = int(self.od.get(0x60C2, 1)), int(self.od.get(0x60C2, 2))
+            self.monitor.record(
+                self._now_ns,
+                EmcyCode.PARAMETER_ERROR,
+                f"NMT start refused: 0x60C2 interpolation period {value}e{index} s does not "
+                f"match the bus cycle {self.cycle_ns} ns",
+            )
+            self.monitor.emcy(EmcyCode.PARAMETER_ERROR, struct.pack("<HB", 0x60C2, 1))
+
     def _interpolation_period_ok(self) -> bool:
+        if (0x60C2, 1) not in self.od or (0x60C2, 2) not in self.od:
+            return True  # no interpolation period object: the drive follows the SYNC
         value, index = int(self.od.get(0x60C2, 1)), int(self.od.get(0x60C2, 2))
         # period = value · 10^index s (CiA 402 0x60C2); compare in integer ns.
         exponent = index + 9
@@ -630,8 +851,8 @@ class VirtualServoDrive:
         """The actual values into their objects (0x6064, 0x606C, 0x6077, 0x60E4.1, 0x60F4)
         and the statusword, for the TPDOs of this SYNC."""
         units = self.units
-        self._e_position.value = wrap_int32(units.position_inc(actual))
-        self._e_velocity.value = wrap_int32(units.velocity_inc_s(actual))
+        self._e_position.value = wrap_int32(units.position_pu(actual))
+        self._e_velocity.value = wrap_int32(units.velocity_pu_s(actual))
         self._e_torque.value = units.torque_per_mille(actual.torque_Nm)
         self._e_scale.value = wrap_int32(units.scale_inc(actual))
         self._e_fe_actual.value = wrap_int32(self.monitor.following_error_inc)
@@ -681,7 +902,8 @@ class VirtualServoDrive:
         units = self.units
         self._ramp = StopRamp(
             velocity=units.speed(self.firmware.actual),
-            deceleration=units.m_of_inc(int(self._e_qs_decel.value)),
+            deceleration=units.quick_stop_decel(
+                int(self._e_qs_decel.value) if self._has_qs_decel else None),
             cycle_s=self._cycle_s,
             hold_cycles=self._stop_hold_cycles,
             standstill_cycles=self._standstill_cycles,
@@ -727,9 +949,10 @@ class VirtualServoDrive:
         mode = int(self._e_mode.value)
         self._e_mode_display.value = mode
         units = self.units
-        m_of_inc = units.m_of_inc
+        m_of_pu = units.m_of_pu
         torque_of = units.torque_of_per_mille
-        max_speed = units.max_speed_inc_s
+        max_speed = units.max_speed_pu_s
+        unit = units.position_unit
         velocity_offset = int(self._e_velocity_offset.value)
         torque_offset = int(self._e_torque_offset.value)
         if mode == OperationMode.CSP:
@@ -737,23 +960,24 @@ class VirtualServoDrive:
             low, high = int(self._e_pos_min.value), int(self._e_pos_max.value)
             if low < high and not low <= target <= high:
                 return self._target_fault(
-                    0x607A, f"target position {target} inc outside 0x607D limits {low}..{high}"
+                    0x607A,
+                    f"target position {target} {unit} outside 0x607D limits {low}..{high}",
                 )
             previous = self._prev_position_target
             if previous is None:
-                previous = units.position_inc(actual)
+                previous = units.position_pu(actual)
             speed = abs(target - previous) / self._cycle_s
             if speed > max_speed:
                 return self._target_fault(
                     0x607A,
-                    f"target position step {target - previous} inc in one cycle is "
-                    f"{speed:.0f} inc/s, above 0x6080 = {int(self._e_max_speed.value)} rpm",
+                    f"target position step {target - previous} {unit} in one cycle is "
+                    f"{speed:.0f} {unit}/s, above 0x6080 = {int(self._e_max_speed.value)} rpm",
                 )
             self._prev_position_target = target
             self.firmware.set_command(
                 FirmwareMode.CSP,
-                position_target=m_of_inc(target),
-                velocity_offset=m_of_inc(velocity_offset),
+                position_target=m_of_pu(target),
+                velocity_offset=m_of_pu(velocity_offset),
                 torque_offset_Nm=torque_of(torque_offset),
             )
         elif mode == OperationMode.CSV:
@@ -761,20 +985,20 @@ class VirtualServoDrive:
             if abs(target + velocity_offset) > max_speed:
                 return self._target_fault(
                     0x60FF,
-                    f"target velocity {target} + offset {velocity_offset} inc/s above 0x6080 = "
-                    f"{int(self._e_max_speed.value)} rpm ({max_speed:.0f} inc/s)",
+                    f"target velocity {target} + offset {velocity_offset} {unit}/s above "
+                    f"0x6080 = {int(self._e_max_speed.value)} rpm ({max_speed:.0f} {unit}/s)",
                 )
             self._prev_position_target = None
             self.firmware.set_command(
                 FirmwareMode.CSV,
-                velocity_target=m_of_inc(target),
-                velocity_offset=m_of_inc(velocity_offset),
+                velocity_target=m_of_pu(target),
+                velocity_offset=m_of_pu(velocity_offset),
                 torque_offset_Nm=torque_of(torque_offset),
             )
         elif mode == OperationMode.CST:
             target = int(self._e_target_torque.value)
             limit = int(self._e_max_torque.value)
-            if abs(target + torque_offset) > limit:
+            if self._has_max_torque and abs(target + torque_offset) > limit:
                 return self._target_fault(
                     0x6071,
                     f"target torque {target} + offset {torque_offset} ‰ above 0x6072 = {limit} ‰",
@@ -787,9 +1011,12 @@ class VirtualServoDrive:
             )
         else:
             # An SDO write of 0x6060 is range-checked; an RPDO that maps 0x6060 is not.
-            return self._target_fault(
-                0x6060, f"mode of operation {mode} (0x6060) is not supported in this drive"
-            )
+            if mode in [int(m) for m in self._supported_modes]:
+                why = (f"{OperationMode(mode).name} is in 0x6502 of the EDS, but the virtual "
+                       "drive's firmware runs CSP, CSV and CST only")
+            else:
+                why = "not supported in this drive"
+            return self._target_fault(0x6060, f"mode of operation {mode} (0x6060): {why}")
         return True
 
     def _target_fault(self, index: int, message: str) -> bool:
@@ -860,9 +1087,12 @@ class VirtualServoDrive:
             raise DeviceStateError(f"{entry.where()} cannot change while the measurement runs")
 
     def _validate_gains(self, entry: OdEntry, value: Value) -> None:
-        if entry.index in (0x608F, 0x2200) and self.state_machine.power_enabled:
+        if entry.index in _SCALING_INDICES and self.state_machine.power_enabled:
             raise DeviceStateError(f"{entry.where()}: scaling cannot change while powered")
-        gains = self.units.gains((entry.index, entry.subindex, value))
+        try:
+            gains = self.units.gains((entry.index, entry.subindex, value))
+        except UnitsError as err:
+            raise ValueRangeError(f"{entry.where()} = {value!r}: {err}") from err
         try:
             self.firmware.set_gains(gains)
         except FirmwareError as err:
@@ -871,7 +1101,7 @@ class VirtualServoDrive:
             ) from err
 
     def _validate_mode(self, entry: OdEntry, value: Value) -> None:
-        supported = modes_from_bits(int(self.od.get(0x6502)))
+        supported = self._supported_modes
         if value not in [int(m) for m in supported]:
             names = ", ".join(f"{m.name}={int(m)}" for m in supported)
             raise ValueRangeError(f"0x6060 = {value!r}: supported modes (0x6502) are {names}")
@@ -900,9 +1130,10 @@ class VirtualServoDrive:
             )
 
     def _configure_consumer(self) -> None:
-        count = int(self.od.get(0x1016, 0))
-        consumer = self.monitor.consumer
-        consumer.configure([int(self.od.get(0x1016, s)) for s in range(1, count + 1)])
+        od = self.od
+        count = int(od.get(0x1016, 0)) if (0x1016, 0) in od else 0
+        entries = [int(od.get(0x1016, s)) for s in range(1, count + 1) if (0x1016, s) in od]
+        self.monitor.consumer.configure(entries)
         self._rebuild_dispatch()
 
     def _reset(self, *, application: bool) -> None:
@@ -924,4 +1155,13 @@ class VirtualServoDrive:
             self._send_frame(self.nmt.boot())
 
 
-__all__ = ["DriveCounters", "DriveSetupError", "FaultRecord", "VirtualServoDrive"]
+__all__ = [
+    "CYCLIC_MODES",
+    "OWN_OBJECTS",
+    "DriveCounters",
+    "DriveSetupError",
+    "FaultRecord",
+    "OwnObjectsError",
+    "VirtualServoDrive",
+    "own_object_mismatches",
+]

@@ -420,8 +420,12 @@ def _take(report: BringUpReport, r: SdoRead, value: Value | None, config: DriveC
     if key == (0x1000, 0):
         report.device_type = int(value)
         if report.device_type & 0xFFFF != PROFILE_402:
-            raise CommissioningError(
-                f"node {node}: device type 0x{report.device_type:08X} is not a CiA 402 device"
+            # Some CiA 402 drives report another profile number; the objects the CNC needs
+            # were checked in the drive's EDS by the bring-up plan, so say it and go on.
+            report.skipped.append(
+                f"0x1000 device type: node {node} reports 0x{report.device_type:08X}, profile "
+                f"{report.device_type & 0xFFFF} and not {PROFILE_402} (CiA 402); the CNC goes "
+                "on with the CiA 402 objects its EDS has"
             )
     elif r.index == 0x1018:
         field_name = {1: "vendor_id", 2: "product_code", 3: "revision"}.get(r.subindex)
