@@ -87,6 +87,56 @@ def _layout_line(od: ObjectDictionary, p: PdoLayout) -> str:
     return f"  {p.name:<6} {cob:<6} {p.action}{note}{entries}"
 
 
+def units_text(plan: BringUpPlan) -> list[str]:
+    """What the CNC takes as the drive's units from its EDS (the factor group's defaults,
+    with what the plan writes; the machine file's for what it lacks), one line each:
+    ``position unit: 1/2048 rev from 0x6092 = 2048/1 (0x6091 absent: gear 1)``."""
+    c, units = plan.config, plan.units
+    if units is None:
+        return []
+    od = ObjectDictionary.from_eds(plan.eds_path, c.node_id)
+    written = {(w.index, w.subindex): w.value for w in plan.writes}
+
+    def value(index: int, subindex: int) -> str | None:
+        key = (index, subindex)
+        if key in written:
+            return str(written[key])
+        return str(od.get(*key)) if key in od else None
+
+    counts = units.counts_per_rev
+    if value(0x608F, 1) is not None and value(0x608F, 2) is not None:
+        how = "written" if (0x608F, 1) in written else "EDS default"
+        enc = f"0x608F = {value(0x608F, 1)}/{value(0x608F, 2)} ({how})"
+    else:
+        enc = f"0x608F absent: the machine file's {counts}"
+    ppr = units.position_units_per_rev
+    feed, gear = (value(0x6092, 1), value(0x6092, 2)), (value(0x6091, 1), value(0x6091, 2))
+    if None not in feed:
+        gear_text = ("0x6091 absent: gear 1" if None in gear
+                     else f"0x6091 = {gear[0]}/{gear[1]}")
+        same = ", one encoder increment" if ppr == counts else ""
+        position = (f"position unit: 1/{ppr} rev from 0x6092 = {feed[0]}/{feed[1]} "
+                    f"({gear_text}{same}); encoder {counts} inc/rev ({enc})")
+    else:
+        position = (f"position unit: one encoder increment, 1/{counts} rev (0x6092 absent; "
+                    f"{enc})")
+    um = units.m_per_position_unit * 1e6
+    feed_mm = units.feed_m_per_rev * 1e3
+    if (0x6076, 0) in written:
+        torque_from = "written: the machine file's"
+    elif (0x6076, 0) in od:
+        torque_from = "0x6076 EDS default until read from the drive"
+    else:
+        torque_from = "0x6076 absent: the machine file's"
+    return [
+        "units (the EDS defaults with the writes; the bring-up reads the drive's own):",
+        f"  {position}",
+        f"  velocity unit: 1/{ppr} rev/s (position units/s); acceleration 1/{ppr} rev/s²",
+        f"  at a feed of {feed_mm:g} mm/rev: {um:g} µm of travel per position unit",
+        f"  torque unit: ‰ of {units.rated_torque_Nm:g} N m ({torque_from})",
+    ]
+
+
 def plan_text(plan: BringUpPlan) -> list[str]:
     """The lines ``cosim drive-check`` prints for ``plan`` (offline part)."""
     c = plan.config
@@ -97,6 +147,8 @@ def plan_text(plan: BringUpPlan) -> list[str]:
          f"defaults: {c.encoder_counts_per_rev} inc/rev, rated torque "
          f"{c.rated_torque_Nm:g} N m, cycle {c.cycle_us} µs, heartbeat {c.heartbeat_ms} ms, "
          f"CNC heartbeat watched for {c.heartbeat_consumer_ms} ms"),
+        "",
+        *units_text(plan),
         "",
         "writes (object = value: why):",
     ]
@@ -317,4 +369,4 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
 
 
 __all__ = ["CHECK_FEED_M_PER_REV", "check_config", "live_check", "plan_text", "register",
-           "run"]
+           "run", "units_text"]

@@ -275,6 +275,9 @@ BRING_UP_CSV = """
     583 4B 66 60 00 0A 00 00 00
     603 40 17 10 00 00 00 00 00
     583 4B 17 10 00 64 00 00 00
+    # read 0x608F:02 motor revolutions = 1 (the drive's units; 0x608F:01, 0x6076 read back)
+    603 40 8F 60 02 00 00 00 00
+    583 43 8F 60 02 01 00 00 00
     # read 0x6061 modes of operation display = 9
     603 40 61 60 00 00 00 00 00
     583 4F 61 60 00 09 00 00 00

@@ -9,7 +9,9 @@ entries, set the count, enable; a fixed or kept mapping is read and compared ins
 the interpolation period 0x60C2, the SYNC period 0x1006, the mode 0x6060, the scaling, the
 following error window, the heartbeat and (when given) the gains, as far as the EDS has them;
 reads every value back, reads the RPDO objects the CNC does not drive (sent with the drive's
-own value), and starts the node. canopen swallows exceptions raised in its callbacks and its
+own value) and the factor group its EDS has (0x608F encoder increments, 0x6091 gear ratio,
+0x6092 feed constant, 0x6076 rated torque: the drive's units,
+:attr:`BringUpReport.units`), and starts the node. canopen swallows exceptions raised in its callbacks and its
 ``op_mode`` setter does not raise, so only its plain SDO client is used and
 every answer is checked here.
 
@@ -48,6 +50,7 @@ from cosim.cnc.bringup_plan import (
 from cosim.cnc.drive_config import DriveConfig
 from cosim.errors import CommissioningError
 from drivers.cia402 import OperationMode, modes_from_bits
+from drivers.errors import DriversError
 from drivers.nmt import NmtCommand
 from drivers.od import (
     SERVO_DRIVE_EDS,
@@ -57,6 +60,7 @@ from drivers.od import (
     OdEntry,
     Value,
 )
+from drivers.unit_scaling import SCALING_OBJECTS, DriveUnits
 
 #: CiA 402 device profile number in the low word of 0x1000.
 PROFILE_402 = 402
@@ -92,6 +96,14 @@ class BringUpReport:
     rpdo_values : dict[tuple[int, int], int | float]
         The drive's values of the RPDO objects the CNC does not drive (read after the
         writes; e.g. 0x6060 = the chosen mode); the cyclic exchange sends them.
+    scaling_values : dict[tuple[int, int], int | float]
+        The drive's values of the :data:`~drivers.unit_scaling.SCALING_OBJECTS` its EDS has
+        (read, or read back after the CNC wrote them).
+    units : DriveUnits or None
+        The drive's units from :attr:`scaling_values`
+        (:meth:`~cosim.cnc.drive_config.DriveConfig.units_of`, the machine file's for what the
+        drive lacks): what :class:`~cosim.cnc.cyclic.CyclicAxis` scales with. None until the
+        bring-up has read them.
     plan : BringUpPlan or None
         The plan the bring-up followed.
     sdo_transfers : int
@@ -112,6 +124,8 @@ class BringUpReport:
     skipped: list[str] = field(default_factory=list)
     rated_torque_mNm: int | None = None
     rpdo_values: dict[tuple[int, int], Value] = field(default_factory=dict)
+    scaling_values: dict[tuple[int, int], Value] = field(default_factory=dict)
+    units: DriveUnits | None = None
     plan: BringUpPlan | None = None
     sdo_transfers: int = 0
     wall_time_s: float = 0.0
@@ -381,6 +395,15 @@ def bring_up(bus: can.BusABC, config: DriveConfig, *, timeout_s: float = 1.0) ->
         for r in plan.reads:
             if r.after_writes:
                 _take(report, r, _read(sdo, r, report), config)
+        report.scaling_values.update({key: value for key, value in report.read_back.items()
+                                      if key in SCALING_OBJECTS})
+        try:
+            report.units = config.units_of(report.scaling_values,
+                                           own_objects=plan.own_objects)
+        except (DriversError, ValueError) as err:
+            raise CommissioningError(
+                f"node {node}: the drive's scaling objects give no valid unit: {err}"
+            ) from err
         sdo.nmt(NmtCommand.START)
         report.sdo_transfers = sdo.transfers
     report.wall_time_s = time.perf_counter() - t0
@@ -417,6 +440,8 @@ def _take(report: BringUpReport, r: SdoRead, value: Value | None, config: DriveC
     if value is None:
         return
     key = (r.index, r.subindex)
+    if key in SCALING_OBJECTS:
+        report.scaling_values[key] = value
     if key == (0x1000, 0):
         report.device_type = int(value)
         if report.device_type & 0xFFFF != PROFILE_402:
@@ -448,9 +473,11 @@ def _take(report: BringUpReport, r: SdoRead, value: Value | None, config: DriveC
     elif key == (0x608F, 1):
         if int(value) != config.encoder_counts_per_rev:
             report.skipped.append(
-                f"0x608F:01 encoder increments reads {value!r} on the drive; the CNC scales "
-                f"positions with encoder_counts_per_rev = {config.encoder_counts_per_rev}: "
-                "check it against the drive's position unit")
+                f"0x608F:01 encoder increments reads {value!r} on the drive, the machine file "
+                f"has encoder_counts_per_rev = {config.encoder_counts_per_rev}; the CNC takes "
+                "the drive's units")
+    elif key in SCALING_OBJECTS:
+        pass  # the units, decided after the reads
     elif key == (0x6061, 0):
         report.mode_display = int(value)
         if report.mode_display != int(config.mode):

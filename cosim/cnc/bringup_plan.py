@@ -44,12 +44,14 @@ from cosim.cnc.drive_config import (
     EdsPdo,
     Mapping,
     eds_pdos,
+    has_own_objects,
     initial_rpdo_value,
     interpolation_period,
     pdo_can_id,
 )
 from cosim.errors import CommissioningError, ScenarioError
 from drivers.cia402 import OperationMode, modes_from_bits
+from drivers.errors import DriversError
 from drivers.nmt import consumer_entry
 from drivers.od import DataType, ObjectDictionary, OdAccessError, Value
 from drivers.pdo import (
@@ -59,6 +61,7 @@ from drivers.pdo import (
     TRANSMISSION_SYNC_MAX,
     MappingEntry,
 )
+from drivers.unit_scaling import SCALING_OBJECTS, DriveUnits
 
 #: Transmission type of the cyclic PDOs: synchronous, every SYNC (CiA 301 table 71).
 SYNC_EVERY_CYCLE = 1
@@ -125,6 +128,11 @@ OBJECT_NAMES: dict[tuple[int, int], str] = {
     (0x607A, 0): "target position",
     (0x6085, 0): "quick stop deceleration",
     (0x608F, 1): "encoder increments",
+    (0x608F, 2): "motor revolutions",
+    (0x6091, 1): "gear ratio: motor revolutions",
+    (0x6091, 2): "gear ratio: shaft revolutions",
+    (0x6092, 1): "feed constant: feed",
+    (0x6092, 2): "feed constant: shaft revolutions",
     (0x60C2, 1): "interpolation time period value",
     (0x60C2, 2): "interpolation time index",
     (0x60FF, 0): "target velocity",
@@ -280,6 +288,13 @@ class BringUpPlan:
     rpdo_values : dict
         ``(index, subindex) -> value`` sent for the RPDO objects the CNC does not drive until
         the bring-up has read the drive's own.
+    units : DriveUnits or None
+        The drive's units as far as the EDS tells (its defaults of the factor group
+        :data:`~drivers.unit_scaling.SCALING_OBJECTS`, with the values the plan writes; the
+        machine file's for what it lacks): the best offline knowledge. The bring-up reads
+        the drive's own (:attr:`cosim.cnc.bringup.BringUpReport.units`).
+    own_objects : bool
+        The EDS has our own drive's manufacturer objects (0x2200 is our scaling).
     """
 
     config: DriveConfig
@@ -292,6 +307,8 @@ class BringUpPlan:
     refused: list[str] = field(default_factory=list)
     rated_torque_Nm: float = 0.0
     rpdo_values: dict[tuple[int, int], Value] = field(default_factory=dict)
+    units: DriveUnits | None = None
+    own_objects: bool = False
 
     @property
     def ok(self) -> bool:
@@ -414,6 +431,7 @@ class _Planner:
     def build(self) -> BringUpPlan:
         c, od, plan = self.c, self.od, self.plan
         plan.rated_torque_Nm = self._rated_torque_Nm()
+        plan.own_objects = has_own_objects(od)
         self.identity()
         self.pdos(eds_pdos(od, rx=True), c.rpdos, c.rpdo_numbers, c.rpdo_cob_ids,
                   from_eds=c.rpdo_from_eds)
@@ -422,9 +440,41 @@ class _Planner:
         self.needed_mapped()
         self.parameters()
         self.undriven_rpdo_objects()
+        self.scaling_reads()
+        plan.units = self.units()
         self.read(0x6061, 0, "mode display after the mode write", after_writes=True,
                   consequence=OPTIONAL_OBJECTS[(0x6061, 0)])
         return plan
+
+    def units(self, *, note: bool = True) -> DriveUnits:
+        """The drive's units from the EDS defaults of the scaling objects and the writes
+        planned so far (the machine file's where the EDS gives no valid unit: then a line in
+        :attr:`BringUpPlan.skipped`)."""
+        c, od = self.c, self.od
+        values: dict[tuple[int, int], Value] = {
+            key: od.get(*key) for key in SCALING_OBJECTS if key in od}
+        values.update({(w.index, w.subindex): w.value for w in self.plan.writes
+                       if (w.index, w.subindex) in SCALING_OBJECTS})
+        try:
+            return c.units_of(values, own_objects=self.plan.own_objects)
+        except (DriversError, ValueError) as err:
+            if not note:
+                return c.units
+            self.plan.skipped.append(
+                f"scaling objects: the defaults in the drive's EDS give no valid unit ({err}); "
+                "until the drive's values are read the CNC assumes the machine file's")
+            return c.units
+
+    def scaling_reads(self) -> None:
+        """Read the factor group the EDS has after the writes (what the CNC wrote is read
+        back anyway): the units of the cyclic exchange."""
+        planned = {(r.index, r.subindex) for r in self.plan.reads}
+        planned |= {(w.index, w.subindex) for w in self.plan.writes if w.verify}
+        for key in SCALING_OBJECTS:
+            if key in planned or key not in self.od or not self.od.entry(*key).readable:
+                continue
+            self.plan.reads.append(SdoRead(
+                *key, f"scaling: {self.name(*key)} (the drive's units)", after_writes=True))
 
     def _rated_torque_Nm(self) -> float:
         c = self.c
@@ -657,14 +707,14 @@ class _Planner:
                    consequence=f"{OPTIONAL_OBJECTS[(0x1006, 0)]} ({c.cycle_us} µs)")
         self.write(0x6060, 0, int(c.mode), f"modes of operation: {c.mode.name}", needed=True)
         counts = c.encoder_counts_per_rev
-        scaling = (f"the CNC scales positions with encoder_counts_per_rev = {counts} inc/rev: "
-                   "check it against the drive's position unit")
+        scaling = (f"the drive keeps its own encoder increments (the machine file has {counts} "
+                   "inc/rev); the CNC reads the drive's units at bring-up")
         if (0x608F, 1) in od and not od.entry(0x608F, 1).writable:
             default = od.get(0x608F, 1)
             plan.skipped.append(f"0x608F:01 encoder increments: {od.entry(0x608F, 1).access} "
                                 f"in the drive's EDS (default {default!r}), not written; "
                                 f"{scaling}")
-            self.read(0x608F, 1, "encoder increments (compared with the CNC's scaling)")
+            self.read(0x608F, 1, "encoder increments (the drive's units)")
         else:
             self.write(0x608F, 1, counts, "encoder increments per revolution", needed=False,
                        consequence=scaling)
@@ -680,7 +730,9 @@ class _Planner:
                 "0x2000 gains, 0x2200 scaling, 0x2300 tension torque: manufacturer objects of "
                 "the virtual drive, not written (manufacturer_objects = false); the drive "
                 "keeps its own tuning")
-        self.write(0x6065, 0, c.following_error_window_inc, "following error window, inc",
+        units = self.units(note=False)
+        window = round(c.following_error_window_m / units.m_per_position_unit)
+        self.write(0x6065, 0, window, "following error window, position units",
                    needed=False, consequence=OPTIONAL_OBJECTS[(0x6065, 0)])
         self.write(0x6066, 0, c.following_error_timeout_ms, "following error time out, ms",
                    needed=False, consequence=OPTIONAL_OBJECTS[(0x6066, 0)])

@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import can
 
@@ -50,6 +50,7 @@ from drivers.nmt import HEARTBEAT_BASE, NmtState
 from drivers.od import DataType, ObjectDictionary, OdAccessError, Value
 from drivers.pdo import PdoCodec, build_codec
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoResponse, download_request, parse_response
+from drivers.unit_scaling import DriveUnits
 
 #: COB-ID of SYNC (CiA 301 0x1005 default).
 SYNC_COB_ID = 0x080
@@ -68,9 +69,12 @@ def sync_frame(*, timestamp_s: float = 0.0) -> can.Message:
 class AxisActuals:
     """Actual values of one axis from its last TPDOs, in SI units.
 
-    ``position_m`` is the motor encoder (0x6064) expressed as table travel (increments ×
-    feed constant / increments per revolution); ``scale_position_m`` the linear scale
-    (0x60E4.1 × resolution). Values not mapped in any TPDO stay NaN / None.
+    ``position_inc`` (0x6064) and ``velocity_inc_s`` (0x606C) are in the drive's position
+    units (encoder increments unless its factor group says otherwise, see
+    :class:`drivers.unit_scaling.DriveUnits`) and position units/s; ``position_m`` is 0x6064
+    expressed as table travel (× :attr:`~drivers.unit_scaling.DriveUnits.m_per_position_unit`);
+    ``scale_position_m`` the linear scale (0x60E4.1 × resolution). Values not mapped in any
+    TPDO stay NaN / None.
     """
 
     time_s: float = math.nan
@@ -121,7 +125,12 @@ class CyclicAxis:
         from the drive at bring-up; default: 0x6060 the chosen mode, others the EDS default.
     rated_torque_Nm : float, optional
         The drive's own rated torque 0x6076 as read at bring-up, N m: the base of its ‰
-        torques; default ``config.rated_torque_Nm``.
+        torques; default that of ``units``. Ignored when ``units`` is given.
+    units : DriveUnits, optional
+        The drive's units as read at bring-up (:attr:`cosim.cnc.bringup.BringUpReport.units`):
+        positions in m per position unit, velocities in m/s per position unit/s, torques in
+        ‰ of its rated torque, the scale in its resolution; default ``config.units`` (the
+        machine file's: encoder increments, ``config.rated_torque_Nm``).
 
     Raises
     ------
@@ -131,6 +140,8 @@ class CyclicAxis:
 
     Attributes
     ----------
+    units : DriveUnits
+        The units the codecs scale with.
     actual : AxisActuals
         Latest decoded actual values.
     emcy : list[EmcyMessage]
@@ -147,6 +158,7 @@ class CyclicAxis:
         *,
         rpdo_values: Mapping[tuple[int, int], Value] | None = None,
         rated_torque_Nm: float | None = None,
+        units: DriveUnits | None = None,
     ) -> None:
         self.config = config
         node = config.node_id
@@ -181,10 +193,14 @@ class CyclicAxis:
         self._emcy_cob_id = EMCY_BASE + node
         self._heartbeat_cob_id = HEARTBEAT_BASE + node
         self._sdo_tx_cob_id = SDO_TX_BASE + node
-        self._m_per_inc = config.m_per_inc
-        self._scale_m = config.scale_resolution_m
-        rated = rated_torque_Nm if rated_torque_Nm and rated_torque_Nm > 0 else None
-        self._permille_per_Nm = 1000.0 / (rated or config.rated_torque_Nm)
+        if units is None:
+            units = config.units
+            if rated_torque_Nm and rated_torque_Nm > 0:
+                units = replace(units, rated_torque_Nm=rated_torque_Nm)
+        self.units = units
+        self._m_per_pu = units.m_per_position_unit
+        self._scale_m = units.scale_resolution_m
+        self._permille_per_Nm = 1000.0 / units.rated_torque_Nm
         self._mode = config.mode
         self.actual = AxisActuals()
         self.emcy: list[EmcyMessage] = []
@@ -220,7 +236,8 @@ class CyclicAxis:
         self._quick_stop_reason = None
 
     def target_units(self, target: float) -> int:
-        """Drive units of an SI target: CSP m -> inc, CSV m/s -> inc/s, CST N m -> ‰.
+        """Drive units of an SI target: CSP m -> position units, CSV m/s -> position units/s,
+        CST N m -> ‰ of the rated torque (see :attr:`units`).
 
         Raises
         ------
@@ -235,7 +252,7 @@ class CyclicAxis:
         if self._mode is OperationMode.CST:
             value, (low, high) = round(target * self._permille_per_Nm), _INT16
         else:
-            value, (low, high) = round(target / self._m_per_inc), _INT32
+            value, (low, high) = round(target / self._m_per_pu), _INT32
         if not low <= value <= high:
             raise CommissioningError(
                 f"axis node {self.node_id}: {self._mode.name} target {target!r} is {value} in "
@@ -341,7 +358,7 @@ class CyclicAxis:
         if self._mode is OperationMode.CSP:
             if self.actual.position_inc is None:
                 return 0.0
-            return self.actual.position_inc * self._m_per_inc
+            return self.actual.position_inc * self._m_per_pu
         return 0.0
 
     def sdo_write_frame(
@@ -426,9 +443,9 @@ class CyclicAxis:
             except ProtocolError:
                 actual.state = None
         if actual.position_inc is not None:
-            actual.position_m = actual.position_inc * self._m_per_inc
+            actual.position_m = actual.position_inc * self._m_per_pu
         if actual.velocity_inc_s is not None:
-            actual.velocity_m_s = actual.velocity_inc_s * self._m_per_inc
+            actual.velocity_m_s = actual.velocity_inc_s * self._m_per_pu
         if actual.torque_permille is not None:
             actual.torque_Nm = actual.torque_permille / self._permille_per_Nm
         if actual.scale_inc is not None:

@@ -1,20 +1,25 @@
 """A DBC of the bus traffic, generated from the effective PDO mapping (:func:`build_database`).
 
-Every PDO of each :class:`~cosim.cnc.drive_config.DriveConfig` becomes a message at its
-predefined-connection-set COB-ID (CiA 301 §7.3.5: RPDOn 0x200/0x300/.. + node, TPDOn
-0x180/0x280/.. + node) with one signal per mapped object, packed back to back little endian
+Every PDO of each :class:`~cosim.cnc.drive_config.DriveConfig` becomes a message named by
+its real PDO number (``rpdo_numbers`` / ``tpdo_numbers``: ``RPDO3_node1`` when the CNC sends
+RPDO3) at the CAN-ID the CNC gives it (``rpdo_cob_ids`` / ``tpdo_cob_ids``: the predefined
+connection set, CiA 301 §7.3.5, or the EDS's own) with one signal per mapped object, packed back to back little endian
 exactly as :mod:`drivers.pdo` packs it: the start bit is the sum of the lengths before it, the
 length is the mapping's, the signedness follows the object's EDS data type (INTEGERn signed,
 UNSIGNEDn unsigned, REAL32/64 float) and the signal name is the EDS ParameterName made an
 identifier (``Position_actual_value``). Where the drive configuration knows the scaling, the
 signal's factor turns drive units into SI units, the same arithmetic as the CNC's
-:class:`~cosim.cnc.cyclic.CyclicAxis`:
+:class:`~cosim.cnc.cyclic.CyclicAxis`, with the drive's
+:class:`~drivers.unit_scaling.DriveUnits` (given, e.g. a bring-up's
+:attr:`~cosim.cnc.bringup.BringUpReport.units`; offline the best knowledge: the EDS defaults
+of the factor group with the values the CNC writes, :attr:`BringUpPlan.units
+<cosim.cnc.bringup_plan.BringUpPlan.units>`, the machine file's for what the EDS lacks):
 
 ==========================================  ====================================  ======
 objects                                      factor                                unit
 ==========================================  ====================================  ======
-0x6064, 0x607A, 0x60F4, 0x6062 (position)    feed constant / encoder increments    m
-0x606C, 0x60FF, 0x60B1 (velocity)            feed constant / encoder increments    m/s
+0x6064, 0x607A, 0x60F4, 0x6062 (position)    m per position unit (0x608F, 0x6092)  m
+0x606C, 0x60FF, 0x60B1 (velocity)            m per position unit                   m/s
 0x6077, 0x6071, 0x60B2, 0x6074 (torque)      0x6076 rated torque / 1000            N m
 0x60E4.n (additional position, the scale)    scale resolution (0x2200.1)           m
 ==========================================  ====================================  ======
@@ -36,12 +41,13 @@ import cantools
 from cantools.database.can import Database, Message, Node, Signal
 from cantools.database.conversion import BaseConversion
 
+from cosim.cnc.bringup_plan import plan_bringup
 from cosim.cnc.drive_config import DriveConfig, Mapping
 from cosim.cnc.scenario_drives import drive_config_of, feed_constants_of
 from cosim.errors import ScenarioError
 from drivers.cia402 import OperationMode
 from drivers.od import DataType, ObjectDictionary, OdAccessError
-from drivers.pdo import default_rpdo_cob_id, default_tpdo_cob_id
+from drivers.unit_scaling import DriveUnits
 
 if TYPE_CHECKING:
     from cosim.scenario import Scenario
@@ -93,23 +99,44 @@ def identifier(text: str) -> str:
     return name if not name[0].isdigit() else f"_{name}"
 
 
-def signal_scaling(config: DriveConfig, index: int, subindex: int) -> tuple[float, str]:
+def offline_units(config: DriveConfig) -> DriveUnits:
+    """The drive's units as far as its EDS and the machine file tell (nothing is read from
+    a drive): :attr:`cosim.cnc.bringup_plan.BringUpPlan.units`, else ``config.units``."""
+    units = plan_bringup(config).units
+    return config.units if units is None else units
+
+
+def signal_scaling(config: DriveConfig, index: int, subindex: int,
+                   units: DriveUnits | None = None) -> tuple[float, str]:
     """(factor, unit) from drive units to SI of object ``index:subindex`` (module table);
-    (1.0, "") where the drive configuration knows no scaling."""
+    (1.0, "") where the drive configuration knows no scaling.
+
+    Parameters
+    ----------
+    config : DriveConfig
+        The drive.
+    index, subindex : int
+        The object.
+    units : DriveUnits, optional
+        The drive's units; default ``config.units`` (the machine file's: encoder increments).
+    """
+    u = config.units if units is None else units
     if index in POSITION_OBJECTS:
-        return config.m_per_inc, "m"
+        return u.m_per_position_unit, "m"
     if index in VELOCITY_OBJECTS:
-        return config.m_per_inc, "m/s"
+        return u.m_per_position_unit, "m/s"
     if index in TORQUE_OBJECTS:
         # ‰ of 0x6076: 1 ‰ = rated_torque_Nm / 1000 N m
-        return config.rated_torque_Nm / 1000.0, "N m"
+        return u.rated_torque_Nm / 1000.0, "N m"
     if index == SCALE_OBJECT and subindex >= 1:
-        return config.scale_resolution_m, "m"
+        return u.scale_resolution_m, "m"
     return 1.0, ""
 
 
-def pdo_signals(config: DriveConfig, mapping: Mapping, od: ObjectDictionary) -> list[Signal]:
-    """One signal per mapped object of ``mapping``, back to back from bit 0 (CiA 301 §7.2.2).
+def pdo_signals(config: DriveConfig, mapping: Mapping, od: ObjectDictionary,
+                units: DriveUnits | None = None) -> list[Signal]:
+    """One signal per mapped object of ``mapping``, back to back from bit 0 (CiA 301 §7.2.2),
+    scaled with ``units`` (default ``config.units``).
 
     Raises
     ------
@@ -128,7 +155,7 @@ def pdo_signals(config: DriveConfig, mapping: Mapping, od: ObjectDictionary) -> 
         while name in used:  # the same object mapped twice keeps both, distinguishable
             name += "_"
         used.add(name)
-        factor, unit = signal_scaling(config, index, subindex)
+        factor, unit = signal_scaling(config, index, subindex, units)
         signals.append(Signal(
             name=name,
             start=start,
@@ -149,22 +176,28 @@ def _cycle_ms(config: DriveConfig) -> int | None:
     return config.cycle_us // 1000 if config.cycle_us % 1000 == 0 else None
 
 
-def _drive_messages(config: DriveConfig) -> list[Message]:
+def _drive_messages(config: DriveConfig, units: DriveUnits | None = None) -> list[Message]:
     node = config.node_id
     drive = drive_node(node)
     od = ObjectDictionary.from_eds(config.eds_path, node)
     cycle = _cycle_ms(config)
+    if units is None:
+        units = offline_units(config)
     messages: list[Message] = []
-    for n, mapping in enumerate(config.rpdos, 1):
+    for n, cob_id, mapping in zip(config.rpdo_numbers, config.rpdo_cob_ids, config.rpdos,
+                                  strict=True):
         messages.append(Message(
-            frame_id=default_rpdo_cob_id(n, node), name=f"RPDO{n}_node{node}",
-            length=sum(e[2] for e in mapping) // 8, signals=pdo_signals(config, mapping, od),
+            frame_id=cob_id, name=f"RPDO{n}_node{node}",
+            length=sum(e[2] for e in mapping) // 8,
+            signals=pdo_signals(config, mapping, od, units),
             senders=[CNC_NODE], cycle_time=cycle, comment=f"{config.mode.name} setpoints",
         ))
-    for n, mapping in enumerate(config.tpdos, 1):
+    for n, cob_id, mapping in zip(config.tpdo_numbers, config.tpdo_cob_ids, config.tpdos,
+                                  strict=True):
         messages.append(Message(
-            frame_id=default_tpdo_cob_id(n, node), name=f"TPDO{n}_node{node}",
-            length=sum(e[2] for e in mapping) // 8, signals=pdo_signals(config, mapping, od),
+            frame_id=cob_id, name=f"TPDO{n}_node{node}",
+            length=sum(e[2] for e in mapping) // 8,
+            signals=pdo_signals(config, mapping, od, units),
             senders=[drive], cycle_time=cycle, comment="actual values (synchronous)",
         ))
     messages.append(Message(
@@ -203,7 +236,8 @@ def _heartbeat(node_id: int, name: str, sender: str, period_ms: int) -> Message:
     )
 
 
-def build_database(configs: Sequence[DriveConfig]) -> Database:
+def build_database(configs: Sequence[DriveConfig],
+                   units: Sequence[DriveUnits | None] | None = None) -> Database:
     """The DBC database of the drives ``configs`` and their CNC (module docstring).
 
     Parameters
@@ -211,6 +245,9 @@ def build_database(configs: Sequence[DriveConfig]) -> Database:
     configs : sequence of DriveConfig
         The drives as brought up, with distinct node IDs; their CNC heartbeat node-IDs are
         taken once each.
+    units : sequence of DriveUnits or None, optional
+        Each drive's units (e.g. read at bring-up); None (or a None entry): the offline
+        knowledge, :func:`offline_units`.
 
     Returns
     -------
@@ -220,10 +257,14 @@ def build_database(configs: Sequence[DriveConfig]) -> Database:
     ------
     cosim.errors.ScenarioError
         If ``configs`` is empty, a node ID is used twice, or two frames would share a CAN-ID
-        (e.g. a CNC heartbeat node-ID equal to another drive's node ID).
+        (e.g. a CNC heartbeat node-ID equal to another drive's node ID), or ``units`` is
+        not one per drive.
     """
     if not configs:
         raise ScenarioError("build_database needs at least one DriveConfig")
+    given = list(units) if units is not None else [None] * len(configs)
+    if len(given) != len(configs):
+        raise ScenarioError(f"build_database: {len(given)} units for {len(configs)} drives")
     node_ids = [c.node_id for c in configs]
     for node_id in node_ids:
         if node_ids.count(node_id) > 1:
@@ -241,8 +282,8 @@ def build_database(configs: Sequence[DriveConfig]) -> Database:
     ]
     nodes = [Node(CNC_NODE, comment="CNC: NMT master, SYNC producer, SDO client")]
     cnc_ids: set[int] = set()
-    for config in configs:
-        messages += _drive_messages(config)
+    for config, drive_units in zip(configs, given, strict=True):
+        messages += _drive_messages(config, drive_units)
         nodes.append(Node(drive_node(config.node_id), comment=f"CiA 402 drive, node "
                           f"{config.node_id}, {config.mode.name}"))
         cnc_ids.add(config.cnc_node_id)
@@ -259,8 +300,9 @@ def build_database(configs: Sequence[DriveConfig]) -> Database:
     return Database(messages=messages, nodes=nodes)
 
 
-def write_dbc(path: Path | str, configs: Sequence[DriveConfig]) -> Path:
-    """Write the DBC of ``configs`` (:func:`build_database`) to ``path``.
+def write_dbc(path: Path | str, configs: Sequence[DriveConfig],
+              units: Sequence[DriveUnits | None] | None = None) -> Path:
+    """Write the DBC of ``configs`` (:func:`build_database`, with ``units``) to ``path``.
 
     Returns
     -------
@@ -274,7 +316,8 @@ def write_dbc(path: Path | str, configs: Sequence[DriveConfig]) -> Path:
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    cantools.database.dump_file(build_database(configs), str(path), database_format="dbc")
+    cantools.database.dump_file(build_database(configs, units), str(path),
+                                database_format="dbc")
     return path
 
 

@@ -19,6 +19,7 @@ scale reads in increments of 0x2200.1 nm, torque in ‰ of the rated torque 0x60
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping as AbcMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -27,7 +28,14 @@ from cosim.errors import ScenarioError
 from drivers.busload import PeriodicFrame
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import FirmwareGains
-from drivers.od import SERVO_DRIVE_EDS, DataType, ObjectDictionary, OdAccessError, type_bits
+from drivers.od import (
+    SERVO_DRIVE_EDS,
+    DataType,
+    ObjectDictionary,
+    OdAccessError,
+    Value,
+    type_bits,
+)
 from drivers.pdo import (
     COB_ID_MASK_11,
     MAX_ENTRIES,
@@ -40,6 +48,7 @@ from drivers.pdo import (
     TPDO_MAP_BASE,
     cob_id_valid,
 )
+from drivers.unit_scaling import SCALING_OBJECTS, DriveUnits
 
 #: (index, sub-index, bits) of one mapped object.
 MappingTuple = tuple[int, int, int]
@@ -202,6 +211,15 @@ def initial_rpdo_value(od: ObjectDictionary, mode: OperationMode, index: int, su
         if isinstance(value, (int, float)):
             return value
     return 0
+
+
+def has_own_objects(od: ObjectDictionary) -> bool:
+    """Whether ``od`` has our own drive's manufacturer objects with our layout
+    (:func:`drivers.virtual_drive.own_object_mismatches` finds nothing): then 0x2200 is our
+    scaling (see :meth:`drivers.unit_scaling.DriveUnits.from_values`)."""
+    from drivers.virtual_drive import own_object_mismatches
+
+    return own_object_mismatches(od) == []
 
 
 def _carries(mapping: Mapping, *indices: int) -> bool:
@@ -540,6 +558,50 @@ class DriveConfig:
     def m_per_inc(self) -> float:
         """Table travel per motor encoder increment, m."""
         return self.feed_constant_m_per_rev / self.encoder_counts_per_rev
+
+    @property
+    def units(self) -> DriveUnits:
+        """The machine file's units (encoder increments per revolution, feed in m/rev, scale
+        resolution in m, rated torque in N m; the position unit one increment): the fallback
+        of :meth:`units_of` for what the drive lacks."""
+        return DriveUnits(
+            counts_per_rev=self.encoder_counts_per_rev,
+            feed_m_per_rev=self.feed_constant_m_per_rev,
+            scale_resolution_m=self.scale_resolution_m,
+            rated_torque_Nm=self.rated_torque_Nm,
+        )
+
+    def units_of(self, values: AbcMapping[tuple[int, int], Value], *, own_objects: bool
+                 ) -> DriveUnits:
+        """The drive's units from the values of its scaling objects
+        (:meth:`drivers.unit_scaling.DriveUnits.from_values`, fallback :attr:`units`).
+
+        Parameters
+        ----------
+        values : mapping
+            ``(index, sub-index) -> value`` of the :data:`~drivers.unit_scaling.SCALING_OBJECTS`
+            the drive has (read back at bring-up, or the EDS defaults offline).
+        own_objects : bool
+            The drive has our own manufacturer objects.
+
+        Returns
+        -------
+        DriveUnits
+
+        Raises
+        ------
+        drivers.od.ValueRangeError
+            If a value gives no valid unit (the message names the object).
+
+        Notes
+        -----
+        A 0x6076 the CNC wrote itself from the machine file (``manufacturer_objects``) is the
+        machine file's ``rated_torque_Nm``, taken as that float (the same torque, bit for bit).
+        """
+        taken = {key: value for key, value in values.items() if key in SCALING_OBJECTS}
+        if self.manufacturer_objects and taken.get((0x6076, 0)) == self.rated_torque_mNm:
+            del taken[(0x6076, 0)]
+        return DriveUnits.from_values(taken, self.units, own_objects=own_objects)
 
     @property
     def feed_constant_nm(self) -> int:
