@@ -101,6 +101,7 @@ CW_QUICK_STOP = 0x0002
 CW_FAULT_RESET = 0x0080
 #: Bit 7 of the controlword: fault reset on its rising edge.
 CW_FAULT_RESET_BIT = 0x0080
+CW_HALT_BIT = 0x0100  # halt: stop on the 0x605D ramp, hold while set (CiA 402 bit 8)
 
 
 @dataclass(frozen=True)

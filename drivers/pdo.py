@@ -12,7 +12,14 @@ import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from drivers.od import STRUCT_CHAR, AbortCode, DataType, PdoMappingError, type_bits
+from drivers.od import (
+    STRUCT_CHAR,
+    AbortCode,
+    DataType,
+    PdoMappingError,
+    ValueRangeError,
+    type_bits,
+)
 
 #: Communication / mapping parameter base indices (CiA 301 §7.4.8).
 RPDO_COMM_BASE = 0x1400
@@ -160,6 +167,41 @@ def build_codec(
 def cob_id_valid(cob_id: int) -> bool:
     """True when bit 31 of a PDO COB-ID is clear (the PDO exists)."""
     return not cob_id & COB_ID_INVALID
+
+
+#: CAN-IDs no configurable COB-ID may use (CiA 301 §7.3.5), as inclusive ranges: NMT,
+#: the NMT error control / LSS / SDO and heartbeat ranges of the predefined connection set.
+RESTRICTED_CAN_IDS: tuple[tuple[int, int], ...] = (
+    (0x000, 0x000), (0x001, 0x07F), (0x101, 0x180), (0x581, 0x5FF), (0x601, 0x67F),
+    (0x6E0, 0x6FF), (0x701, 0x77F), (0x780, 0x7FF),
+)
+
+
+def restricted_can_id(can_id: int) -> bool:
+    """True if the 11-bit ``can_id`` is one of the restricted CAN-IDs of CiA 301 §7.3.5."""
+    return any(low <= can_id <= high for low, high in RESTRICTED_CAN_IDS)
+
+
+def check_cob_id(where: str, cob_id: int) -> None:
+    """Refuse a COB-ID whose CAN-ID is restricted (CiA 301 §7.3.5).
+
+    Parameters
+    ----------
+    where : str
+        The object written, e.g. ``"0x1005"``, for the message.
+    cob_id : int
+        The value written (bits 29..31 are flags).
+
+    Raises
+    ------
+    drivers.od.ValueRangeError
+        If the CAN-ID is restricted (SDO abort 0x06090030).
+    """
+    can_id = can_id_of(cob_id)
+    if restricted_can_id(can_id):
+        raise ValueRangeError(
+            f"{where} = 0x{cob_id:08X}: CAN-ID 0x{can_id:03X} is restricted (CiA 301 §7.3.5)"
+        )
 
 
 def can_id_of(cob_id: int) -> int:

@@ -57,6 +57,7 @@ from drivers.pdo import (
     MappingEntry,
     PdoCodec,
     can_id_of,
+    check_cob_id,
     cob_id_valid,
 )
 
@@ -324,6 +325,7 @@ class PdoEngine:
             can_id = can_id_of(value)
             if can_id == 0 or value & 0x1FFFF800:
                 raise ValueRangeError(f"{entry.where()} = 0x{value:08X}: invalid CAN-ID")
+            check_cob_id(entry.where(), value)
             old = int(entry.value)
             if cob_id_valid(old) and cob_id_valid(value) and can_id_of(old) != can_id:
                 # CiA 301 §7.5.2.35: the CAN-ID may change only while the PDO is invalid.

@@ -177,6 +177,10 @@ def parse_response(frame: bytes | bytearray) -> SdoResponse:
     raise ProtocolError(f"SDO frame with server command specifier {scs}: {bytes(frame).hex()}")
 
 
+#: Longest segmented download buffered for an object without a fixed size, bytes.
+MAX_DOWNLOAD_BYTES = 64 * 1024
+
+
 @dataclass
 class _Download:
     index: int
@@ -210,10 +214,20 @@ class SdoServer:
         Abort frames sent.
     last_abort : tuple[int, int, int] | None
         (index, sub-index, code) of the last abort sent.
+    max_download_bytes : int
+        Longest segmented download the server buffers, bytes: the largest object of ``od``
+        when all have a fixed size, else (strings, domains) :data:`MAX_DOWNLOAD_BYTES`. A
+        download without size indication that goes beyond is aborted with 0x05040005 (out
+        of memory).
     """
 
     def __init__(self, od: ObjectDictionary) -> None:
         self.od = od
+        sizes = [entry.bits for entry in od]
+        self.max_download_bytes = (
+            MAX_DOWNLOAD_BYTES if not sizes or None in sizes
+            else max(bits // 8 for bits in sizes if bits is not None)
+        )
         self._transfer: _Download | _Upload | None = None
         self.aborts = 0
         self.last_abort: tuple[int, int, int] | None = None
@@ -289,6 +303,8 @@ class SdoServer:
                 transfer.index, transfer.subindex, AbortCode.TOGGLE_BIT_NOT_ALTERNATED
             )
         n = 7 - ((command >> 1) & 7)
+        if len(transfer.buffer) + n > self.max_download_bytes:
+            return self._abort(transfer.index, transfer.subindex, AbortCode.OUT_OF_MEMORY)
         transfer.buffer += request[1 : 1 + n]
         response = bytes(((_SCS_DOWNLOAD_SEGMENT << 5) | (toggle << 4),)) + bytes(7)
         transfer.toggle ^= 1

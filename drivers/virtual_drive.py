@@ -35,6 +35,18 @@ CSV ramp to zero speed, then Fault with the firmware OFF): following error (CSP,
 leaving operational while powered (0x8100). :attr:`VirtualServoDrive.fault_log` keeps a
 message naming the offending value.
 
+NMT stop, enter pre-operational (when leaving operational), reset communication and reset
+node while the power stage is on first run the abort connection reaction 0x6007 (without
+the object: the CiA 402 default 1 = fault, EMCY 0x8100 and the 0x6085 ramp; 2 disable
+voltage; 3 quick stop; 0 none). Reset communication then resets 0x1000..0x1FFF and sends
+the boot-up at once while the ramp goes on; reset node waits for the ramp's standstill,
+then resets every object and boots (power stage off, boot-up 0x700 + id ``00``). The halt
+bit (controlword bit 8) in Operation enabled ramps to standstill on the 0x605D ramp (1:
+0x6084, 2 or no 0x605D: 0x6085), holds there with statusword bit 10 set and follows the
+targets again once it clears. A SYNC has no data, or one counter byte when 0x1019 > 1; other
+lengths are counted (``sync_bad_length``) and ignored. Restricted CAN-IDs (CiA 301 §7.3.5)
+written to 0x1005, 0x1014 or a PDO COB-ID are refused with abort 0x06090030.
+
 Units on the bus (CiA 402 "user units" of this drive, :mod:`drivers.unit_scaling`): position
 in position units (motor encoder increments, 0x608F increments per revolution, unless the
 EDS has the factor group 0x6091/0x6092), velocity in position units/s, torque in ‰ of the
@@ -105,9 +117,13 @@ from pathlib import Path
 import can
 
 from drivers.cia402 import (
+    CW_DISABLE_VOLTAGE,
+    CW_HALT_BIT,
+    CW_QUICK_STOP,
     SW_DRIVE_FOLLOWS_COMMAND,
     SW_FOLLOWING_ERROR,
     SW_INTERNAL_LIMIT_ACTIVE,
+    SW_TARGET_REACHED,
     Cia402StateMachine,
     Event,
     OperationMode,
@@ -139,7 +155,7 @@ from drivers.od import (
     Value,
     ValueRangeError,
 )
-from drivers.pdo import COB_ID_EXTENDED, can_id_of
+from drivers.pdo import COB_ID_EXTENDED, can_id_of, check_cob_id
 from drivers.pdo_engine import PdoEngine, RxPdo
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoServer
 from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
@@ -217,6 +233,7 @@ class DriveCounters:
     frames: int = 0
     syncs: int = 0
     syncs_while_serving: int = 0  # SYNC while serving(): no plant step possible, ignored
+    sync_bad_length: int = 0  # SYNC of a length CiA 301 does not allow here: ignored
     rpdos: int = 0
     rpdo_too_short: int = 0  # shorter than the mapping: ignored, EMCY 0x8210
     rpdo_too_long: int = 0  # longer than the mapping: first bytes used
@@ -361,6 +378,9 @@ class VirtualServoDrive:
             own_objects=self.own_objects,
         )
         self._ramp: StopRamp | None = None
+        self._reset_node_pending = False  # NMT reset node waits for a stop ramp's end
+        self._halt_ramp: StopRamp | None = None  # controlword bit 8: the halt ramp
+        self._halted = False  # halted at standstill: statusword bit 10
         self._prev_position_target: int | None = None
         self._mf = MeasuringFunction(tick_ns, firmware.ticks_per_cycle)
         self._dispatch: dict[int, Callable[[can.Message], bool]] = {}
@@ -461,9 +481,11 @@ class VirtualServoDrive:
         add = self.od.add_hooks
         add(0x1005, validate=self._validate_sync_cob, changed=lambda e, v: self._rebuild_dispatch())
         add(0x1006, validate=self._validate_cycle_period)
+        add(0x1014, validate=self._validate_emcy_cob)
         add(0x1016, changed=lambda e, v: self._configure_consumer())
         add(0x1017, changed=lambda e, v: self._producer.configure(int(v), self._now_ns))
         add(0x6040, changed=lambda e, v: self._process_controlword(int(v)))
+        add(0x6007, validate=self._validate_abort_option)
         add(0x605A, validate=self._validate_quick_stop_option,
             changed=lambda e, v: setattr(self.state_machine, "quick_stop_option_code", int(v)))
         add(0x6060, validate=self._validate_mode, changed=self._mode_changed)
@@ -746,10 +768,18 @@ class VirtualServoDrive:
             return False
         if command is None:
             return False
-        if command is NmtCommand.RESET_NODE:
-            self._reset(application=True)
-        elif command is NmtCommand.RESET_COMMUNICATION:
-            self._reset(application=False)
+        powered = self.state_machine.power_enabled
+        if command in (NmtCommand.RESET_NODE, NmtCommand.RESET_COMMUNICATION):
+            if powered:
+                self._abort_connection(command)
+            if command is NmtCommand.RESET_COMMUNICATION:
+                self._reset(application=False)
+            elif self.state_machine.state is State.FAULT_REACTION_ACTIVE:
+                self._reset_node_pending = True  # after the fault reaction's ramp
+            elif self.state_machine.state is State.QUICK_STOP_ACTIVE and self._ramp is not None:
+                self._reset_node_pending = True  # after the quick stop's ramp
+            else:
+                self._reset(application=True)
         elif command is NmtCommand.START:
             self._start_operational(before)
         elif (
@@ -757,11 +787,35 @@ class VirtualServoDrive:
             and self.nmt.state is not NmtState.OPERATIONAL
             and self.state_machine.state in (State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE)
         ):
-            self._fault(
-                EmcyCode.COMMUNICATION,
-                f"NMT {command.name} left operational while the power stage was enabled",
-            )
+            self._abort_connection(command)
         return False
+
+    def _abort_connection(self, command: NmtCommand) -> None:
+        """The abort connection reaction (0x6007) to an NMT command while powered.
+
+        CiA 402 0x6007: 0 no action, 1 fault signal (here: EMCY 0x8100 and the fault
+        reaction, the 0x6085 ramp to standstill), 2 disable voltage command (transition 9
+        or 12: the power stage goes off, the axis coasts), 3 quick stop command (transition
+        11, the 0x605A reaction). A drive without 0x6007 reacts as with 1 (the CiA 402
+        default).
+
+        Parameters
+        ----------
+        command : drivers.nmt.NmtCommand
+            The NMT command that ended (or reset) the connection.
+        """
+        option = int(self.od.get(0x6007)) if (0x6007, 0) in self.od else 1
+        message = f"NMT {command.name} while the power stage was enabled (0x6007 = {option})"
+        if option == 1 or option < 0:  # manufacturer-specific codes: a fault, to be safe
+            self._fault(EmcyCode.COMMUNICATION, message)
+        elif option in (2, 3):
+            self.monitor.record(self._now_ns, EmcyCode.COMMUNICATION, message)
+            controlword = CW_DISABLE_VOLTAGE if option == 2 else CW_QUICK_STOP
+            self._e_controlword.value = controlword  # as if the controller had sent it
+            self._process_controlword(controlword)
+            if self.state_machine.state is State.SWITCH_ON_DISABLED:
+                self._ramp = None
+                self.firmware.set_command(FirmwareMode.OFF)
 
     def _start_operational(self, before: NmtState) -> None:
         """NMT start: refused (EMCY) when 0x60C2 does not match the bus cycle; else the
@@ -825,6 +879,17 @@ class VirtualServoDrive:
         return False
 
     def _on_sync(self, msg: can.Message) -> bool:
+        """One SYNC: TPDOs, targets, firmware command; True asks the master for a step.
+
+        CiA 301 §7.2.5: a SYNC has no data, or one byte (the SYNC counter) when the
+        synchronous counter overflow value 0x1019 is > 1. Any other length (2..8 bytes, or
+        1 byte on a drive without 0x1019 or with 0x1019 <= 1) is not a SYNC of this network:
+        it is counted in ``counters.sync_bad_length`` and ignored (no plant step).
+        """
+        n = len(msg.data)
+        if n and not (n == 1 and self._sync_counter_enabled()):
+            self.counters.sync_bad_length += 1
+            return False
         self.counters.syncs += 1
         if self._serving:
             self.counters.syncs_while_serving += 1
@@ -847,6 +912,10 @@ class VirtualServoDrive:
 
     # ------------------------------------------------------------------ actual values
 
+    def _sync_counter_enabled(self) -> bool:
+        """The SYNC carries a counter byte: 0x1019 exists and is > 1 (CiA 301)."""
+        return (0x1019, 0) in self.od and int(self.od.get(0x1019)) > 1
+
     def _latch_actuals(self, actual: Actuals) -> None:
         """The actual values into their objects (0x6064, 0x606C, 0x6077, 0x60E4.1, 0x60F4)
         and the statusword, for the TPDOs of this SYNC."""
@@ -863,7 +932,9 @@ class VirtualServoDrive:
             actual = self.firmware.actual
         state = self.state_machine.state
         extra = 0
-        if state is State.OPERATION_ENABLED:
+        if state is State.OPERATION_ENABLED and self._halted:
+            extra |= SW_TARGET_REACHED  # halted at standstill (bit 8 of the controlword)
+        elif state is State.OPERATION_ENABLED:
             extra |= SW_DRIVE_FOLLOWS_COMMAND
             exceeded = self.monitor.following_error_exceeded
             if exceeded and int(self._e_mode.value) == OperationMode.CSP:
@@ -912,8 +983,14 @@ class VirtualServoDrive:
     def _command_firmware(self, actual: Actuals) -> None:
         sm = self.state_machine
         fw = self.firmware
-        if sm.state is State.OPERATION_ENABLED and self._command_targets(actual):
-            return
+        if sm.state is State.OPERATION_ENABLED:
+            if int(self._e_controlword.value) & CW_HALT_BIT:
+                self._halt_step(actual)
+                return
+            self._halt_ramp, self._halted = None, False
+            if self._command_targets(actual):
+                return
+        self._halt_ramp, self._halted = None, False
         state = sm.state  # a target fault may have moved it to Fault reaction active
         if state in (State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE):
             # Quick stop option 0 disables the drive function at once (CiA 402 0x605A); the
@@ -929,11 +1006,46 @@ class VirtualServoDrive:
                 if state is State.FAULT_REACTION_ACTIVE
                 else Event.QUICK_STOP_DONE
             )
+            if self._reset_node_pending:  # NMT reset node waited for the standstill
+                fw.set_command(FirmwareMode.OFF)
+                self._reset(application=True)
+                return
             if sm.state is State.QUICK_STOP_ACTIVE:  # option codes 5..8: hold at zero speed
                 fw.set_command(FirmwareMode.CSV, velocity_target=0.0)
                 return
         self._ramp = None
         fw.set_command(FirmwareMode.OFF)
+
+    def _halt_step(self, actual: Actuals) -> None:
+        """Controlword bit 8 (halt) in Operation enabled: ramp to standstill and hold there.
+
+        The ramp is that of the halt option code 0x605D: 1 the slow-down ramp 0x6084
+        (profile deceleration, position units/s²), 2 the quick-stop ramp 0x6085. A drive
+        without 0x605D or 0x6084 ramps with 0x6085. The targets are ignored meanwhile and
+        followed again once the bit clears; the statusword sets bit 10 (target reached) once
+        the axis stands still.
+        """
+        if self._halted:
+            self.firmware.set_command(FirmwareMode.CSV, velocity_target=0.0)
+            return
+        if self._halt_ramp is None:
+            od = self.od
+            option = int(od.get(0x605D)) if (0x605D, 0) in od else 2
+            index = 0x6084 if option == 1 and (0x6084, 0) in od else 0x6085
+            value = int(od.get(index)) if (index, 0) in od else None
+            self._halt_ramp = StopRamp(
+                velocity=self.units.speed(actual),
+                deceleration=self.units.quick_stop_decel(value),
+                cycle_s=self._cycle_s,
+                hold_cycles=self._stop_hold_cycles,
+                standstill_cycles=self._standstill_cycles,
+            )
+        self._prev_position_target = None  # CSP goes on from the actual position
+        ramp = self._halt_ramp
+        if ramp.advance(self.units.at_standstill(actual, self._standstill_rpm)):
+            self._halted = True
+            self._statusword_update(actual)
+        self.firmware.set_command(FirmwareMode.CSV, velocity_target=ramp.velocity)
 
     def _ramp_step(self, actual: Actuals) -> bool:
         """Command the next ramp velocity; True when the ramp has ended at standstill."""
@@ -1116,11 +1228,22 @@ class VirtualServoDrive:
                 f"0x605A = {value}: current/voltage-limit quick stops are not supported"
             )
 
+    def _validate_abort_option(self, entry: OdEntry, value: Value) -> None:
+        if not -32768 <= int(value) <= 3:
+            raise ValueRangeError(
+                f"0x6007 = {int(value)}: abort connection option codes are 0..3 (CiA 402) or "
+                "manufacturer-specific < 0"
+            )
+
     def _validate_sync_cob(self, entry: OdEntry, value: Value) -> None:
         if int(value) & (1 << 30):
             raise ValueRangeError(f"0x1005 = 0x{int(value):08X}: this node cannot produce SYNC")
         if int(value) & COB_ID_EXTENDED:
             raise ValueRangeError(f"0x1005 = 0x{int(value):08X}: 29-bit CAN-IDs not supported")
+        check_cob_id(entry.where(), int(value))
+
+    def _validate_emcy_cob(self, entry: OdEntry, value: Value) -> None:
+        check_cob_id(entry.where(), int(value))
 
     def _validate_cycle_period(self, entry: OdEntry, value: Value) -> None:
         if value not in (0, self.cycle_ns // 1000):
@@ -1139,6 +1262,7 @@ class VirtualServoDrive:
     def _reset(self, *, application: bool) -> None:
         """NMT reset node (application=True) or reset communication, then boot-up."""
         if application:
+            self._reset_node_pending = False
             self.od.reset()
             self.state_machine = Cia402StateMachine()
             self.monitor.reset()
