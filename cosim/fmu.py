@@ -306,7 +306,7 @@ class FmuSlave:
     def _check(self, function: str, status: int) -> None:
         """Raise :class:`FmuCallError` unless ``status`` is fmi2OK or fmi2Warning.
 
-        The one place FMI statuses become exceptions (CONVENTIONS.md 7).
+        The one place FMI statuses become exceptions.
         """
         if status == _FMI2_OK or status == _FMI2_WARNING:
             return

@@ -2,7 +2,7 @@
 
 Each plant folder holds one ``variables.toml``, the single source of truth for the names,
 value references, types, causality, variability, start values, units and descriptions of
-its FMI variables (CONVENTIONS.md 3). Table layout::
+its FMI variables. Table layout::
 
     modelIdentifier = "ballscrew"       # a C identifier; also the shared library's name
     description = "..."

@@ -2,7 +2,7 @@
 
 Each plant folder holds one ``variables.toml``, the single source of truth for the names,
 value references, types, causality, variability, start values, units and descriptions of
-its FMI variables (CONVENTIONS.md 3). From it the build generates both the FMI 2.0
+its FMI variables. From it the build generates both the FMI 2.0
 ``modelDescription.xml`` and the C sources the shared glue compiles against
 (``model_variables.h``: value-reference defines, a struct of all variables and the value
 rules of the firmware blocks; ``model_variables.c``: the variable metadata table and the

@@ -471,5 +471,5 @@ def test_series_throughput_one_million_samples(tmp_path: Path) -> None:
     )
     np.testing.assert_array_equal(got_t, t)
     np.testing.assert_array_equal(bits(got_v), bits(v))
-    # Per-sample rr.log runs at ~23 k samples/s (library-notes.md); bulk must be far above.
+    # Per-sample rr.log runs at about 23 k samples/s (measured); bulk must be far above.
     assert rate_flush > 2e5

@@ -1,6 +1,6 @@
 /* Shared FMI 2.0 co-simulation glue for every plant FMU of this project.
  *
- * Design after the modelica Reference-FMUs (CONVENTIONS.md 1-2): the glue owns the FMI
+ * Design after the Modelica Reference FMUs: the glue owns the FMI
  * state machine (FMI 2.0 §4.2.4 table), an integer tick clock, value access by value
  * reference through the generated metadata table, input checks and a fixed-step classic
  * RK4 integrator; the plant supplies the callbacks of model.h. Every misuse returns

@@ -1,7 +1,7 @@
 /* Metadata the shared FMI glue keeps for each variable of a model.
  *
  * The tables themselves (MODEL_VARIABLE_INFO, MODEL_VR_INDEX) are generated per plant from
- * its variables.toml by fmus/variables.py, the single source of truth (CONVENTIONS.md 3). */
+ * its variables.toml by fmus/variables.py, the single source of truth. */
 #ifndef VARIABLE_INFO_H
 #define VARIABLE_INFO_H
 
