@@ -38,6 +38,7 @@ from fmpy.model_description import ModelDescription
 
 from cosim.errors import ScenarioError
 from cosim.firmware_channels import FMU_TRACE_SLOTS, GAIN_VARIABLES
+from cosim.hydraulic_plant import SIDE_OUTPUTS
 from cosim.plant_fmu import PlantFmuError, binary_platforms, plant_fmu_path, read_plant_fmu
 from cosim.scenario import PORT_ROLES, AxisSection, Scenario
 
@@ -71,12 +72,8 @@ FAST_PATH_ROLES: tuple[str, ...] = (
 FAST_TRACE_ROLES: tuple[str, ...] = ("torque_output", "omega_m", "v_load", "a_load")
 
 #: Hydraulic controller prefix -> the FMU outputs its channel reads: encoder position (m),
-#: position (m), velocity (m/s) and cylinder force (N). The same table as
-#: :data:`cosim.hydraulic_plant.SIDE_OUTPUTS` (a test keeps them equal).
-HYDRAULIC_SIDE_OUTPUTS: dict[str, tuple[str, str, str, str]] = {
-    "hy1_": ("y1_enc", "y1", "v1", "F_hyd1"),
-    "hy2_": ("y2_enc", "y2", "v2", "F_hyd2"),
-}
+#: position (m), velocity (m/s) and cylinder force (N): the channel's own table.
+HYDRAULIC_SIDE_OUTPUTS = SIDE_OUTPUTS
 
 #: What each port role carries, for the messages.
 ROLE_MEANING: dict[str, str] = {

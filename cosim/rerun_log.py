@@ -25,26 +25,8 @@ cycle), so they are read from the chunks themselves, every row in logging order.
 
 from __future__ import annotations
 
-# The private names stay importable from here (noqa: F401): the reader (cosim.rerun_read)
-# and the tests import them from this module.
-from cosim.rerun_blueprint import _generic_blueprint, default_blueprint  # noqa: F401
-from cosim.rerun_conventions import (  # noqa: F401
-    _BOX_CENTERS,
-    _BOX_HALF_SIZES,
-    _ENTITY_RE,
-    _IMAGE_BLOB,
-    _LEVEL,
-    _PROPERTIES_PREFIX,
-    _QUATERNION,
-    _ROW_ID,
-    _SCALARS,
-    _TEXT,
-    _TRANSLATION,
-    _VIEW_CLASS,
-    _VIEW_CONTENTS_SUFFIX,
-    _VIEW_NAME,
-    _VIEW_ORIGIN,
-    _VIEW_QUERY,
+from cosim.rerun_blueprint import default_blueprint
+from cosim.rerun_conventions import (
     BUS_FRAMES_ENTITY,
     LOOPBACK_BIND_IP,
     TEXT_LOG_LEVELS,
@@ -53,18 +35,8 @@ from cosim.rerun_conventions import (  # noqa: F401
     RecordingError,
     RecordingInputError,
     RecordingNotFoundError,
-    _check_color,
-    _check_entity,
-    _check_times,
-    _strict_rerun,
-    _time_column,
 )
-from cosim.rerun_loggers import (  # noqa: F401
-    _PNG_MAGIC,
-    _QUATERNION_NORM_TOL,
-    TypedLoggers,
-    _EntityState,
-)
+from cosim.rerun_loggers import TypedLoggers
 from cosim.rerun_recorder import RerunRecorder
 
 __all__ = [

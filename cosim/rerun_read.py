@@ -17,7 +17,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import rerun as rr
 
-from cosim.rerun_log import (
+from cosim.rerun_conventions import (
     _BOX_CENTERS,
     _BOX_HALF_SIZES,
     _IMAGE_BLOB,

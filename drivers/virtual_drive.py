@@ -970,11 +970,16 @@ class VirtualServoDrive:
     def _start_ramp(self) -> None:
         if self._ramp is not None:
             return  # a fault during a quick stop continues the running ramp
+        self._ramp = self._new_ramp(
+            self.firmware.actual, int(self._e_qs_decel.value) if self._has_qs_decel else None)
+
+    def _new_ramp(self, actual: Actuals, deceleration: int | None) -> StopRamp:
+        """A ramp from the axis's speed now to standstill at ``deceleration`` (an object's
+        value in position units/s²; None: the machine file's quick-stop deceleration)."""
         units = self.units
-        self._ramp = StopRamp(
-            velocity=units.speed(self.firmware.actual),
-            deceleration=units.quick_stop_decel(
-                int(self._e_qs_decel.value) if self._has_qs_decel else None),
+        return StopRamp(
+            velocity=units.speed(actual),
+            deceleration=units.quick_stop_decel(deceleration),
             cycle_s=self._cycle_s,
             hold_cycles=self._stop_hold_cycles,
             standstill_cycles=self._standstill_cycles,
@@ -1032,14 +1037,8 @@ class VirtualServoDrive:
             od = self.od
             option = int(od.get(0x605D)) if (0x605D, 0) in od else 2
             index = 0x6084 if option == 1 and (0x6084, 0) in od else 0x6085
-            value = int(od.get(index)) if (index, 0) in od else None
-            self._halt_ramp = StopRamp(
-                velocity=self.units.speed(actual),
-                deceleration=self.units.quick_stop_decel(value),
-                cycle_s=self._cycle_s,
-                hold_cycles=self._stop_hold_cycles,
-                standstill_cycles=self._standstill_cycles,
-            )
+            self._halt_ramp = self._new_ramp(
+                actual, int(od.get(index)) if (index, 0) in od else None)
         self._prev_position_target = None  # CSP goes on from the actual position
         ramp = self._halt_ramp
         if ramp.advance(self.units.at_standstill(actual, self._standstill_rpm)):

@@ -21,7 +21,6 @@ from fmpy.model_description import ModelDescription
 from cosim.cli import main
 from cosim.errors import ScenarioError
 from cosim.plant_check import (
-    HYDRAULIC_SIDE_OUTPUTS,
     PlantFmuError,
     PlantShapeError,
     check_plant,
@@ -463,12 +462,6 @@ def test_hydraulic_drives(tmp_path: Path) -> None:
         plant_problems(bs, _ballscrew_machine(), drive_kind="pneumatic")
 
 
-def test_hydraulic_outputs_match_the_channel() -> None:
-    try:
-        from cosim.hydraulic_plant import SIDE_OUTPUTS
-    except ImportError:  # the channel's older home
-        from drivers.hydraulic_channel import SIDE_OUTPUTS  # type: ignore[no-redef]
-    assert SIDE_OUTPUTS == HYDRAULIC_SIDE_OUTPUTS
 
 
 # --------------------------------------------------------------------------- feed

@@ -353,7 +353,7 @@ def test_text_image_and_3d_inputs_are_checked(recorder: RerunRecorder, tmp_path:
 
 def test_rerun_misuse_raises_instead_of_warning() -> None:
     """rerun only warns on misuse outside strict mode; the recorder's calls must raise."""
-    from cosim.rerun_log import _strict_rerun
+    from cosim.rerun_conventions import _strict_rerun
 
     with pytest.raises(RecordingError, match="rerun failed in probe"), _strict_rerun("probe"):
         rr.Scalars.columns(scalars=["not", "a", "number"])

@@ -53,7 +53,7 @@ def test_cnc_commissions_a_twin_of_the_yiyou_drive(tmp_path: Path) -> None:
 
     with can.LogReader(str(out / "bus.log")) as reader:
         downloads = {int.from_bytes(bytes(m.data[1:3]), "little") for m in reader
-                     if m.arbitration_id == 0x601 and m.data[0] & 0xE0 in (0x20, 0x00)}
+                     if m.arbitration_id == 0x601 and m.data[0] & 0xE0 == 0x20}  # initiate
     assert 0x6060 in downloads
     assert not downloads & {0x6076, 0x2000, 0x2200, 0x2300}
 

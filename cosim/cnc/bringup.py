@@ -130,13 +130,6 @@ class BringUpReport:
     sdo_transfers: int = 0
     wall_time_s: float = 0.0
 
-    @property
-    def rated_torque_Nm(self) -> float | None:
-        """The drive's own rated torque, N m, when it was read (see
-        :attr:`rated_torque_mNm`)."""
-        if self.rated_torque_mNm is None or self.rated_torque_mNm <= 0:
-            return None
-        return self.rated_torque_mNm * 1e-3
 
 
 def bringup_writes(config: DriveConfig, *, rated_torque_mNm: int | None = None

@@ -135,7 +135,6 @@ class CncController:
             while self.bus.recv(0.0) is not None:  # SDO answers canopen already consumed
                 pass
             axes.append(CyclicAxis(config, rpdo_values=report.rpdo_values,
-                                   rated_torque_Nm=report.rated_torque_Nm,
                                    units=report.units))
             self.event(
                 f"bring-up node {config.node_id}: {report.sdo_transfers} SDO transfers, "

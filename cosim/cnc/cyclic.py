@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import can
 
@@ -123,9 +123,6 @@ class CyclicAxis:
     rpdo_values : dict, optional
         ``(index, subindex) -> value`` of the RPDO objects the CNC does not drive, as read
         from the drive at bring-up; default: 0x6060 the chosen mode, others the EDS default.
-    rated_torque_Nm : float, optional
-        The drive's own rated torque 0x6076 as read at bring-up, N m: the base of its ‰
-        torques; default that of ``units``. Ignored when ``units`` is given.
     units : DriveUnits, optional
         The drive's units as read at bring-up (:attr:`cosim.cnc.bringup.BringUpReport.units`):
         positions in m per position unit, velocities in m/s per position unit/s, torques in
@@ -157,7 +154,6 @@ class CyclicAxis:
         config: DriveConfig,
         *,
         rpdo_values: Mapping[tuple[int, int], Value] | None = None,
-        rated_torque_Nm: float | None = None,
         units: DriveUnits | None = None,
     ) -> None:
         self.config = config
@@ -193,10 +189,7 @@ class CyclicAxis:
         self._emcy_cob_id = EMCY_BASE + node
         self._heartbeat_cob_id = HEARTBEAT_BASE + node
         self._sdo_tx_cob_id = SDO_TX_BASE + node
-        if units is None:
-            units = config.units
-            if rated_torque_Nm and rated_torque_Nm > 0:
-                units = replace(units, rated_torque_Nm=rated_torque_Nm)
+        units = config.units if units is None else units
         self.units = units
         self._m_per_pu = units.m_per_position_unit
         self._scale_m = units.scale_resolution_m
