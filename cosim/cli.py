@@ -7,16 +7,24 @@ Exit codes (also in ``cosim --help``; defined in :mod:`cosim.exit_codes`):
 1     the run finished but a check failed (a drive faulted, a fit did not converge)
 2     bad usage or a bad scenario / parameter (nothing was simulated)
 3     the FMU build failed (e.g. no C compiler)
-4     the simulation stopped with an error (FMU, bus); partial results are kept
+4     the simulation stopped: an error (FMU, bus), an interruption (SIGINT, SIGTERM) or
+      a full disk; partial results are kept, summary.json says interrupted or failed
 ====  ==========================================================================
+
+``run``, ``cnc``, ``machine`` and ``sweep`` own their ``--out`` folder
+(:mod:`cosim.run_folder`): an earlier run there is moved to ``<out>.previous``, a folder of
+other files is refused (exit 2), ``summary.json`` carries the run's ``status``.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import errno
+import os
 import sys
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Self
 
@@ -30,22 +38,49 @@ from cosim.exit_codes import (
 from cosim.exit_codes import EXIT_CODES_HELP as _EPILOG
 
 if TYPE_CHECKING:
+    from cosim.run_folder import RunFolder
     from cosim.scenario import Scenario
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from cosim.machines import load_machine, run_commissioning
+    from cosim.machines import check_run_time, load_machine, run_commissioning
 
     scenario = load_machine(args.scenario, args.set)
+    check_run_time(scenario)  # before the run folder is claimed
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / scenario.machine.name
-    result = run_commissioning(scenario, out, progress=not args.no_progress)
+    with _run_folder(args, out, "run", scenario) as folder:
+        result = run_commissioning(scenario, out, progress=not args.no_progress)
     print(result.text_summary())
-    written = [name for name in ("summary.json", "report.md", "recording.rrd",
-                                 Path(scenario.output.trace).name) if (out / name).exists()]
-    print(f"results written to {out}/ ({', '.join(written)})")
-    return EXIT_OK if result.ok else EXIT_CHECK_FAILED
+    return _finished(folder, EXIT_OK if result.ok else EXIT_CHECK_FAILED)
+
+
+def _run_folder(args: argparse.Namespace, out: Path, command: str,
+                scenario: Scenario | None = None, machine: str | None = None) -> RunFolder:
+    """The run folder ``out`` of ``command`` (:mod:`cosim.run_folder`), claimed by ``with``."""
+    from cosim.run_folder import RunFolder
+
+    trace = None
+    if scenario is not None:
+        machine = scenario.machine.name
+        trace = scenario.output.trace if scenario.output.bus_log else None
+    return RunFolder(out, command, machine=machine, trace=trace,
+                     argv=getattr(args, "argv", None))
+
+
+def _finished(folder: RunFolder, code: int) -> int:
+    """The closing line of a run that ended without an exception, and its exit code: a run
+    whose folder closed as failed (its recording was cut by a full disk) exits with 4."""
+    if folder.status == "failed" and folder.outputs_failed and code in (EXIT_OK,
+                                                                       EXIT_CHECK_FAILED):
+        print(f"cosim: error: {folder.final_error}{_kept(folder)}", file=sys.stderr)
+        return EXIT_RUNTIME
+    print(f"results written to {folder.describe()}")
+    if folder.summary_error is not None:
+        print(f"cosim: warning: summary.json could not be updated: "
+              f"{folder.summary_error.strerror or folder.summary_error}", file=sys.stderr)
+    return code
 
 
 def _with_trace(scenario: Scenario, trace: str) -> Scenario:
@@ -64,12 +99,12 @@ def _with_trace(scenario: Scenario, trace: str) -> Scenario:
 
 def _cmd_dbc(args: argparse.Namespace) -> int:
     from cosim.cnc.dbc import scenario_drive_configs, write_dbc
+    from cosim.drive_check import MODES
     from cosim.machines import load_machine
-    from drivers.cia402 import OperationMode
 
     scenario = load_machine(args.scenario, args.set, check_fmu=False)
     out = Path(args.out) if args.out else Path(f"{scenario.machine.name}.dbc")
-    configs = scenario_drive_configs(scenario, OperationMode[args.mode])
+    configs = scenario_drive_configs(scenario, MODES[args.mode])
     write_dbc(out, configs)
     nodes = ", ".join(str(c.node_id) for c in configs)
     print(f"DBC of node(s) {nodes} ({args.mode}) written to {out}")
@@ -84,25 +119,18 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     chatter = ChatterSpec.parse(args.chatter) if args.chatter is not None else None
     machine = load_machine(args.scenario, args.set, check_fmu=False).machine.name
     out = Path(args.out) if args.out else Path("results") / f"{machine}-sweep"
-    result = run_sweep(args.scenario, params, out, overrides=args.set, jobs=args.jobs,
-                       dask_address=args.dask, lft=not args.no_lft,
-                       plant_uff=Path(args.plant_uff) if args.plant_uff else None,
-                       chatter=chatter)
+    with _run_folder(args, out, "sweep", machine=machine) as folder:
+        result = run_sweep(args.scenario, params, out, overrides=args.set, jobs=args.jobs,
+                           dask_address=args.dask, lft=not args.no_lft,
+                           plant_uff=Path(args.plant_uff) if args.plant_uff else None,
+                           chatter=chatter)
+        folder.write_summary(result.summary(), "complete")
     print((out / "table.md").read_text(encoding="utf-8"))
-    print(f"results written to {out}/ (table.csv, table.md, frf_overlay.png, points/)")
-    return EXIT_OK if result.rows else EXIT_CHECK_FAILED
+    return _finished(folder, EXIT_OK if result.rows else EXIT_CHECK_FAILED)
 
 
 def _cmd_machine(args: argparse.Namespace) -> int:
-    import json
-    import signal
-    import threading
-
-    from cosim.machine import VirtualMachine, bus_spec_of
-    from cosim.machine_server import MachineServer
     from cosim.machines import load_machine
-    from cosim.observers import BusTrace
-    from drivers.bus import open_bus
 
     overrides = list(args.set)
     if args.bus:
@@ -111,34 +139,80 @@ def _cmd_machine(args: argparse.Namespace) -> int:
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-machine"
-    out.mkdir(parents=True, exist_ok=True)
+    with _run_folder(args, out, "machine", scenario) as folder, _handlers_restored():
+        cycles = _serve_machine(args, scenario, out)
+    print(f"stopped after {cycles} cycles")
+    return _finished(folder, EXIT_OK)
+
+
+@contextlib.contextmanager
+def _handlers_restored() -> Iterator[None]:
+    """The SIGINT and SIGTERM handlers as they were before the block (``cosim machine``
+    sets its own while it serves)."""
+    import signal
+
+    old = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in old.items():
+            signal.signal(sig, handler if handler is not None else signal.SIG_DFL)
+
+
+def _serve_machine(args: argparse.Namespace, scenario: Scenario, out: Path) -> int:
+    """Serve the machine until Ctrl-C/SIGTERM; write its trace, signals and summary into
+    ``out`` (the claimed run folder); the cycles served."""
+    import signal
+    import threading
+
+    from cosim.machine import VirtualMachine, bus_spec_of
+    from cosim.machine_server import MachineServer, machine_signals
+    from cosim.observers import BusTrace
+    from cosim.run_folder import write_summary
+    from drivers.bus import open_bus
+
     spec = bus_spec_of(scenario)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    # The trace listens before the drives boot, so it records their boot-up frames.
-    trace = BusTrace(open_bus(spec, preserve_timestamps=True), out / scenario.output.trace,
-                     keep_frames=False)
+    # The trace listens before the drives boot, so it records their boot-up frames (to disk
+    # when output.bus_log; it counts the frames either way).
+    trace_file = out / scenario.output.trace if scenario.output.bus_log else None
+    trace = BusTrace(open_bus(spec, preserve_timestamps=True), trace_file, keep_frames=False)
     trace.on_start(None)
     try:
         machine = VirtualMachine(scenario, spec)
     except BaseException:
         trace.close()
         raise
+    try:
+        # Streamed to signals.arrow block by block: flat memory however long it serves.
+        signals, signal_file = machine_signals(
+            machine, out, decimation=scenario.output.signal_decimation,
+            ring_buffer_s=scenario.output.ring_buffer_s)
+    except BaseException:
+        machine.close()
+        trace.close()
+        raise
     # The serving thread reads the trace after every poll: a kernel socket left unread for
     # long drops frames once its buffer is full.
-    server = MachineServer(machine, realtime=args.realtime, on_poll=trace.drain)
+    server = MachineServer(machine, realtime=args.realtime, on_poll=trace.drain,
+                           on_cycle=signals.record)
     try:
         server.start()
         nodes = ", ".join(str(d.node_id) for d in machine.drives)
         print(f"serving {scenario.machine.name} (CiA 402 nodes {nodes}) on {spec}; "
               "stop with Ctrl-C or SIGTERM", flush=True)
-        while not stop.wait(0.2):
+        while not stop.wait(0.2) and server.running:
             pass
     finally:
         try:
             server.stop()
         finally:
+            try:
+                signals.flush()  # the last, partial block
+            finally:
+                signal_file.close()
             trace.drain()  # what came after the thread's last poll
             trace.close()
             summary = {
@@ -149,30 +223,32 @@ def _cmd_machine(args: argparse.Namespace) -> int:
                 "drives": [{"node_id": d.node_id, "state": d.state.name,
                             "faults": [f.message for f in d.fault_log]} for d in machine.drives],
             }
-            (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+            # "complete": serving until stopped is the normal end; the run folder makes it
+            # "failed" when this block runs because of an error.
+            write_summary(out, summary, "complete")
             machine.close()
-    print(f"stopped after {server.cycles} cycles; {out}/summary.json and the trace written")
-    return EXIT_OK
+    return int(server.cycles)
 
 
 def _cmd_cnc(args: argparse.Namespace) -> int:
-    from cosim.machines import load_machine, run_cnc
+    from cosim.machines import check_cnc_time, load_machine, run_cnc
 
     overrides = list(args.set)
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
     scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
+    check_cnc_time(scenario, args.moves, args.duration)  # before the run folder is claimed
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-cnc"
-    result = run_cnc(scenario, out, in_process=args.in_process, realtime=args.realtime,
-                     moves=args.moves, duration_s=args.duration,
-                     progress=not args.no_progress)
+    with _run_folder(args, out, "cnc", scenario) as folder:
+        result = run_cnc(scenario, out, in_process=args.in_process, realtime=args.realtime,
+                         moves=args.moves, duration_s=args.duration,
+                         progress=not args.no_progress)
     print(result.text_summary())
-    print(f"results written to {out}/ (summary.json, signals.npz, {scenario.output.trace})")
     if result.ok:
-        return EXIT_OK
-    return EXIT_RUNTIME if result.stopped_by_error else EXIT_CHECK_FAILED
+        return _finished(folder, EXIT_OK)
+    return _finished(folder, EXIT_RUNTIME if result.stopped_by_error else EXIT_CHECK_FAILED)
 
 
 def _plant_outputs(machine: object) -> list[str]:
@@ -245,6 +321,12 @@ def _cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_OK if problems == 0 else EXIT_CHECK_FAILED
 
 
+def _out_help(default: str) -> str:
+    return (f"output folder (default {default}), owned by the run: an earlier cosim run in it "
+            "is moved to <out>.previous (replacing an older one), a folder holding other "
+            "files is refused; summary.json says running/complete/interrupted/failed")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser (exposed for tests and documentation)."""
     parser = argparse.ArgumentParser(
@@ -262,7 +344,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     run.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake) or "
                      "the path of a machine file (TOML)")
-    run.add_argument("--out", help="output folder (default results/<machine>)")
+    run.add_argument("--out", help=_out_help("results/<machine>"))
     run.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
         help="override a scenario or plant value by dotted name, e.g. drive.gains.Kp=600 "
@@ -284,8 +366,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dbc.add_argument("scenario", help="shipped scenario name (ballscrew) or a TOML file")
     dbc.add_argument("--out", help="DBC file (default <machine>.dbc)")
-    dbc.add_argument("--mode", choices=["CSP", "CSV", "CST"], default="CSV",
-                     help="cyclic mode whose RPDO is written (default CSV)")
+    dbc.add_argument("--mode", choices=["CSP", "CSV", "CST", "IP"], default="CSV",
+                     help="mode whose RPDO is written: CSV, CSP, CST or IP (interpolated "
+                     "position) (default CSV)")
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value by dotted name (repeatable)")
     dbc.set_defaults(func=_cmd_dbc)
@@ -301,7 +384,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="swept parameter: Kp (N m s/rad), Ti (s), Kv ((m/min)/mm), preload (%%) or a "
         "dotted scenario key; several --param sweep their Cartesian product",
     )
-    sweep.add_argument("--out", help="output folder (default results/<machine>-sweep)")
+    sweep.add_argument("--out", help=_out_help("results/<machine>-sweep"))
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                        help="override applied to every point (repeatable)")
     sweep.add_argument("--jobs", type=int, help="local worker processes (default: cores)")
@@ -321,11 +404,12 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         description="Run the plant FMU and its virtual drives as CAN nodes for a controller "
         "that is not ours (paced by its SYNC) until Ctrl-C/SIGTERM; writes the bus trace and "
-        "summary.json on stop.",
+        "the plant's signals (signals.arrow, streamed as it serves; [output] "
+        "signal_decimation and ring_buffer_s bound them) and summary.json on stop.",
     )
     mach.add_argument("scenario", help="shipped scenario name or a TOML file")
     mach.add_argument("--bus", help="python-can interface[:channel], e.g. socketcan:vcan0")
-    mach.add_argument("--out", help="output folder (default results/<machine>-machine)")
+    mach.add_argument("--out", help=_out_help("results/<machine>-machine"))
     mach.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                       help="override a scenario or plant value (repeatable)")
     mach.add_argument("--trace", metavar="FILE",
@@ -340,7 +424,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog=_EPILOG,
         description="Bring the scenario's drives up by SDO, enable them (CiA 402) and run "
         "point-to-point moves under the CNC position loop, in lockstep with the drives' "
-        "TPDOs or paced to the wall clock (--realtime). Writes summary.json, signals.npz, "
+        "TPDOs or paced to the wall clock (--realtime). Writes summary.json, signals.arrow, "
         "the bus trace and recording.rrd.",
     )
     cnc.add_argument("scenario", help="shipped scenario name (ballscrew, rackpinion) or a TOML "
@@ -355,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
                      help="moves forward and back (default 2)")
     cnc.add_argument("--duration", type=float, metavar="SECONDS",
                      help="run moves for this much simulated time instead")
-    cnc.add_argument("--out", help="output folder (default results/<machine>-cnc)")
+    cnc.add_argument("--out", help=_out_help("results/<machine>-cnc"))
     cnc.add_argument("--trace", metavar="FILE", help="bus trace file (.log, .asc, .blf, ...)")
     cnc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value (repeatable)")
@@ -432,7 +516,41 @@ class _UnsetDefaults:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (see the module docstring)."""
-    from cosim.errors import CommissioningError, CosimError, FmuCallError, ScenarioError
+    from cosim.run_folder import take_last_closed
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
+    # rerun's file writer logs a full disk itself, in three lines, before the recorder can
+    # say it once (OutputWriteError); read when rerun is first imported (here or in a sweep
+    # worker); RUST_LOG set by the user wins.
+    rust_log = "RUST_LOG" not in os.environ
+    if rust_log:
+        os.environ["RUST_LOG"] = _RUST_LOG
+    take_last_closed()  # a folder of an earlier call in this process is not this run's
+    try:
+        return _main(args)
+    finally:
+        if rust_log:
+            os.environ.pop("RUST_LOG", None)
+
+
+def _main(args: argparse.Namespace) -> int:
+    """Run the command of ``args`` and map its errors to exit codes (see :func:`main`)."""
+    from cosim.errors import (
+        CommissioningError,
+        CosimError,
+        FmuCallError,
+        OutputFolderError,
+        OutputWriteError,
+        ScenarioError,
+    )
+    from cosim.run_folder import (
+        describe_error,
+        interruption_name,
+        signals_as_interrupt,
+        take_last_closed,
+    )
     from drivers.errors import DriversError
 
     try:
@@ -440,26 +558,57 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ImportError:  # pragma: no cover - fmus is part of this distribution
         FmuBuildError = ()  # type: ignore[assignment,misc]
 
-    parser = build_parser()
-    args = parser.parse_args(argv)
     try:
-        with _UnsetDefaults():
+        # SIGTERM (and SIGHUP) stop a run as Ctrl-C does: the recording and the trace are
+        # closed, summary.json says "interrupted".
+        with signals_as_interrupt(), _UnsetDefaults():
             return int(args.func(args))
-    except ScenarioError as err:
+    except (ScenarioError, OutputFolderError) as err:
         print(f"cosim: error: {err}", file=sys.stderr)
         return EXIT_USAGE
     except FmuBuildError as err:  # type: ignore[misc]
         print(f"cosim: FMU build failed: {err}", file=sys.stderr)
         return EXIT_BUILD
     except (FmuCallError, CommissioningError) as err:
-        print(f"cosim: simulation stopped: {err}", file=sys.stderr)
+        print(f"cosim: simulation stopped: {err}{_kept(take_last_closed())}", file=sys.stderr)
+        return EXIT_RUNTIME
+    except OSError as err:
+        folder = take_last_closed()
+        if not isinstance(err, OutputWriteError) and (
+                folder is None or err.errno not in _OUTPUT_ERRNOS):
+            raise  # not an output file of a run: a bug, with its traceback
+        where = f" in {folder.path}" if folder is not None else ""
+        print(f"cosim: error{where}: {describe_error(err)}{_kept(folder)}", file=sys.stderr)
         return EXIT_RUNTIME
     except (CosimError, DriversError) as err:
-        print(f"cosim: error: {err}", file=sys.stderr)
+        print(f"cosim: error: {err}{_kept(take_last_closed())}", file=sys.stderr)
         return EXIT_RUNTIME
-    except KeyboardInterrupt:
-        print("cosim: interrupted; partial results kept", file=sys.stderr)
+    except KeyboardInterrupt as err:
+        print(f"cosim: interrupted ({interruption_name(err)}){_kept(take_last_closed())}",
+              file=sys.stderr)
         return EXIT_RUNTIME
+
+
+#: rerun's log filter for a run (see :func:`main`).
+_RUST_LOG = "warn,re_log_encoding::rrd=off,re_sdk::recording_stream=off"
+
+#: errno values of a result file that cannot be written for want of room.
+_OUTPUT_ERRNOS = frozenset(
+    getattr(errno, name) for name in ("ENOSPC", "EDQUOT", "EFBIG") if hasattr(errno, name))
+
+
+def _kept(folder: RunFolder | None) -> str:
+    """``; partial results kept in D/ (status S): files`` for a stopped run's message."""
+    from cosim.run_folder import describe_error
+
+    if folder is None or folder.status in (None, "rolled back"):
+        return "; no results were written"
+    text = (f"; partial results kept in {folder.path}/ (status {folder.status}): "
+            f"{', '.join(folder.files()) or 'nothing'}")
+    if folder.summary_error is not None:
+        text += (f"; summary.json could not be updated "
+                 f"({describe_error(folder.summary_error)})")
+    return text
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -1,12 +1,15 @@
 """``cosim drive-check``: what our CNC would do to a drive, from the drive's EDS alone, and
 optionally what the live drive reports (read only).
 
-``cosim drive-check --eds FILE [--node N] [--mode CSV|CSP|CST] [--bus SPEC]``
+``cosim drive-check --eds FILE [--node N] [--mode CSV|CSP|CST|IP] [--bus SPEC]``
+``cosim drive-check --machine FILE [--axis I] [--set KEY=VALUE ...] [--eds FILE] ...``
 
 Offline it prints the bring-up plan (:func:`cosim.cnc.bringup_plan.plan_bringup`) for that
 EDS: what the CNC would write (object, value, why), read, map (the RPDO and TPDO layout),
-skip (and what that means), and what is missing or refused. The configuration is a real
-drive's with the ``[drive]`` and ``[cnc]`` defaults of a machine file
+skip (and what that means), and what is missing or refused. With ``--machine`` the
+configuration is that of the machine file's axis ``--axis`` (its node-ID, EDS, feed,
+encoder, gains, heartbeats and PDO mappings: what ``cosim cnc`` would bring up); without,
+it is a real drive's with the ``[drive]`` and ``[cnc]`` defaults of a machine file
 (``manufacturer_objects = false``).
 
 With ``--bus`` it also reads the live drive: its identity 0x1018, the supported modes
@@ -32,7 +35,7 @@ from cosim.cnc.bringup_plan import BringUpPlan, PdoLayout, mapping_text, mode_na
 from cosim.cnc.bringup_plan import plan_bringup as _plan_bringup
 from cosim.cnc.drive_config import DriveConfig, eds_pdos
 from cosim.cnc.scenario_drives import drive_config_of
-from cosim.errors import CommissioningError
+from cosim.errors import CommissioningError, ScenarioError
 from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_OK, EXIT_RUNTIME, EXIT_USAGE
 from cosim.scenario_sections import AxisSection, DriveSection, Scenario
 from drivers.cia402 import OperationMode, decode_statusword, modes_from_bits
@@ -58,6 +61,44 @@ def check_config(eds: Path, node_id: int, mode: OperationMode) -> DriveConfig:
     scenario = Scenario(axes=[AxisSection(node_id=node_id, eds=str(eds))],
                         drive=DriveSection(eds=str(eds), manufacturer_objects=False))
     return drive_config_of(scenario, mode, 0, feed_m_per_rev=CHECK_FEED_M_PER_REV,
+                           check_plan=False)
+
+
+#: ``--mode`` choices and their modes.
+MODES: dict[str, OperationMode] = {
+    "CSV": OperationMode.CSV,
+    "CSP": OperationMode.CSP,
+    "CST": OperationMode.CST,
+    "IP": OperationMode.INTERPOLATED_POSITION,
+}
+
+
+def machine_config(machine: str, overrides: list[str], axis: int, mode: OperationMode, *,
+                   eds: Path | None = None, node_id: int | None = None) -> DriveConfig:
+    """The configuration ``cosim cnc`` would bring drive number ``axis`` of a machine file
+    up with (optionally with another EDS or node-ID).
+
+    Raises
+    ------
+    cosim.errors.ScenarioError
+        For a machine file that does not load, an axis it does not have, or a bad override.
+    """
+    import dataclasses
+
+    from cosim.cnc.scenario_drives import feed_constants_of
+    from cosim.machines import load_machine
+
+    scenario = load_machine(machine, overrides, check_fmu=False)
+    if not 0 <= axis < len(scenario.axes):
+        raise ScenarioError(f"--axis {axis}: the machine has drives 0..{len(scenario.axes) - 1}")
+    if eds is not None or node_id is not None:
+        axes = list(scenario.axes)
+        ax = axes[axis]
+        axes[axis] = dataclasses.replace(
+            ax, eds=str(eds) if eds is not None else ax.eds,
+            node_id=node_id if node_id is not None else ax.node_id)
+        scenario = dataclasses.replace(scenario, axes=axes)
+    return drive_config_of(scenario, mode, axis, feed_m_per_rev=feed_constants_of(scenario)[axis],
                            check_plan=False)
 
 
@@ -137,14 +178,15 @@ def units_text(plan: BringUpPlan) -> list[str]:
     ]
 
 
-def plan_text(plan: BringUpPlan) -> list[str]:
-    """The lines ``cosim drive-check`` prints for ``plan`` (offline part)."""
+def plan_text(plan: BringUpPlan, source: str = "the [drive] defaults") -> list[str]:
+    """The lines ``cosim drive-check`` prints for ``plan`` (offline part); ``source`` says
+    where the configuration comes from."""
     c = plan.config
     od = ObjectDictionary.from_eds(plan.eds_path, c.node_id)
     lines = [
         f"drive-check of {plan.eds_path} for node {c.node_id}, {c.mode.name}",
-        (f"configuration: a real drive (manufacturer_objects = false) with the [drive] "
-         f"defaults: {c.encoder_counts_per_rev} inc/rev, rated torque "
+        (f"configuration: {source}, manufacturer_objects = "
+         f"{str(c.manufacturer_objects).lower()}: {c.encoder_counts_per_rev} inc/rev, rated torque "
          f"{c.rated_torque_Nm:g} N m, cycle {c.cycle_us} µs, heartbeat {c.heartbeat_ms} ms, "
          f"CNC heartbeat watched for {c.heartbeat_consumer_ms} ms"),
         "",
@@ -297,15 +339,28 @@ def live_check(bus: Any, plan: BringUpPlan, *, timeout_s: float = 1.0
 
 def run(args: argparse.Namespace) -> int:
     """Run ``cosim drive-check`` (see the module docstring); returns the exit code."""
-    eds = Path(args.eds)
-    mode = OperationMode[args.mode]
+    eds = Path(args.eds) if args.eds else None
+    mode = MODES[args.mode]
     try:
-        config = check_config(eds, args.node, mode)
+        if args.machine:
+            config = machine_config(args.machine, args.set, args.axis, mode, eds=eds,
+                                    node_id=args.node)
+        elif eds is None:
+            print("cosim drive-check: give --eds FILE, or --machine FILE", file=sys.stderr)
+            return EXIT_USAGE
+        else:
+            config = check_config(eds, 1 if args.node is None else args.node, mode)
+        eds = config.eds_path
         plan = _plan_bringup(config)
+    except ScenarioError as err:
+        print(f"cosim drive-check: {err}", file=sys.stderr)
+        return EXIT_USAGE
     except (EdsError, configparser.Error) as err:
         print(f"cosim drive-check: {eds}: {err}", file=sys.stderr)
         return EXIT_USAGE
-    for line in plan_text(plan):
+    source = (f"drive {args.axis} of {args.machine}" if args.machine
+              else "the [drive] defaults")
+    for line in plan_text(plan, source):
         print(line)
     if args.bus is None:
         return EXIT_OK if plan.ok else EXIT_USAGE
@@ -356,10 +411,19 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
         "mappings by SDO upload; nothing is written.",
         epilog=EXIT_HELP,
     )
-    parser.add_argument("--eds", required=True, metavar="FILE", help="the drive's EDS or DCF")
-    parser.add_argument("--node", type=int, default=1, help="the drive's node-ID (default 1)")
-    parser.add_argument("--mode", choices=["CSP", "CSV", "CST"], default="CSV",
-                        help="cyclic synchronous mode the CNC would run (default CSV)")
+    parser.add_argument("--eds", metavar="FILE", help="the drive's EDS or DCF (with --machine: "
+                        "instead of the axis's)")
+    parser.add_argument("--machine", metavar="FILE", help="a machine file (or a shipped "
+                        "machine's name): check its drive --axis as cosim cnc configures it")
+    parser.add_argument("--axis", type=int, default=0, metavar="I",
+                        help="with --machine: the drive's index in [[axes]] (default 0)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="with --machine: override a machine-file value (repeatable)")
+    parser.add_argument("--node", type=int, default=None,
+                        help="the drive's node-ID (default 1, or the machine file's)")
+    parser.add_argument("--mode", choices=list(MODES), default="CSV",
+                        help="the mode the CNC would run: CSV, CSP, CST or IP (interpolated "
+                        "position) (default CSV)")
     parser.add_argument("--bus", metavar="SPEC", help="also read the live drive on this bus, "
                         "e.g. socketcan:can0, pcan:PCAN_USBBUS1")
     parser.add_argument("--timeout", type=float, default=1.0, metavar="SECONDS",
@@ -368,5 +432,5 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
-__all__ = ["CHECK_FEED_M_PER_REV", "check_config", "live_check", "plan_text", "register",
-           "run", "units_text"]
+__all__ = ["CHECK_FEED_M_PER_REV", "MODES", "check_config", "live_check", "machine_config",
+           "plan_text", "register", "run", "units_text"]

@@ -29,3 +29,22 @@ class CommissioningError(CosimError, RuntimeError):
 
 class DriveSilentError(CommissioningError):
     """A drive stopped answering on the bus (no TPDO for a SYNC within the time-out)."""
+
+
+class OutputFolderError(CosimError, ValueError):
+    """The output folder cannot be used: it holds files this tool did not write, is a file,
+    or is in use by another run. Nothing was simulated (the CLI exits with code 2)."""
+
+
+class OutputWriteError(CosimError, OSError):
+    """A result file could not be written (no space left on device, ...); what was written
+    before is kept (the CLI exits with code 4). ``errno`` and ``filename`` are the cause's."""
+
+    def __init__(self, message: str, errno: int | None = None,
+                 filename: str | None = None) -> None:
+        super().__init__(message)
+        self.errno = errno  # type: ignore[misc]
+        self.filename = filename
+
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""

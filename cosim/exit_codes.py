@@ -31,10 +31,11 @@ EXIT_BUILD = 3
 """The FMU build failed (e.g. no C compiler)."""
 
 EXIT_RUNTIME = 4
-"""The simulation stopped with an error (FMU, bus, interrupt); partial results are kept."""
+"""The simulation stopped with an error (FMU, bus, an interruption by SIGINT/SIGTERM, a full
+disk); partial results are kept and ``summary.json`` says ``interrupted`` or ``failed``."""
 
 EXIT_CODES_HELP = """exit codes: 0 success, 1 a check failed, 2 bad usage or scenario,
-3 FMU build failed, 4 simulation error (partial results kept)"""
+3 FMU build failed, 4 simulation error, interruption or full disk (partial results kept)"""
 """The exit codes in one line, the epilog of ``cosim --help`` and of its subcommands."""
 
 __all__ = [

@@ -167,7 +167,8 @@ class VirtualMachine:
         )
         d, g = scenario.drive, scenario.drive.gains
         gains = replace(shipped_gains(), Kp=g.Kp, Ki=g.Ki, Ka=g.Ka, Kt=g.Kt,
-                        torque_limit_Nm=g.torque_limit_Nm, current_tau_s=g.current_tau_s)
+                        torque_limit_Nm=g.torque_limit_Nm, current_tau_s=g.current_tau_s,
+                        Kv_pos=g.Kv_pos)
         try:
             for i, (key, ax) in enumerate(zip(layout, scenario.axes, strict=True)):
                 eds = ax.eds or d.eds
@@ -178,6 +179,7 @@ class VirtualMachine:
                                scale_resolution_m=d.scale_resolution_m,
                                rated_torque_Nm=d.rated_torque_Nm),
                     gains=gains, quick_stop_decel_m_s2=d.quick_stop_decel_m_s2,
+                    position_feedforward=d.position_feedforward,
                 )
                 bus = open_bus(self.spec, preserve_timestamps=True)
                 if self.faults is not None:

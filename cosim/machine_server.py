@@ -16,6 +16,12 @@ time. In lockstep (the default) a silent controller simply freezes the simulatio
 Lifecycle: construct, :meth:`MachineServer.start`, let the controller run, then
 :meth:`MachineServer.stop` (also as a context manager), which joins the thread and re-raises
 an error the loop met.
+
+**Signals** (``cosim machine``): :func:`machine_signals` records what the plant does, each
+drive's FMU output ports and statusword, after every served cycle (``on_cycle``), streamed
+block by block to ``signals.arrow`` (:mod:`cosim.signals`): the memory stays flat however
+long the machine is served, ``[output] signal_decimation`` thins the samples and
+``[output] ring_buffer_s`` bounds what stays on disk.
 """
 
 from __future__ import annotations
@@ -23,11 +29,15 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from types import TracebackType
 from typing import Self
 
 from cosim.errors import CosimError
 from cosim.machine import VirtualMachine
+from cosim.observers import SignalRecorder
+from cosim.scenario_sections import PORT_ROLES
+from cosim.signals import SignalWriter
 
 #: How long a further drive may see a SYNC after the first one did, s.
 SYNC_SKEW_S = 0.5
@@ -48,6 +58,9 @@ class MachineServer:
         Called from the serving thread after every poll (every served cycle, and at least
         every ``poll_s`` when idle), e.g. a bus trace's ``drain``: a kernel socket that is
         not read often enough drops frames once its buffer (about 280 frames) is full.
+    on_cycle : callable, optional
+        Called from the serving thread after every served cycle with the simulation time at
+        its end, ns, e.g. :meth:`cosim.observers.SignalRecorder.record`.
 
     Attributes
     ----------
@@ -64,9 +77,11 @@ class MachineServer:
     def __init__(
         self, machine: VirtualMachine, poll_s: float = 0.02, *, realtime: bool = False,
         on_poll: Callable[[], None] | None = None,
+        on_cycle: Callable[[int], None] | None = None,
     ) -> None:
         self.machine = machine
         self.on_poll = on_poll
+        self.on_cycle = on_cycle
         self.poll_s = poll_s
         self.realtime = realtime
         self.local_cycles = 0
@@ -83,6 +98,11 @@ class MachineServer:
         """Held while a cycle is served: take it to read the plant or the drives consistently."""
         return self._lock
 
+    @property
+    def running(self) -> bool:
+        """True while the serving thread runs (False once it stopped, also on an error)."""
+        return self._thread is not None and self._thread.is_alive()
+
     def start(self) -> MachineServer:
         """Start serving (idempotent)."""
         if self._thread is None:
@@ -96,6 +116,7 @@ class MachineServer:
         cycle_ns = self.machine.clock.cycle_ns
         cycle_s = cycle_ns * 1e-9
         realtime = self.realtime
+        on_cycle = self.on_cycle
         deadline = time.monotonic() + 1.5 * cycle_s
         try:
             while not self._stop.is_set():
@@ -126,6 +147,8 @@ class MachineServer:
                     self.time_ns += cycle_ns
                     for drive in drives:
                         drive.after_cycle(self.time_ns)
+                if on_cycle is not None:
+                    on_cycle(self.time_ns)
         except BaseException as err:  # noqa: BLE001 - re-raised in the caller's thread by stop()
             self._error = err
 
@@ -168,3 +191,59 @@ class MachineServer:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+
+
+#: Unit of each output port role (:data:`cosim.scenario_sections.PORT_ROLES`).
+PORT_UNITS: dict[str, str] = {
+    "torque_output": "N m", "theta_m": "rad", "omega_m": "rad/s", "x_load": "m",
+    "v_load": "m/s", "a_load": "m/s^2", "x_scale": "m",
+}
+
+
+def machine_signals(machine: VirtualMachine, out_dir: Path, *, decimation: int = 1,
+                    ring_buffer_s: float = 0.0) -> tuple[SignalRecorder, SignalWriter]:
+    """A streaming recorder of a served machine's signals and the file it writes.
+
+    Columns: every output port the machine file names for a drive (by its FMU variable
+    name, in ``[[axes]]`` order, each once) and ``statusword_node<N>`` of each drive. Pass
+    ``recorder.record`` as the server's ``on_cycle``; after :meth:`MachineServer.stop`,
+    ``recorder.flush()`` and ``writer.close()`` write the last block and the footer.
+
+    Parameters
+    ----------
+    machine : VirtualMachine
+        The served machine.
+    out_dir : pathlib.Path
+        Output folder of ``signals.arrow`` (or of the ring buffer's ``signals/`` parts).
+    decimation : int
+        Record every ``decimation``-th served cycle.
+    ring_buffer_s : float
+        Keep only about this much simulated time on disk, s (0: all).
+    """
+    plant = machine.plant
+    columns: dict[str, str] = {}
+    index: list[int] = []
+    for ax in machine.scenario.axes:
+        for role, name in ax.ports.named().items():
+            if PORT_ROLES[role] != "output" or name in columns:
+                continue
+            try:
+                index.append(plant.output_index(name))
+            except KeyError:  # an output the plant stepper does not read
+                continue
+            columns[name] = PORT_UNITS.get(role, "")
+    drives = machine.drives
+    names = [*columns, *(f"statusword_node{d.node_id}" for d in drives)]
+    units = {**columns, **{n: "" for n in names[len(columns):]}}
+
+    def sample() -> tuple[float, ...]:
+        outputs = plant.outputs  # read from the FMU once per cycle
+        return (*(float(outputs[i]) for i in index), *(float(d.statusword) for d in drives))
+
+    recorder = SignalRecorder(names, sample, decimation, keep=False)
+    writer = SignalWriter(out_dir, names, units, ring_buffer_s=ring_buffer_s, metadata={
+        "machine": machine.scenario.machine.name, "entity": f"/{machine.scenario.machine.name}",
+        "bus_cycle_ns": str(machine.clock.cycle_ns), "decimation": str(decimation),
+    })
+    recorder.add_listener(writer.write)
+    return recorder, writer

@@ -6,12 +6,17 @@ The Rerun observer is in :mod:`cosim.rerun_observer`, so nothing here imports re
 
 from __future__ import annotations
 
+import math
+import os
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import can
+import can.io.generic
 import numpy as np
+
+from cosim.errors import CosimError
 
 if TYPE_CHECKING:
     from cosim.master import LockstepMaster
@@ -20,7 +25,16 @@ _CHUNK = 4096
 
 
 class SignalRecorder:
-    """Records named scalar signals once per bus cycle into growing NumPy arrays.
+    """Records named scalar signals once per bus cycle, in fixed-size blocks of samples.
+
+    Every block is handed to the recorder's listeners as soon as it is full
+    (:meth:`add_listener`; the signals file :class:`cosim.signals.SignalWriter` and the Rerun
+    observer are two), and what the current block holds when the run stops
+    (:meth:`on_stop`, :meth:`flush`). With ``keep=True`` (the default) the recorder also
+    keeps every block for :attr:`t_ns`, :meth:`values` and :meth:`as_dict` (a commissioning
+    experiment analyses its signals in memory); with ``keep=False`` it reuses one block, so
+    its memory stays the same however long the run (the CNC job and a served machine, which
+    read their signals back from the file).
 
     Parameters
     ----------
@@ -31,16 +45,20 @@ class SignalRecorder:
         cycle (rather than a getter per signal) keeps the observer cheap in the hot loop.
     decimate : int
         Record every ``decimate``-th cycle.
+    keep : bool
+        Keep every sample in memory (see above).
     """
 
     def __init__(
-        self, names: list[str], sample: Callable[[], tuple[float, ...]], decimate: int = 1
+        self, names: list[str], sample: Callable[[], tuple[float, ...]], decimate: int = 1,
+        *, keep: bool = True,
     ) -> None:
         if decimate < 1:
             raise ValueError(f"decimate = {decimate} must be >= 1")
         self.names = list(names)
         self._sample = sample
         self.decimate = decimate
+        self.keep = keep
         # Fixed-size blocks, never copied while recording: growing one array by doubling
         # would copy megabytes in a single cycle (a 1–3 ms stall of a real-time run).
         self._blocks_t: list[np.ndarray] = []
@@ -50,6 +68,9 @@ class SignalRecorder:
         self._count = 0
         self._joined: tuple[int, np.ndarray, np.ndarray] | None = None
         self.flushed = 0  # samples already handed to :meth:`take_new`
+        self._listeners: list[Callable[[np.ndarray, np.ndarray], None]] = []
+        self._k_out = 0  # samples of the current block already handed to the listeners
+        self._max_abs = np.full(len(self.names), -np.inf)  # over the handed-out samples
 
     def _new_block(self) -> None:
         self._bt = np.zeros(_CHUNK, dtype=np.int64)
@@ -58,27 +79,96 @@ class SignalRecorder:
         self._blocks_v.append(self._bv)
         self._k = 0  # samples in the current block
 
+    def add_listener(self, listener: Callable[[np.ndarray, np.ndarray], None]) -> None:
+        """Call ``listener(t_ns, values)`` with every run of new samples, in order, once.
+
+        ``t_ns`` has shape ``(n,)``, ``values`` ``(n, len(names))`` in the order of
+        :attr:`names`; ``n`` is a whole block (4096 samples) during the run, and fewer for
+        the last one (or at an explicit :meth:`flush`). They are views of the recorder's
+        block, valid during the call only: a listener copies what it keeps.
+        """
+        self._listeners.append(listener)
+
     def on_start(self, master: LockstepMaster) -> None:
         """Nothing to prepare."""
 
     def on_cycle(self, master: LockstepMaster) -> None:
         """Sample every getter."""
+        self.record(master.clock.time_ns)
+
+    def record(self, time_ns: int) -> None:
+        """Count one cycle ending at ``time_ns`` and sample it (unless decimated away)."""
         self._count += 1
         if self._count % self.decimate:
             return
-        if self._k == _CHUNK:
-            self._new_block()
         k = self._k
-        self._bt[k] = master.clock.time_ns
+        self._bt[k] = time_ns
         self._bv[k] = self._sample()
-        self._k = k + 1
+        self._k = k = k + 1
         self._n += 1
+        if k == _CHUNK:
+            try:
+                self.flush()
+            finally:
+                if self.keep:
+                    self._new_block()
+                else:
+                    self._k = 0  # the one block is reused
+                self._k_out = 0
+
+    def flush(self) -> None:
+        """Hand the samples recorded since the last hand-out to the listeners."""
+        k0, k = self._k_out, self._k
+        if k <= k0:
+            return
+        self._k_out = k
+        t, v = self._bt[k0:k], self._bv[k0:k]
+        with np.errstate(invalid="ignore"):
+            block_max = np.where(np.isfinite(v), np.abs(v), -np.inf).max(axis=0)
+        np.maximum(self._max_abs, block_max, out=self._max_abs)
+        for listener in self._listeners:
+            listener(t, v)
 
     def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
-        """Nothing to release; the data stay available."""
+        """Hand what the current block holds to the listeners (also after an error); the
+        kept data stay available."""
+        self.flush()
+
+    @property
+    def count(self) -> int:
+        """Samples recorded so far."""
+        return self._n
+
+    def last(self, name: str) -> float:
+        """The latest recorded value of one signal (NaN before the first sample)."""
+        j = self.names.index(name)
+        if self._n == 0:
+            return math.nan
+        if self._k:
+            return float(self._bv[self._k - 1, j])
+        full = self._blocks_v[-2] if self.keep else self._bv  # the block just completed
+        return float(full[-1, j])
+
+    def max_abs(self, name: str) -> float:
+        """The largest magnitude of one signal's finite samples so far (NaN if none)."""
+        j = self.names.index(name)
+        m = float(self._max_abs[j])
+        pending = self._bv[self._k_out:self._k, j]
+        pending = pending[np.isfinite(pending)]
+        if pending.size:
+            m = max(m, float(np.max(np.abs(pending))))
+        return m if m >= 0.0 else math.nan
+
+    def _check_kept(self) -> None:
+        if not self.keep:
+            raise CosimError(
+                "this SignalRecorder streams its blocks (keep=False) and keeps no samples: "
+                "read them back from its signals file (cosim.signals.read_signals)"
+            )
 
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """All samples as one (t, values) pair (joined once per new sample count)."""
+        self._check_kept()
         n = self._n
         if len(self._blocks_t) == 1:
             return self._bt[:n], self._bv[:n]
@@ -90,20 +180,22 @@ class SignalRecorder:
 
     @property
     def t_ns(self) -> np.ndarray:
-        """Sample times, ns."""
+        """Sample times, ns (``keep=True`` only)."""
         return self._arrays()[0]
 
     def values(self, name: str) -> np.ndarray:
-        """Recorded values of one signal."""
+        """Recorded values of one signal (``keep=True`` only)."""
         return self._arrays()[1][:, self.names.index(name)]
 
     def as_dict(self) -> dict[str, np.ndarray]:
-        """All signals by name (views)."""
+        """All signals by name, views (``keep=True`` only)."""
         v = self._arrays()[1]
         return {name: v[:, j] for j, name in enumerate(self.names)}
 
     def take_new(self) -> tuple[np.ndarray, dict[str, np.ndarray]]:
-        """The samples recorded since the last call (for chunked streaming)."""
+        """The samples recorded since the last call (``keep=True`` only; a streaming
+        consumer takes the blocks with :meth:`add_listener` instead)."""
+        self._check_kept()
         a, b = self.flushed, self._n
         self.flushed = b
         i0 = a // _CHUNK
@@ -154,7 +246,15 @@ class BusTrace:
             self._logger = can.Logger(str(self.log_path))
 
     def drain(self) -> None:
-        """Hand every pending frame to the logger and listeners."""
+        """Hand every pending frame to the logger and listeners.
+
+        Raises
+        ------
+        OutputWriteError
+            Once, when the trace file cannot be written (no space left on device): the
+            logger is stopped, a text trace is cut back to its last whole line, and the
+            frames that follow are still counted and handed to the listeners.
+        """
         recv = self.sniffer.recv
         while True:
             msg = recv(0.0)
@@ -162,7 +262,10 @@ class BusTrace:
                 return
             self.count += 1
             if self._logger is not None:
-                self._logger(msg)
+                try:
+                    self._logger(msg)
+                except OSError as err:
+                    self._log_failed(err)
             for lst in self.listeners:
                 lst(msg)
             if self.keep_frames:
@@ -173,16 +276,67 @@ class BusTrace:
         self.drain()
 
     def on_stop(self, master: LockstepMaster | None, error: BaseException | None) -> None:
-        """Drain once more and close the trace file (also after an error)."""
+        """Drain once more and close the trace file (also after an error).
+
+        Raises
+        ------
+        OutputWriteError
+            When the rest of the trace cannot be written (see :meth:`drain`).
+        """
         self.drain()
         if self._logger is not None:
-            self._logger.stop()
+            try:
+                self._logger.stop()
+            except OSError as err:
+                self._log_failed(err)
             self._logger = None
+
+    def _log_failed(self, err: OSError) -> None:
+        """Stop the logger after a failed write, end a text trace on a whole line, raise."""
+        from cosim.errors import OutputWriteError
+
+        logger, self._logger = self._logger, None
+        if logger is not None:
+            try:
+                logger.stop()
+            except OSError:
+                pass  # its buffer cannot be written either; the file is closed regardless
+        path = self.log_path
+        if path is not None and isinstance(logger, can.io.generic.TextIOMessageWriter):
+            cut_to_last_line(path)
+        reason = err.strerror or str(err)
+        raise OutputWriteError(
+            f"{reason[:1].lower()}{reason[1:]} writing the bus trace {path} (the trace is "
+            "kept up to its last whole frame)", err.errno, str(path)) from err
 
     def close(self) -> None:
         """Stop logging and shut the sniffer down."""
         self.on_stop(None, None)
         self.sniffer.shutdown()
+
+
+def cut_to_last_line(path: Path, window: int = 1 << 16) -> int:
+    """Cut a text file back to the end of its last whole line (after a failed write left a
+    part of one); the bytes cut."""
+    try:
+        size = path.stat().st_size
+        with open(path, "rb") as fh:
+            end = size
+            while end > 0:
+                start = max(0, end - window)
+                fh.seek(start)
+                i = fh.read(end - start).rfind(b"\n")
+                if i >= 0:
+                    keep = start + i + 1
+                    break
+                end = start
+            else:
+                keep = 0
+        if keep < size:
+            os.truncate(path, keep)
+        return size - keep
+    except OSError:
+        return 0
 
 
 class Progress:

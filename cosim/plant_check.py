@@ -390,13 +390,40 @@ def _plant_problems(
             continue
         if var.type == "Real" and isinstance(value, bool):
             out.append(f"{key}: {name} is a Real parameter; give a number, not a boolean")
-        elif var.type == "Integer" and (isinstance(value, bool) or not float(value).is_integer()):
-            out.append(f"{key}: {name} is an Integer parameter; give a whole number")
+        elif var.type == "Integer" and (isinstance(value, bool) or not isinstance(value, int)):
+            # bool is an int in Python, and a float (even 1.0) is no TOML integer
+            given = "a boolean" if isinstance(value, bool) else "a float"
+            out.append(f"{key}: {name} is an Integer parameter; give a whole number (an "
+                       f"integer, not {given})")
+        elif var.type == "Integer" and not FMI_INTEGER_MIN <= value <= FMI_INTEGER_MAX:
+            out.append(f"{key}: {name} is an Integer parameter; FMI Integers hold "
+                       f"{FMI_INTEGER_MIN}..{FMI_INTEGER_MAX}")
         elif var.type == "Boolean" and not isinstance(value, bool):
             out.append(f"{key}: {name} is a Boolean parameter; give true or false")
         elif var.type not in ("Real", "Integer", "Boolean"):
             out.append(f"{key}: {name} is {_what(var)}; [plant] sets Real, Integer and "
                        "Boolean parameters only")
+        elif var.type in ("Real", "Integer"):
+            out += _bound_problems(key, name, var, value)
+    return out
+
+
+#: The range of an FMI 2.0 Integer (a C int of 32 bits).
+FMI_INTEGER_MIN, FMI_INTEGER_MAX = -(1 << 31), (1 << 31) - 1
+
+
+def _bound_problems(key: str, name: str, var: Any, value: float) -> list[str]:
+    """A ``[plant]`` value outside the variable's declared ``min``/``max`` (FMI: inclusive)."""
+    out = []
+    for attr, outside, word in (("min", lambda b: value < b, ">="),
+                                ("max", lambda b: value > b, "<=")):
+        text = getattr(var, attr, None)
+        try:
+            bound = float(text) if text is not None else math.nan
+        except ValueError:
+            continue
+        if math.isfinite(bound) and outside(bound):
+            out.append(f"{key}: {name} must be {word} {text} (the FMU's declared {attr})")
     return out
 
 
@@ -714,12 +741,16 @@ def check_plant(
     ------
     PlantShapeError
         ``plant FMU <file> does not fit the machine file: N problem(s)``, then one problem
-        per line (also in :attr:`PlantShapeError.problems`).
+        per line (also in :attr:`PlantShapeError.problems`); a single problem on the same
+        line.
     """
     problems = plant_problems(md, scenario, drive_kind=drive_kind)
     if not problems:
         return
     name = fmu_name or scenario.machine.fmu or str(md.modelName)
+    if len(problems) == 1:  # one line, as every other refusal of a machine file
+        raise PlantShapeError(f"plant FMU {name} does not fit the machine file: {problems[0]}",
+                              problems)
     lines = "\n".join(f"  - {p}" for p in problems)
     raise PlantShapeError(
         f"plant FMU {name} does not fit the machine file: {len(problems)} problem(s)\n{lines}",

@@ -17,7 +17,10 @@ It measures, per cycle,
   simulation then runs that much behind the wall clock; :attr:`RealtimePacer.lag_ns` sums it.
 
 :class:`CycleTiming` summarises both (median, p99, max, count) for the summary and the
-benchmark; nothing is asserted here.
+benchmark; nothing is asserted here. The memory stays flat over runs of any length: the
+median and the p99 come from a histogram of 1 µs bins up to 100 ms (a start later than that
+counts in its last bin; the maximum is exact), and :attr:`RealtimePacer.jitter_ns` holds
+the latest :data:`RECENT_CYCLES` cycles.
 """
 
 from __future__ import annotations
@@ -34,6 +37,10 @@ from cosim.errors import CosimError
 #: Sleep until this long before a deadline, then spin: covers the sleep overshoot (measured
 #: on a 2-vCPU VM: median 93 µs, p99 395 µs, max 3.8 ms for a 500 µs sleep).
 _SPIN_NS = 600_000
+#: Cycles whose start jitter :attr:`RealtimePacer.jitter_ns` keeps (the latest).
+RECENT_CYCLES = 65_536
+_BIN_NS = 1_000  # histogram bin of the start jitter
+_BINS = 100_000  # up to 100 ms; later starts count in the last bin
 
 
 @dataclass(frozen=True)
@@ -47,7 +54,8 @@ class CycleTiming:
     period_us : float
         The cycle period, µs.
     jitter_median_us, jitter_p99_us, jitter_max_us : float
-        Start jitter (start − deadline), µs; NaN before the first cycle.
+        Start jitter (start − deadline), µs; NaN before the first cycle. Median and p99 to
+        0.5 µs (the middle of their 1 µs bin), the maximum exact.
     overruns : int
         Cycles whose work ended after the next deadline.
     work_max_us : float
@@ -108,7 +116,10 @@ class RealtimePacer:
         self._t0: int | None = None
         self._k = 0
         self._last_start = 0
-        self._jitter = array("q")  # appended in O(1), never copied as a whole in a cycle
+        self._recent = np.zeros(RECENT_CYCLES, dtype=np.int64)  # a ring of the latest
+        self._hist = array("q", bytes(8 * _BINS))  # counts of 1 µs bins, O(1) per cycle
+        self._cycles = 0
+        self._jitter_max_ns = 0
         self.overruns = 0
         self.lag_ns = 0
         self._work_max_ns = 0
@@ -123,7 +134,7 @@ class RealtimePacer:
             self._t0 = now
             self._last_start = now
             self._k = 0
-            self._jitter.append(0)
+            self._record(0)
             return 0
         work = now - self._last_start
         self._work_max_ns = max(self._work_max_ns, work)
@@ -141,8 +152,15 @@ class RealtimePacer:
                 pass
         self._last_start = now
         jitter = now - deadline
-        self._jitter.append(jitter)
+        self._record(jitter)
         return jitter
+
+    def _record(self, jitter_ns: int) -> None:
+        self._recent[self._cycles % RECENT_CYCLES] = jitter_ns
+        self._hist[min(jitter_ns // _BIN_NS, _BINS - 1)] += 1
+        self._cycles += 1
+        if jitter_ns > self._jitter_max_ns:
+            self._jitter_max_ns = jitter_ns
 
     def resync(self) -> None:
         """Start a new schedule at the next :meth:`wait` (after a pause in which no cycle
@@ -152,20 +170,32 @@ class RealtimePacer:
 
     @property
     def jitter_ns(self) -> np.ndarray:
-        """Start jitter of every cycle so far, ns (a copy)."""
-        return np.array(self._jitter, dtype=np.int64)
+        """Start jitter of the latest cycles (up to :data:`RECENT_CYCLES`), oldest first, ns
+        (a copy)."""
+        n = self._cycles
+        if n <= RECENT_CYCLES:
+            return self._recent[:n].copy()
+        k = n % RECENT_CYCLES
+        return np.concatenate((self._recent[k:], self._recent[:k]))
+
+    def _quantile_us(self, q: float) -> float:
+        """The middle of the histogram bin holding quantile ``q``, µs (within 0.5 µs; capped at
+        the maximum)."""
+        counts = np.frombuffer(self._hist, dtype=np.int64)
+        rank = q * (self._cycles - 1)
+        k = int(np.searchsorted(np.cumsum(counts), math.floor(rank) + 1))
+        return min((k + 0.5) * _BIN_NS, self._jitter_max_ns) * 1e-3
 
     def timing(self) -> CycleTiming:
         """The statistics so far (cycle 0, which fixes the schedule, counts with jitter 0)."""
-        j = self.jitter_ns * 1e-3
-        n = len(self._jitter)
+        n = self._cycles
         nan = math.nan
         return CycleTiming(
             cycles=n,
             period_us=self.period_ns * 1e-3,
-            jitter_median_us=float(np.median(j)) if n else nan,
-            jitter_p99_us=float(np.percentile(j, 99)) if n else nan,
-            jitter_max_us=float(j.max()) if n else nan,
+            jitter_median_us=self._quantile_us(0.5) if n else nan,
+            jitter_p99_us=self._quantile_us(0.99) if n else nan,
+            jitter_max_us=self._jitter_max_ns * 1e-3 if n else nan,
             overruns=self.overruns,
             work_max_us=self._work_max_ns * 1e-3,
             lag_ms=self.lag_ns * 1e-6,

@@ -1,14 +1,19 @@
 """Streams a run into a Rerun recording, in chunks, as an observer of the master.
 
 A ``series`` call costs about 0.1 ms whatever its length, so per-cycle logging would cost
-more than the simulation. This observer therefore hands the samples that a
-:class:`~cosim.observers.SignalRecorder` and a :class:`~cosim.observers.BusTrace` collected
-to the :class:`~cosim.rerun_log.RerunRecorder` every ``flush_every`` cycles, and once more
-when the run stops, also after an error, so the recording keeps everything up to the fault.
+more than the simulation. This observer therefore logs the samples of a
+:class:`~cosim.observers.SignalRecorder` block by block, as the recorder hands each full
+block (4096 samples) to its listeners: the recording's chunks are the blocks of the signals
+file. Logging a block (a chunk per signal, 0.3–1 ms each, then the bus frames and a flush)
+would hold one cycle up for several ms, so it is spread over the next cycles, one signal a
+cycle, and the flush is not waited for. When the run stops, also after an error, everything
+pending, the last partial block and the last frames are logged at once and flushed, so the
+recording keeps everything up to the fault.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,20 +31,19 @@ def frame_text(can_id: int, data: bytes) -> str:
 
 
 class RerunObserver:
-    """Flushes recorded signals and bus frames to Rerun in chunks.
+    """Logs recorded signals and bus frames to Rerun, one chunk per signal and recorder block.
 
     Parameters
     ----------
     recorder : RerunRecorder
         The open recording.
     signals : SignalRecorder
-        Per-cycle signals; its names are entity paths (``/ballscrew/x/position``).
+        Per-cycle signals; its names are entity paths (``/ballscrew/x/position``). The
+        observer registers itself as one of its listeners.
     units : dict of str to str
         Unit per entity path, shown in the legend.
     bus : BusTrace, optional
         Source of bus frames for ``/bus/frames``.
-    flush_every : int
-        Bus cycles between flushes.
     """
 
     def __init__(
@@ -48,36 +52,51 @@ class RerunObserver:
         signals: SignalRecorder,
         units: dict[str, str],
         bus: BusTrace | None = None,
-        flush_every: int = 1000,
     ) -> None:
         self.recorder = recorder
         self.signals = signals
         self.units = units
         self.bus = bus
-        self.flush_every = flush_every
-        self._count = 0
         self._frames_sent = 0
         self._last_frame_ns = 0
+        # Blocks handed over and not yet logged (a copy each: the recorder reuses its
+        # block), and the next signal of the first one to log.
+        self._pending: deque[tuple[np.ndarray, np.ndarray]] = deque()
+        self._next = 0
+        signals.add_listener(self._on_block)
 
     def on_start(self, master: LockstepMaster) -> None:
         """Nothing to prepare: the recording is already open."""
 
     def on_cycle(self, master: LockstepMaster) -> None:
-        """Flush every ``flush_every`` cycles."""
-        self._count += 1
-        if self._count % self.flush_every == 0:
-            self.flush()
+        """Log one signal of a pending block (after its last: the frames, a flush)."""
+        if self._pending:
+            self._log_next(blocking=False)
 
     def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
-        """Flush what is left (the recorder is closed by its owner)."""
+        """Log what is left: the pending blocks, the recorder's partial block, the last
+        frames; then flush (the recorder is closed by its owner)."""
+        self.signals.flush()  # a no-op when the recorder's own on_stop came first
+        while self._pending:
+            self._log_next(blocking=True)
         self.flush()
 
-    def flush(self) -> None:
-        """Send the new samples and frames, then flush the file."""
-        t_ns, values = self.signals.take_new()
-        if len(t_ns):
-            for name, v in values.items():
-                self.recorder.series(name, t_ns, v, unit=self.units.get(name))
+    def _on_block(self, t_ns: np.ndarray, values: np.ndarray) -> None:
+        self._pending.append((t_ns.copy(), values.copy()))
+
+    def _log_next(self, *, blocking: bool) -> None:
+        t, v = self._pending[0]
+        name = self.signals.names[self._next]
+        self.recorder.series(name, t, np.ascontiguousarray(v[:, self._next]),
+                             unit=self.units.get(name))
+        self._next += 1
+        if self._next == len(self.signals.names):
+            self._pending.popleft()
+            self._next = 0
+            self.flush(blocking=blocking)
+
+    def flush(self, *, blocking: bool = True) -> None:
+        """Send the bus frames collected since the last call, then flush the file."""
         if self.bus is not None and self.bus.keep_frames:
             new = self.bus.frames[self._frames_sent :]
             self._frames_sent = len(self.bus.frames)
@@ -90,4 +109,4 @@ class RerunObserver:
                 self.recorder.text_log(
                     BUS_FRAMES_ENTITY, t, [frame_text(i, d) for _, i, d in new]
                 )
-        self.recorder.flush()
+        self.recorder.flush(blocking=blocking)

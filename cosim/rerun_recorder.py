@@ -12,8 +12,11 @@ chunks logged so far, so a hard crash loses only what came after it.
 
 from __future__ import annotations
 
+import errno
 import os
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Self
@@ -21,6 +24,7 @@ from typing import Self
 import rerun as rr
 import rerun.blueprint as rrb
 
+from cosim.errors import OutputWriteError
 from cosim.rerun_blueprint import _generic_blueprint
 from cosim.rerun_conventions import (
     LOOPBACK_BIND_IP,
@@ -30,6 +34,10 @@ from cosim.rerun_conventions import (
     _strict_rerun,
 )
 from cosim.rerun_loggers import TypedLoggers, _EntityState
+
+#: Free bytes below which a failed write of the recording is taken for a full disk (rerun's
+#: messages are up to a few MB).
+_FULL_BYTES = 8 << 20
 
 
 class RerunRecorder(TypedLoggers):
@@ -153,11 +161,13 @@ class RerunRecorder(TypedLoggers):
 
     # -- flushing -----------------------------------------------------------------------
 
-    def flush(self) -> None:
+    def flush(self, *, blocking: bool = True) -> None:
         """Write everything logged so far to the file (it stays open).
 
         An observer may call this every few seconds of a long run, so that a hard crash
-        (an FMU segfault) loses at most the data since the last flush.
+        (an FMU segfault) loses at most the data since the last flush. With
+        ``blocking=False`` the flush is started and not waited for (rerun's writer thread
+        does it; a real-time cycle is not held up by the disk).
 
         Raises
         ------
@@ -165,8 +175,8 @@ class RerunRecorder(TypedLoggers):
             If the recorder is closed or the flush fails.
         """
         self._check_open()
-        with _strict_rerun("RerunRecorder.flush"):
-            self._rec.flush()
+        with self._write_errors(), _strict_rerun("RerunRecorder.flush"):
+            self._rec.flush(**({} if blocking else {"timeout_sec": 0.0}))
 
     def close(self) -> None:
         """Flush, write the file footer and close; idempotent.
@@ -179,12 +189,31 @@ class RerunRecorder(TypedLoggers):
         if self._closed:
             return
         self._closed = True
-        with _strict_rerun("RerunRecorder.close"):
+        with self._write_errors(), _strict_rerun("RerunRecorder.close"):
             self._rec.flush()
             # Closes the file sink (writing the RRD footer) and any loopback server.
             self._rec.disconnect()
 
     # -- helpers ------------------------------------------------------------------------
+
+    @contextmanager
+    def _write_errors(self) -> Iterator[None]:
+        """rerun's file writer stops at a full disk and says only that it shut down (the
+        cause goes to its log): a failure with (almost) no room left in the folder is raised
+        as what it is, :class:`~cosim.errors.OutputWriteError` with ENOSPC."""
+        try:
+            yield
+        except RecordingError as err:
+            try:
+                st = os.statvfs(self._path.parent)
+                full = st.f_bavail * st.f_frsize < _FULL_BYTES
+            except (OSError, AttributeError):
+                full = False
+            if not full:
+                raise
+            raise OutputWriteError(
+                f"no space left on device writing the recording {self._path} (kept up to "
+                "its last whole message)", errno.ENOSPC, str(self._path)) from err
 
     def _check_open(self) -> None:
         if self._closed:

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import tomllib
+import warnings
 from importlib import resources
 from pathlib import Path
 
@@ -39,6 +40,7 @@ from cosim.scenario_sections import (
     FaultRuleSection,
     FaultsSection,
     GainsSection,
+    LimitsSection,
     MachineSection,
     MoveSection,
     OutputSection,
@@ -106,6 +108,8 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         raise ScenarioError(f"{path}: {err}") from err
     except UnicodeDecodeError as err:
         raise ScenarioError(f"{path}: not UTF-8 text ({err})") from err
+    except ValueError as err:  # an integer of thousands of digits
+        raise ScenarioError(f"{path}: {str(err).split(';')[0]}") from None
     apply_overrides(data, overrides or [])
     try:
         sc = scenario_from_dict(data)
@@ -123,18 +127,39 @@ def _relative_file(value: str, key: str, path: Path) -> str:
     return str(p.resolve())
 
 
+def _eds_file(value: str, key: str, path: Path, node_id: int) -> str:
+    """``value`` as :func:`_relative_file`, checked to be an EDS or DCF that parses (the
+    message names the key and the file, never the file's contents)."""
+    from drivers.od import EdsError, ObjectDictionary
+
+    eds = _relative_file(value, key, path)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the bring-up reads it again and warns then
+        try:
+            ObjectDictionary.from_eds(eds, node_id)
+        except EdsError as err:
+            raise ScenarioError(f"{path.name}: {key} = {value!r} is not a usable EDS: "
+                                f"{err}") from None
+        except OSError as err:
+            raise ScenarioError(f"{path.name}: {key} = {value!r} cannot be read: "
+                                f"{err.strerror or type(err).__name__}") from None
+    return eds
+
+
 def _resolve_paths(sc: Scenario, path: Path) -> Scenario:
     """The files a machine file names, taken from its folder and checked to exist: the
-    plant FMU (when ``machine.fmu`` is a path), ``drive.eds`` and ``axes[i].eds``."""
+    plant FMU (when ``machine.fmu`` is a path), ``drive.eds`` and ``axes[i].eds`` (which
+    must also parse as an EDS)."""
     replace = dataclasses.replace
     if sc.machine.fmu_is_path:
         sc = replace(sc, machine=replace(
             sc.machine, fmu=_relative_file(sc.machine.fmu, "machine.fmu", path)))
     if sc.drive.eds:
+        node = next((ax.node_id for ax in sc.axes if not ax.eds), 1)
         sc = replace(sc, drive=replace(
-            sc.drive, eds=_relative_file(sc.drive.eds, "drive.eds", path)))
-    axes = [replace(ax, eds=_relative_file(ax.eds, f"axes[{i}].eds", path)) if ax.eds else ax
-            for i, ax in enumerate(sc.axes)]
+            sc.drive, eds=_eds_file(sc.drive.eds, "drive.eds", path, node)))
+    axes = [replace(ax, eds=_eds_file(ax.eds, f"axes[{i}].eds", path, ax.node_id))
+            if ax.eds else ax for i, ax in enumerate(sc.axes)]
     return replace(sc, axes=axes)
 
 
@@ -151,6 +176,7 @@ __all__ = [
     "FaultRuleSection",
     "FaultsSection",
     "GainsSection",
+    "LimitsSection",
     "MachineSection",
     "MoveSection",
     "OutputSection",

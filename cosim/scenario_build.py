@@ -12,14 +12,34 @@ import re
 import tomllib
 import types
 import typing
+from pathlib import Path
 from typing import Any
 
 from cosim.errors import ScenarioError
 from cosim.scenario_sections import ChirpSection, Scenario
+from drivers.od import REAL32_MAX
 
 
 def _type_name(tp: Any) -> str:
     return getattr(tp, "__name__", str(tp))
+
+
+#: The largest magnitude of a float key: what a drive's REAL32 object holds (a float of the
+#: machine file may be written to one); no physical setting comes near it.
+FLOAT_MAX = REAL32_MAX
+
+
+def _shown(value: Any) -> str:
+    """``value`` for a message: its repr, a long integer shortened (``1.000e+300``)."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= 10**18:
+        digits = str(abs(value)) if value.bit_length() < 14_000 else ""
+        if not digits:
+            return "a huge integer"
+        sign = "-" if value < 0 else ""
+        return f"{sign}{digits[0]}.{digits[1:4]}e+{len(digits) - 1} (an integer)"
+    if isinstance(value, str) and len(value) > 200:
+        return f"{value[:40]!r}... ({len(value)} characters)"
+    return repr(value)
 
 
 def _coerce(value: Any, tp: Any, key: str, base: Any = None) -> Any:
@@ -29,16 +49,16 @@ def _coerce(value: Any, tp: Any, key: str, base: Any = None) -> Any:
     origin = typing.get_origin(tp)
     if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
-            raise ScenarioError(f"{key} must be a table, got {value!r}")
+            raise ScenarioError(f"{key} must be a table, got {_shown(value)}")
         return _build(tp, value, key, base)
     if origin is list:
         (item_tp,) = typing.get_args(tp)
         if not isinstance(value, list):
-            raise ScenarioError(f"{key} must be a list, got {value!r}")
+            raise ScenarioError(f"{key} must be a list, got {_shown(value)}")
         return [_coerce(v, item_tp, f"{key}[{i}]") for i, v in enumerate(value)]
     if origin is dict:
         if not isinstance(value, dict):
-            raise ScenarioError(f"{key} must be a table, got {value!r}")
+            raise ScenarioError(f"{key} must be a table, got {_shown(value)}")
         out: dict[str, Any] = {}
         for k, v in value.items():
             if isinstance(v, (bool, int, float)):
@@ -46,7 +66,9 @@ def _coerce(value: Any, tp: Any, key: str, base: Any = None) -> Any:
                     raise ScenarioError(f"{key}.{k} = {v!r} is not finite")
                 out[k] = v
             else:
-                raise ScenarioError(f"{key}.{k} = {v!r} must be a number or a boolean")
+                what = "a table" if isinstance(v, dict) else "a list" if isinstance(
+                    v, list) else _shown(v)
+                raise ScenarioError(f"{key}.{k} = {what} must be a number or a boolean")
         return out
     if origin in (types.UnionType, typing.Union):
         for alt in typing.get_args(tp):
@@ -54,24 +76,32 @@ def _coerce(value: Any, tp: Any, key: str, base: Any = None) -> Any:
                 return _coerce(value, alt, key)
             except ScenarioError:
                 continue
-        raise ScenarioError(f"{key} = {value!r} has the wrong type")
+        raise ScenarioError(f"{key} = {_shown(value)} has the wrong type")
     if tp is bool:
         if not isinstance(value, bool):
-            raise ScenarioError(f"{key} = {value!r} must be true or false")
+            raise ScenarioError(f"{key} = {_shown(value)} must be true or false")
         return value
     if tp is int:
+        # bool is an int in Python: true/false (and 1.0) are refused for an integer key.
         if isinstance(value, bool) or not isinstance(value, int):
-            raise ScenarioError(f"{key} = {value!r} must be an integer")
+            raise ScenarioError(f"{key} = {_shown(value)} must be an integer"
+                                + (" (not a boolean)" if isinstance(value, bool) else ""))
         return value
     if tp is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ScenarioError(f"{key} = {value!r} must be a number")
+            raise ScenarioError(f"{key} = {_shown(value)} must be a number")
+        if isinstance(value, int) and abs(value) > FLOAT_MAX:
+            raise ScenarioError(f"{key} = {_shown(value)} is beyond {FLOAT_MAX:g}, the largest "
+                                "value a drive's REAL32 holds")
         if not math.isfinite(value):
             raise ScenarioError(f"{key} = {value!r} is not finite")
+        if abs(value) > FLOAT_MAX:
+            raise ScenarioError(f"{key} = {value!r} is beyond {FLOAT_MAX:g}, the largest "
+                                "value a drive's REAL32 holds")
         return float(value)
     if tp is str:
         if not isinstance(value, str):
-            raise ScenarioError(f"{key} = {value!r} must be a string")
+            raise ScenarioError(f"{key} = {_shown(value)} must be a string")
         return value
     raise ScenarioError(f"{key}: unsupported type {_type_name(tp)}")  # pragma: no cover
 
@@ -84,7 +114,7 @@ def _check_range(value: Any, meta: dict[str, Any], key: str) -> None:
     if not ok:
         bound = f">= {lo}" if inclusive else f"> {lo}"
         upper = "" if hi == math.inf else f" and <= {hi}"
-        raise ScenarioError(f"{key} = {value!r} must be {bound}{upper}")
+        raise ScenarioError(f"{key} = {_shown(value)} must be {bound}{upper}")
 
 
 def _field_default(f: dataclasses.Field[Any]) -> Any:
@@ -138,6 +168,8 @@ def _validate(sc: Scenario) -> None:
             )
         if len(ch.band_Hz) != 2 or not ch.band_Hz[0] < ch.band_Hz[1]:
             raise ScenarioError(f"experiments.{name}.band_Hz = {ch.band_Hz} must be [lo, hi]")
+        _check_sweep(f"experiments.{name}", ch.f_start_Hz, ch.f_end_Hz, ch.band_Hz,
+                     ch.duration_s)
     sh = sc.experiments.shaker
     if not sh.f_start_Hz < sh.f_end_Hz <= 0.5e6 / t.drive_tick_us:
         raise ScenarioError(
@@ -146,11 +178,20 @@ def _validate(sc: Scenario) -> None:
         )
     if len(sh.band_Hz) != 2 or not sh.band_Hz[0] < sh.band_Hz[1]:
         raise ScenarioError(f"experiments.shaker.band_Hz = {sh.band_Hz} must be [lo, hi]")
+    # the shaker's sweep is also the drives' torque chirp of the identification (sweep)
+    _check_sweep("experiments.shaker", sh.f_start_Hz, sh.f_end_Hz, sh.band_Hz, sh.duration_s)
     if sc.experiments.move.position_feedback not in ("scale", "motor"):
         raise ScenarioError(
             f"experiments.move.position_feedback = {sc.experiments.move.position_feedback!r} "
             "must be 'scale' or 'motor'"
         )
+    if sc.experiments.move.distance_m == 0:
+        raise ScenarioError("experiments.move.distance_m = 0.0: the move needs a length (the "
+                            "signed travel of the table, m); its settling and overshoot are "
+                            "measured against it")
+    _check_interpolation_period(t.bus_cycle_us)
+    _validate_output(sc)
+    _validate_bus(sc)
     parse_pdo_mappings(sc.drive.rpdo, "drive.rpdo")
     parse_pdo_mappings(sc.drive.tpdo, "drive.tpdo")
     _validate_machine(sc)
@@ -173,6 +214,67 @@ def _validate(sc: Scenario) -> None:
         )
 
 
+def _check_sweep(key: str, f_start_Hz: float, f_end_Hz: float, band_Hz: list[float],
+                 duration_s: float) -> None:
+    """A chirp's fit band within its sweep; one sweep within what the drive's measuring
+    function traces (:data:`drivers.measuring.MAX_DURATION_S`)."""
+    from drivers.measuring import MAX_DURATION_S
+
+    lo, hi = band_Hz
+    if not f_start_Hz <= lo < hi <= f_end_Hz:
+        raise ScenarioError(
+            f"{key}.band_Hz = [{lo!r}, {hi!r}] must lie within the sweep {key}.f_start_Hz.."
+            f"f_end_Hz = {f_start_Hz:g}..{f_end_Hz:g} Hz (the fit needs excited frequencies, "
+            "and the sweep ends at or below the Nyquist frequency of the drive tick)")
+    if duration_s > MAX_DURATION_S:
+        raise ScenarioError(
+            f"{key}.duration_s = {duration_s!r} s is longer than the drive's measuring "
+            f"function traces: at most {MAX_DURATION_S:g} s per sweep (raise {key}.repeats "
+            "for more averages)")
+
+
+def _check_interpolation_period(cycle_us: int) -> None:
+    """The bus cycle as the drives' interpolation period 0x60C2 codes it (value ≤ 255 of
+    1 ms, 100 µs, 10 µs or 1 µs)."""
+    from cosim.cnc.drive_config import interpolation_period
+
+    try:
+        interpolation_period(cycle_us)
+    except ScenarioError:
+        raise ScenarioError(
+            f"timing.bus_cycle_us = {cycle_us} cannot be told to the drives as their "
+            "interpolation period (0x60C2: at most 255 units of 1 ms, 100 µs, 10 µs or 1 µs, "
+            "e.g. 1000, 2000, 2500, 4000)") from None
+
+
+def _validate_output(sc: Scenario) -> None:
+    """``output.trace`` of a machine file: a bare file name in the output folder."""
+    trace = sc.output.trace
+    if Path(trace).name != trace or trace in (".", "..") or "/" in trace or "\\" in trace:
+        raise ScenarioError(
+            f"output.trace = {trace!r} must be a bare file name (the trace is written in the "
+            "output folder); a trace elsewhere is given on the command line (--trace PATH)")
+
+
+def _validate_bus(sc: Scenario) -> None:
+    """``bus.spec`` parses, and keeps the CAN traffic on this machine unless
+    ``bus.allow_network`` (:func:`drivers.bus.network_exposure`)."""
+    from drivers.bus import BusSpec, network_exposure
+    from drivers.errors import BusConfigError
+
+    b = sc.bus
+    try:
+        spec = BusSpec.parse(b.spec, bitrate=b.bitrate)
+    except BusConfigError as err:
+        raise ScenarioError(f"bus.spec = {b.spec!r}: {err}") from None
+    reason = network_exposure(spec)
+    if reason is not None and not b.allow_network:
+        raise ScenarioError(
+            f"bus.spec = {b.spec!r}: {reason}; anyone on that network could read the drives' "
+            "frames and send them commands. Use a local bus (virtual, socketcan, a USB "
+            "adapter), or allow it with bus.allow_network = true")
+
+
 def _validate_machine(sc: Scenario) -> None:
     """``[machine]`` and ``[[axes]]``: names, node IDs and ports that can be checked without
     the FMU (the FMU itself is checked by :mod:`cosim.plant_check` when it is opened)."""
@@ -184,9 +286,10 @@ def _validate_machine(sc: Scenario) -> None:
     if m.drive_type not in ("servo", "hydraulic"):
         raise ScenarioError(f"machine.drive_type = {m.drive_type!r} must be 'servo' or "
                             "'hydraulic'")
-    if not _NAME.match(m.name):
-        raise ScenarioError(f"machine.name = {m.name!r} must be a name of letters, digits, "
-                            "'_' and '-' (it names the output folder and the entities)")
+    if not _NAME.match(m.name) or len(m.name) > MAX_NAME_LENGTH:
+        raise ScenarioError(f"machine.name = {_shown(m.name)} must be a name of letters, digits, "
+                            f"'_' and '-', at most {MAX_NAME_LENGTH} long, starting with a "
+                            "letter (it names the output folder and the entities)")
     if not m.fmu:
         raise ScenarioError("machine.fmu is empty: name a shipped plant or the path of an FMU")
     if not sc.axes:
@@ -218,6 +321,8 @@ def _validate_machine(sc: Scenario) -> None:
 
 
 _NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_-]*$")
+#: Longest ``machine.name`` (it names folders and files).
+MAX_NAME_LENGTH = 64
 
 
 _PDO_OBJECT = re.compile(r"^0x([0-9A-Fa-f]{4})\.(\d{1,3}):(\d{1,2})$")
@@ -271,7 +376,7 @@ def scenario_from_dict(data: dict[str, Any]) -> Scenario:
 def _parse_literal(text: str, key: str) -> Any:
     try:
         return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
+    except ValueError:  # tomllib.TOMLDecodeError, or an integer of thousands of digits
         # A bare word (socketcan:vcan0) is taken as a string.
         if text and all(c not in text for c in "\"'[]{}=\n"):
             return text

@@ -2,8 +2,8 @@
 
 :class:`Scenario` is the whole file: ``[machine]`` (type, plant FMU, firmware path),
 ``[[axes]]`` (each drive on the bus and its FMU ports), ``[bus]``, ``[timing]``, ``[plant]``,
-``[drive]``, ``[cnc]``, ``[experiments]``, ``[output]`` and the sections of the shipped
-machine types. Each field's range is in its metadata; :mod:`cosim.scenario_build` checks
+``[drive]``, ``[cnc]``, ``[experiments]``, ``[output]``, ``[limits]`` and the sections of the
+shipped machine types. Each field's range is in its metadata; :mod:`cosim.scenario_build` checks
 them, and :mod:`cosim.scenario` loads a file.
 """
 
@@ -107,11 +107,26 @@ class BusSection:
         Nominal bit rate in bit/s, used for the bus-load calculation.
     faults : FaultsSection
         ``[bus.faults]``: seeded fault injection (no rules: none).
+    allow_network : bool
+        Allow a ``spec`` whose frames leave this machine over an IP network
+        (``udp_multicast``, ``socketcand``, a serial channel ``socket://host:port`` to
+        another host, a PCAN-LAN channel, a python-can plug-in:
+        :func:`drivers.bus.network_exposure`). Off by default: such a bus is refused when
+        the machine file is loaded, since anyone on that network could read and send the
+        drives' frames.
     """
 
     spec: str = "virtual"
     bitrate: int = field(default=1_000_000, metadata=_positive(10_000, 8_000_000, True))
     faults: FaultsSection = field(default_factory=FaultsSection)
+    allow_network: bool = False
+
+
+#: Longest bus cycle, µs: what the interpolation period 0x60C2 codes (255 × 1 ms).
+MAX_BUS_CYCLE_US = 255_000
+#: Most encoder increments per revolution: the drive holds them in 0x608F:01, the fast
+#: path's firmware in an FMI Integer (32-bit signed).
+MAX_ENCODER_COUNTS = (1 << 31) - 1
 
 
 @dataclass
@@ -129,8 +144,8 @@ class TimingSection:
         milliseconds late in a virtual machine. 0 sleeps only.
     """
 
-    drive_tick_us: int = field(default=125, metadata=_positive())
-    bus_cycle_us: int = field(default=1000, metadata=_positive())
+    drive_tick_us: int = field(default=125, metadata=_positive(0, MAX_BUS_CYCLE_US))
+    bus_cycle_us: int = field(default=1000, metadata=_positive(0, MAX_BUS_CYCLE_US))
     realtime_spin_us: int = field(default=1_000_000, metadata=_positive(0, 10_000_000, True))
 
 
@@ -144,6 +159,8 @@ class GainsSection:
     Kt: float = field(default=0.72, metadata=_positive())
     torque_limit_Nm: float = field(default=20.0, metadata=_positive())
     current_tau_s: float = field(default=0.0, metadata=_positive(0.0, 1.0, True))
+    #: The drive's own position-loop gain in CSP and interpolated position, 1/s.
+    Kv_pos: float = field(default=30.0, metadata=_positive(0.0, math.inf, True))
 
 
 @dataclass
@@ -169,6 +186,10 @@ class DriveSection:
         drive that misses the CNC for this long faults (EMCY 0x8130) and stops the axis.
     quick_stop_decel_m_s2 : float
         Quick-stop deceleration (0x6085), m/s².
+    position_feedforward : float
+        Of the virtual drive: the fraction (0..1) of its position target's slope that it adds
+        to its velocity set-point in CSP and interpolated position (a real drive's "speed
+        feed-forward" parameter). Set it as the user's drive is set; 0: none.
     eds : str
         The drive's EDS or DCF (object types and defaults for the bring-up and the PDO
         codecs) for every axis that names none; empty: the shipped
@@ -190,7 +211,7 @@ class DriveSection:
         Firmware gains, written by SDO at bring-up.
     """
 
-    encoder_counts: int = field(default=1 << 20, metadata=_positive())
+    encoder_counts: int = field(default=1 << 20, metadata=_positive(0, MAX_ENCODER_COUNTS))
     rated_torque_Nm: float = field(default=5.0, metadata=_positive())
     scale_resolution_m: float = field(default=1e-7, metadata=_positive())
     following_error_window_m: float = field(default=2e-3, metadata=_positive())
@@ -198,6 +219,7 @@ class DriveSection:
     heartbeat_ms: int = field(default=100, metadata=_positive(0, 65535, True))
     heartbeat_consumer_ms: int = field(default=150, metadata=_positive(0, 65535, True))
     quick_stop_decel_m_s2: float = field(default=5.0, metadata=_positive())
+    position_feedforward: float = field(default=0.0, metadata=_positive(0.0, 1.0, True))
     eds: str = ""
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
@@ -223,12 +245,18 @@ class CncSection:
     tpdo_timeout_ms : int
         Lockstep over a bus (``cosim cnc``): how long the CNC waits for the TPDOs of one SYNC
         before it reports the drive as not answering, ms of wall time.
+    mode : str
+        The CiA 402 mode of ``cosim cnc``'s moves: ``"CSV"`` (the CNC closes the position
+        loop), ``"CSP"`` or ``"IP"`` (interpolated position; the drive closes it), ``"CST"``
+        (refused by programs that need the drive's velocity loop), or ``"auto"``: the first
+        mode of the machine's program that every drive's EDS offers (0x6502).
     """
 
     node_id: int = field(default=127, metadata=_positive(1, 127, True))
     heartbeat_ms: int = field(default=50, metadata=_positive(0, 65535, True))
     drive_heartbeat_timeout_ms: int = field(default=300, metadata=_positive(0, 65535, True))
     tpdo_timeout_ms: int = field(default=2000, metadata=_positive(1, 600_000, True))
+    mode: str = "auto"
 
 
 @dataclass
@@ -434,15 +462,27 @@ class OutputSection:
     rerun, bus_log, report : bool
         Write ``recording.rrd``, the bus trace, ``report.md``.
     trace : str
-        Bus trace file, relative to the output folder (or absolute); its extension picks
+        Bus trace file. In a machine file a bare file name, written in the output folder (a
+        path is refused: a machine file does not write outside its run's folder); an
+        absolute path comes only from the command line (``--trace``). Its extension picks
         python-can's writer (:data:`TRACE_SUFFIXES`): ``.log`` candump, ``.asc`` Vector ASCII,
         ``.blf`` Vector binary, ``.csv``, ``.trc`` PEAK.
+    signal_decimation : int
+        ``cosim machine`` (a served machine may run for days): record its signals
+        (``signals.arrow``, :mod:`cosim.signals`) every ``signal_decimation``-th bus cycle;
+        1 records every cycle.
+    ring_buffer_s : float
+        ``cosim machine``: keep only about the last ``ring_buffer_s`` of simulated time of
+        those signals on disk (parts ``signals/part-*.arrow``, the oldest deleted), s; 0
+        keeps the whole run.
     """
 
     rerun: bool = True
     bus_log: bool = True
     report: bool = True
     trace: str = "bus.log"
+    signal_decimation: int = field(default=1, metadata=_positive(1, math.inf, True))
+    ring_buffer_s: float = field(default=0.0, metadata=_positive(0.0, math.inf, True))
 
     def __post_init__(self) -> None:
         suffix = Path(self.trace).suffix.lower()
@@ -455,6 +495,24 @@ class OutputSection:
 
 #: Trace extensions python-can both writes (can.Logger) and reads back (can.LogReader).
 TRACE_SUFFIXES: tuple[str, ...] = (".log", ".asc", ".blf", ".csv", ".trc")
+
+
+@dataclass
+class LimitsSection:
+    """``[limits]``: bounds on what one run may cost, checked before anything is simulated.
+
+    Attributes
+    ----------
+    max_simulated_time_s : float
+        Most simulated time of one run, s: ``cosim run`` (the commissioning: its chirps
+        times their repeats, settling, moves and their dwells), ``cosim cnc`` (``--moves``
+        moves with their dwells, or ``--duration``) and each point of ``cosim sweep`` (and
+        its identification). A run planned longer is refused (exit 2); raise this key to
+        run it. ``cosim machine`` is exempt: it serves a controller that is not ours, paced
+        by that controller's SYNC, until it is stopped (Ctrl-C or SIGTERM).
+    """
+
+    max_simulated_time_s: float = field(default=3600.0, metadata=_positive())
 
 
 @dataclass
@@ -590,7 +648,7 @@ class AxisSection:
     feed_parameter: str = ""
     feed_parameter_factor: float = field(default=1.0, metadata=_positive())
     gear_ratio: float = field(default=1.0, metadata=_positive())
-    encoder_counts: int = field(default=0, metadata=_positive(0, 1 << 31, True))
+    encoder_counts: int = field(default=0, metadata=_positive(0, MAX_ENCODER_COUNTS, True))
     eds: str = ""
     ports: PortsSection = field(default_factory=PortsSection)
 
@@ -608,6 +666,7 @@ class Scenario:
     cnc: CncSection = field(default_factory=CncSection)
     experiments: ExperimentsSection = field(default_factory=ExperimentsSection)
     output: OutputSection = field(default_factory=OutputSection)
+    limits: LimitsSection = field(default_factory=LimitsSection)
     rackpinion: RackPinionSection = field(default_factory=RackPinionSection)
     pressbrake: PressBrakeSection = field(default_factory=PressBrakeSection)
     seed: int = 0

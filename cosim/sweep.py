@@ -15,12 +15,17 @@ Parameter names on the command line are the paper's (``Kp``, ``Ti`` in s, ``Kv``
 from __future__ import annotations
 
 import csv
+import ctypes
 import itertools
 import math
+import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -28,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from cosim.errors import ScenarioError
+from cosim.run_folder import step_done
 
 #: Short names of the paper's parameters -> scenario keys.
 PARAM_ALIASES = {
@@ -130,6 +136,15 @@ class SweepResult:
     out_dir: Path | None = None
     plant: Any = None  # the open-loop P (MimoFrf) the lft rows were predicted from
 
+    def summary(self) -> dict[str, Any]:
+        """The sweep's ``summary.json`` content (the run folder adds status and times)."""
+        return {
+            "params": {p.name: {"key": p.key, "values": list(p.values)} for p in self.params},
+            "points": sum(1 for r in self.rows if r.get("source") == "simulated"),
+            "workers": self.workers, "wall_time_s": self.wall_time_s,
+            "lft": self.plant is not None, "rows": self.rows,
+        }
+
 
 def run_point(scenario: str, overrides: list[str], out_dir: str) -> dict[str, Any]:
     """One sweep point in a worker: load the scenario, run its commissioning, return the
@@ -182,6 +197,136 @@ def _points(params: Sequence[SweepParameter]) -> list[dict[str, float]]:
             for combo in itertools.product(*(p.values for p in params))]
 
 
+def _point_label(point: dict[str, float]) -> str:
+    """The point's folder name under ``points/`` (``Kp0.5_Ti0.01``)."""
+    return "_".join(f"{k}{v:g}" for k, v in point.items())
+
+
+def _point_overrides(point: dict[str, float], overrides: Sequence[str]) -> list[str]:
+    """The ``--set`` items of one point: the sweep's own, then the point's values."""
+    return [*overrides, *(f"{PARAM_ALIASES.get(k, k)}={v!r}" for k, v in point.items())]
+
+
+#: The experiment whose tool-tip mode the sweep tabulates (``[experiments.shaker]``).
+SWEEP_EXPERIMENT = "shaker"
+
+
+def check_sweep(
+    scenario: str,
+    params: Sequence[SweepParameter],
+    overrides: Sequence[str] = (),
+    *,
+    lft: bool = True,
+    dask_address: str | None = None,
+) -> None:
+    """Refuse a sweep that could not run to its end, before anything is simulated.
+
+    Parameters
+    ----------
+    scenario : str
+        Shipped scenario name or TOML path.
+    params : sequence of SweepParameter
+        The swept parameters.
+    overrides : sequence of str
+        ``--set`` items of every point.
+    lft : bool
+        The low-gain identification runs too (its simulated time is checked).
+    dask_address : str, optional
+        A Dask scheduler, which must answer (:func:`check_dask`).
+
+    Raises
+    ------
+    ScenarioError
+        For a bad machine file or plant; a machine type without the shaker experiment (the
+        message lists the experiments it has and the machine types that have it); a bad key
+        or value of any point, or a point that would simulate more than
+        ``limits.max_simulated_time_s`` (the message names the point); a scheduler that
+        does not answer or a missing ``distributed``.
+    """
+    from cosim.machines import check_run_time, load_machine, machine_type, machine_types
+
+    sc = load_machine(scenario, list(overrides))
+    mt = machine_type(sc.machine.type)
+    if SWEEP_EXPERIMENT not in mt.experiments:
+        having = [name for name, t in machine_types().items() if SWEEP_EXPERIMENT in t.experiments]
+        raise ScenarioError(
+            f"cosim sweep tabulates the tool-tip mode of the shaker experiment "
+            f"([experiments.{SWEEP_EXPERIMENT}]), which machine type {mt.name!r} of {scenario} "
+            f"does not run: its experiments are {', '.join(mt.experiments) or 'none'}; "
+            f"machine types with a shaker experiment: {', '.join(having) or 'none'}")
+    for point in _points(params):
+        try:
+            check_run_time(load_machine(scenario, _point_overrides(point, overrides),
+                                        check_fmu=False))
+        except ScenarioError as err:
+            raise ScenarioError(f"sweep point {_point_label(point)}: {err}") from None
+    if lft:
+        from cosim.commissioning.identification import planned_simulated_time_s
+        from cosim.scenario_limits import check_simulated_time
+
+        check_simulated_time(sc, planned_simulated_time_s(sc),
+                             "the sweep's identification of P (the shaker and two torque "
+                             "chirps, each experiments.shaker.duration_s × repeats)")
+    if dask_address:
+        check_dask(dask_address)
+
+
+#: How long the Dask scheduler has to answer, s.
+DASK_CONNECT_TIMEOUT_S = 3.0
+
+
+def check_dask(address: str, timeout_s: float = DASK_CONNECT_TIMEOUT_S) -> None:
+    """Refuse ``--dask address`` unless ``distributed`` is installed and the scheduler's
+    port answers within ``timeout_s`` (a TCP connection; for a tcp, tls, ws or wss address).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``--dask`` and the address.
+    """
+    import socket
+
+    try:
+        from distributed.comm.addressing import parse_address, parse_host_port
+    except ImportError:
+        raise ScenarioError(
+            f"--dask {address}: Dask's distributed package is not installed (pip install "
+            "distributed); without --dask the points run on the local cores") from None
+    try:
+        scheme, location = parse_address(address)
+        host, port = parse_host_port(location, 8786)
+    except ValueError as err:
+        raise ScenarioError(f"--dask {address}: not a scheduler address ({err}); give e.g. "
+                            "tcp://127.0.0.1:8786") from None
+    if scheme not in ("tcp", "tls", "ws", "wss"):
+        return  # inproc, ucx...: the client's own time-out applies
+    try:
+        socket.create_connection((host, int(port)), timeout=timeout_s).close()
+    except OSError as err:
+        why = "no answer" if isinstance(err, TimeoutError) else (err.strerror or str(err))
+        raise ScenarioError(
+            f"--dask {address}: no Dask scheduler answers at {host}:{port} within "
+            f"{timeout_s:g} s ({why}); start one (dask scheduler --host 127.0.0.1) or run "
+            "without --dask") from None
+
+
+def _dask_client(address: str) -> Any:
+    """A Dask client of the scheduler at ``address``, connected within a short time-out.
+
+    Raises
+    ------
+    ScenarioError
+        If it does not connect (naming ``--dask`` and the address).
+    """
+    from distributed import Client
+
+    try:
+        return Client(address, timeout=f"{2 * DASK_CONNECT_TIMEOUT_S:g}s")
+    except (OSError, TimeoutError) as err:
+        raise ScenarioError(f"--dask {address}: the scheduler does not accept the client "
+                            f"({err})") from None
+
+
 def run_sweep(
     scenario: str,
     params: Sequence[SweepParameter],
@@ -227,27 +372,24 @@ def run_sweep(
     """
     from cosim.machines import load_machine
 
-    # Fail early on a bad machine file or plant (this also builds a shipped plant once,
-    # before the workers need it), and on a bad key, before any worker starts.
-    load_machine(scenario, list(overrides))
-    for p in params:
-        load_machine(scenario, [*overrides, f"{p.key}={p.values[0]!r}"], check_fmu=False)
+    # Fail early, before any worker starts: a bad machine file or plant (this also builds
+    # a shipped plant once, before the workers need it), a machine without the experiment,
+    # a bad key or value of any point, a point that would run too long, a dead scheduler.
+    check_sweep(scenario, params, overrides, lft=lft and plant_uff is None,
+                dask_address=dask_address)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = _points(params)
     tasks = []
     for point in points:
-        label = "_".join(f"{k}{v:g}" for k, v in point.items())
-        sets = [*overrides, *(f"{PARAM_ALIASES.get(k, k)}={v!r}" for k, v in point.items()),
+        sets = [*_point_overrides(point, overrides),
                 "output.rerun=false", "output.bus_log=false", "output.report=false"]
-        tasks.append((scenario, sets, str(out_dir / "points" / label)))
+        tasks.append((scenario, sets, str(out_dir / "points" / _point_label(point))))
     identify = lft and plant_uff is None
     ident_task = (scenario, list(overrides), str(out_dir))
     t0 = time.perf_counter()
     P = None
     if dask_address:
-        from distributed import Client
-
-        with Client(dask_address) as client:
+        with _dask_client(dask_address) as client:
             workers = len(client.scheduler_info()["workers"])
             futures = [client.submit(run_point, *t, pure=False) for t in tasks]
             p_future = (client.submit(run_identification_task, *ident_task, pure=False)
@@ -257,13 +399,15 @@ def run_sweep(
     else:
         workers = max(1, min(jobs or os.cpu_count() or 1, len(tasks) + int(identify)))
         if workers == 1:
-            outputs = [run_point(*t) for t in tasks]
-            P = run_identification_task(*ident_task) if identify else None
+            outputs = []
+            for t in tasks:
+                outputs.append(run_point(*t))
+                step_done(out_dir, f"point {Path(t[2]).name}")
+            if identify:
+                P = run_identification_task(*ident_task)
+                step_done(out_dir, "identification of P")
         else:
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                p_future = pool.submit(run_identification_task, *ident_task) if identify else None
-                outputs = list(pool.map(run_point, *zip(*tasks, strict=True)))
-                P = p_future.result() if p_future is not None else None
+            outputs, P = _run_pool(tasks, ident_task if identify else None, workers, out_dir)
     if plant_uff is not None:
         from cosim.analysis.uff import read_uff58
 
@@ -287,6 +431,95 @@ def run_sweep(
     write_table(result, out_dir)
     _plot(result, out_dir)
     return result
+
+
+def _run_pool(tasks: list[tuple[str, list[str], str]],
+              ident_task: tuple[str, list[str], str] | None, workers: int,
+              out_dir: Path) -> tuple[list[dict[str, Any]], Any]:
+    """Run the points (and the identification) on a local process pool; each completed task
+    is noted in the sweep's summary as it ends.
+
+    The workers are started by *spawn* (a fresh interpreter: no copy of the parent's
+    threads and Rerun sink, as a fork would make) and die with the parent (:func:`_worker_init`).
+    When the sweep stops early (an interruption, a failed point) the workers still running
+    are terminated rather than waited for.
+    """
+    ctx = multiprocessing.get_context("spawn")
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    outputs: list[dict[str, Any]] = [{} for _ in tasks]
+    P = None
+    try:
+        p_future = (pool.submit(run_identification_task, *ident_task)
+                    if ident_task is not None else None)
+        futures = {pool.submit(run_point, *t): i for i, t in enumerate(tasks)}
+        pending: set[Future[Any]] = set(futures)
+        if p_future is not None:
+            pending.add(p_future)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in done:
+                if fut is p_future:
+                    P = fut.result()
+                    step_done(out_dir, "identification of P")
+                else:
+                    i = futures[fut]
+                    outputs[i] = fut.result()
+                    step_done(out_dir, f"point {Path(tasks[i][2]).name}")
+    except BaseException:
+        _stop_workers(pool)
+        raise
+    pool.shutdown()
+    return outputs, P
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Start of each sweep worker: die with the parent, and leave Ctrl-C to it.
+
+    On Linux the kernel sends the worker SIGTERM when the parent dies (``prctl
+    PR_SET_PDEATHSIG``, even by SIGKILL); a parent that died before that was armed is
+    caught by comparing the parent pid. Elsewhere a thread polls the parent pid once a
+    second. Ctrl-C reaches the whole process group: the workers ignore it, the parent
+    stops them (:func:`_stop_workers`).
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    armed = False
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            armed = libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0) == 0
+        except (OSError, AttributeError):
+            armed = False
+    if os.getppid() != parent_pid:
+        os._exit(1)  # the parent is gone already
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True,
+                         name="sweep-parent-watch").start()
+
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(1.0)
+    os._exit(1)
+
+
+def _stop_workers(pool: ProcessPoolExecutor, timeout_s: float = 5.0) -> None:
+    """Cancel what has not started and terminate the workers (SIGTERM, then SIGKILL after
+    ``timeout_s``): a point of a stopped sweep is not worth waiting minutes for."""
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in procs:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + timeout_s
+    for proc in procs:
+        proc.join(max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(1.0)
 
 
 def _chatter(result: SweepResult, spec: ChatterSpec, out_dir: Path) -> None:

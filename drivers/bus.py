@@ -29,14 +29,15 @@ Virtual buses have no bit timing: the bit rate in a spec only feeds the bus-load
 
 from __future__ import annotations
 
+import ipaddress
 import queue
 import time
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import parse_qsl
+from urllib.parse import parse_qsl, urlsplit
 
 import can
-from can.interfaces import VALID_INTERFACES
+from can.interfaces import BACKENDS, VALID_INTERFACES
 from can.interfaces.virtual import VirtualBus, channels, channels_lock
 
 from drivers.errors import BusConfigError
@@ -331,6 +332,62 @@ class BusSpec:
         if self.deep_copy:
             opts.append("copy=1")
         return f"{text}?{'&'.join(opts)}"
+
+
+#: python-can interfaces whose frames always travel over an IP network, and how.
+NETWORK_INTERFACES: dict[str, str] = {
+    "udp_multicast": "udp_multicast sends every frame as UDP multicast onto the network and "
+                     "listens on all addresses",
+    "socketcand": "socketcand carries the frames over TCP to a socketcand daemon on the host "
+                  "that python-can's configuration names",
+}
+#: python-can interfaces whose channel pyserial opens: a URL channel (``socket://host:port``,
+#: ``rfc2217://host:port``) is a TCP connection.
+_SERIAL_URL_INTERFACES = frozenset({"serial", "slcan", "robotell"})
+#: pyserial URL schemes that stay on this machine.
+_LOCAL_URL_SCHEMES = frozenset({"loop", "hwgrep"})
+
+
+def _is_loopback(host: str) -> bool:
+    host = host.strip("[]").lower()
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def network_exposure(spec: BusSpec) -> str | None:
+    """Why the frames of the bus ``spec`` leave this machine over an IP network, or None when
+    they stay on it (in-process, the kernel's SocketCAN, a CAN adapter on this machine).
+
+    Network buses: :data:`NETWORK_INTERFACES` (``udp_multicast``, ``socketcand``); a serial
+    interface (``serial``, ``slcan``, ``robotell``) whose channel is a pyserial URL to a host
+    that is not the loopback (``socket://10.0.0.5:3000``); a PCAN-LAN channel
+    (``pcan:PCAN_LANBUS1``: a PCAN-Gateway on the network); and a python-can plug-in
+    interface, which cannot be told apart. A CAN adapter that a vendor's driver reaches over
+    Ethernet (e.g. a remote Kvaser or Vector device) looks local here: its driver's
+    configuration decides.
+
+    Pure: nothing is opened.
+    """
+    interface = spec.interface
+    if interface in NETWORK_INTERFACES:
+        return NETWORK_INTERFACES[interface]
+    channel = "" if spec.channel is None else str(spec.channel)
+    if interface in _SERIAL_URL_INTERFACES and "://" in channel:
+        url = urlsplit(channel)
+        if url.scheme.lower() in _LOCAL_URL_SCHEMES or _is_loopback(url.hostname or ""):
+            return None
+        return (f"{interface} channel {channel!r} is a TCP connection to "
+                f"{url.hostname or 'a host'}")
+    if interface == "pcan" and channel.upper().startswith("PCAN_LANBUS"):
+        return f"pcan channel {channel!r} is a PCAN-LAN channel (a PCAN-Gateway on the network)"
+    if interface not in BACKENDS:
+        return (f"{interface!r} is a python-can plug-in interface, which this tool cannot "
+                "tell stays on this machine")
+    return None
 
 
 def open_bus(

@@ -3,12 +3,22 @@
 Each frame counts with its worst-case wire time (:func:`drivers.can_frame_bits.message_bits`)
 at the meter's bit rates; a window over :data:`~drivers.periodic_load.LOAD_WARNING_PERCENT`
 issues a :class:`~drivers.periodic_load.BusLoadWarning` (once per meter).
+
+The windows start at the first SYNC. What comes before it is the bring-up (SDO
+configuration, NMT): it has no simulation time of its own (every frame carries the time at
+which the simulation waits), so binning it would show a burst of hundreds of percent that
+the real bus spreads over the bring-up's wall time. It is counted apart
+(:attr:`BusLoadMeter.setup_frames`, :attr:`BusLoadMeter.setup_time_s`).
+
+Memory stays flat over runs of any length: :attr:`BusLoadMeter.windows` holds the latest
+``keep_windows`` windows; the peak, the count over the limit and the mean cover all of them.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
+from collections import deque
 from dataclasses import dataclass
 
 import can
@@ -55,10 +65,25 @@ class BusLoadMeter(can.Listener):
         CAN FD data bit rate, bit/s.
     window_s : float
         Window length, s of simulation time.
+    sync_cob_id : int
+        CAN-ID of SYNC (0x1005): the cyclic exchange, and the windows, start with it.
+    keep_windows : int
+        How many of the latest windows :attr:`windows` keeps (default 36 000: one simulated
+        hour of 0.1 s windows).
+
+    Attributes
+    ----------
+    windows : collections.deque of LoadWindow
+        The latest closed windows (at most ``keep_windows``).
+    setup_frames : int
+        Frames before the first SYNC (the bring-up), not in the windows or the mean.
+    setup_time_s : float
+        Their wire time, s.
     """
 
     def __init__(
-        self, bitrate: int, data_bitrate: int | None = None, *, window_s: float = 0.1
+        self, bitrate: int, data_bitrate: int | None = None, *, window_s: float = 0.1,
+        sync_cob_id: int = 0x080, keep_windows: int = 36_000,
     ) -> None:
         if bitrate <= 0 or (data_bitrate is not None and data_bitrate <= 0):
             raise ValueError(f"bit rates must be > 0, got {bitrate} / {data_bitrate}")
@@ -67,7 +92,10 @@ class BusLoadMeter(can.Listener):
         self.bitrate = bitrate
         self.data_bitrate = data_bitrate
         self.window_s = window_s
-        self.windows: list[LoadWindow] = []
+        if keep_windows < 1:
+            raise ValueError(f"keep_windows={keep_windows!r} must be >= 1")
+        self.windows: deque[LoadWindow] = deque(maxlen=keep_windows)
+        self._peak_percent = 0.0
         self.total_frames = 0
         self.total_time_s = 0.0  # wire time of all frames, s
         self._first_s: float | None = None
@@ -77,26 +105,37 @@ class BusLoadMeter(can.Listener):
         self._win_time_s = 0.0
         self._wire_s: dict[tuple[int, bool, bool, bool, bool], float] = {}
         self.windows_over_limit = 0
+        self.sync_cob_id = sync_cob_id
+        self.setup_frames = 0
+        self.setup_time_s = 0.0
 
     def on_message_received(self, msg: can.Message) -> None:
         """Count one frame (called by a :class:`can.Notifier` or directly)."""
         t = msg.timestamp
         if self._first_s is None:
+            if msg.arbitration_id != self.sync_cob_id or msg.is_extended_id:
+                self.setup_frames += 1
+                self.setup_time_s += self._wire_time(msg)
+                return
             self._first_s = t
         index = int((t - self._first_s) // self.window_s)
         while index > self._win_index:
             self._close_window()
+        wire_s = self._wire_time(msg)
+        self.total_frames += 1
+        self.total_time_s += wire_s
+        self._win_frames += 1
+        self._win_time_s += wire_s
+        self._last_s = max(self._last_s, t)
+
+    def _wire_time(self, msg: can.Message) -> float:
         # Worst-case stuffing depends on the frame format and length only: cache the wire time.
         key = (msg.dlc, msg.is_extended_id, msg.is_fd, msg.bitrate_switch, msg.is_remote_frame)
         wire_s = self._wire_s.get(key)
         if wire_s is None:
             wire_s = message_bits(msg).duration_s(self.bitrate, self.data_bitrate)
             self._wire_s[key] = wire_s
-        self.total_frames += 1
-        self.total_time_s += wire_s
-        self._win_frames += 1
-        self._win_time_s += wire_s
-        self._last_s = max(self._last_s, t)
+        return wire_s
 
     def _close_window(self) -> None:
         assert self._first_s is not None
@@ -110,6 +149,7 @@ class BusLoadMeter(can.Listener):
             load_percent=load,
         )
         self.windows.append(window)
+        self._peak_percent = max(self._peak_percent, load)
         if load > LOAD_WARNING_PERCENT:
             self.windows_over_limit += 1
         if load > LOAD_WARNING_PERCENT and self.windows_over_limit == 1:
@@ -134,7 +174,7 @@ class BusLoadMeter(can.Listener):
     @property
     def peak_percent(self) -> float:
         """Highest closed-window load, % (0 before the first window closes)."""
-        return max((w.load_percent for w in self.windows), default=0.0)
+        return self._peak_percent
 
     def mean_percent(self, duration_s: float | None = None) -> float:
         """Mean load over ``duration_s`` of simulation time (default: first to last frame

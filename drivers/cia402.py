@@ -53,6 +53,7 @@ SW_REMOTE = 1 << 9  # the controlword is processed (the drive is under bus contr
 SW_TARGET_REACHED = 1 << 10
 SW_INTERNAL_LIMIT_ACTIVE = 1 << 11
 SW_DRIVE_FOLLOWS_COMMAND = 1 << 12  # CSP/CSV/CST: target value is followed (bit 12)
+SW_IP_MODE_ACTIVE = 1 << 12  # interpolated position: the data records are followed (bit 12)
 SW_FOLLOWING_ERROR = 1 << 13  # CSP: following error (bit 13)
 
 
@@ -102,6 +103,9 @@ CW_FAULT_RESET = 0x0080
 #: Bit 7 of the controlword: fault reset on its rising edge.
 CW_FAULT_RESET_BIT = 0x0080
 CW_HALT_BIT = 0x0100  # halt: stop on the 0x605D ramp, hold while set (CiA 402 bit 8)
+#: Interpolated position mode: enable ip mode (CiA 402 controlword bit 4, operation-mode
+#: specific): while set in Operation enabled the drive follows the data records 0x60C1.
+CW_ENABLE_IP_BIT = 0x0010
 
 
 @dataclass(frozen=True)

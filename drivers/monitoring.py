@@ -210,7 +210,8 @@ class DriveMonitor:
     # ------------------------------------------------------------------ supervision
 
     def supervise(
-        self, actual: Actuals, time_ns: int, *, operation_enabled: bool, csp: bool
+        self, actual: Actuals, time_ns: int, *, operation_enabled: bool, csp: bool,
+        position_target: int | None = None,
     ) -> list[Fault]:
         """The checks after one bus cycle.
 
@@ -224,7 +225,11 @@ class DriveMonitor:
             CiA 402 Operation enabled: the following-error and torque-limit checks run
             (otherwise their timers restart).
         csp : bool
-            The mode of operation is CSP (the following error is watched in CSP only).
+            The mode of operation is a position mode, CSP or interpolated position (the
+            following error is watched in those only).
+        position_target : int, optional
+            The position the drive follows, position units (interpolated position: the last
+            data record); default 0x607A.
 
         Returns
         -------
@@ -233,7 +238,7 @@ class DriveMonitor:
         """
         faults: list[Fault] = []
         if operation_enabled:
-            self._check_following_error(actual, csp, faults)
+            self._check_following_error(actual, csp, faults, position_target)
             self._check_torque_limit(actual, faults)
         else:
             self.restart_timers()
@@ -252,14 +257,17 @@ class DriveMonitor:
         self._fe_ns = 0
         self._torque_limited_ns = 0
 
-    def _check_following_error(self, actual: Actuals, csp: bool, faults: list[Fault]) -> None:
+    def _check_following_error(self, actual: Actuals, csp: bool, faults: list[Fault],
+                               position_target: int | None = None) -> None:
         if not csp:
             self.following_error_inc = 0
             self._fe_ns = 0
             self.following_error_exceeded = False
             return
         position = self.units.position_pu(actual)
-        fe = int(self._e_target_position.value) - position
+        target = (int(self._e_target_position.value) if position_target is None
+                  else position_target)
+        fe = target - position
         self.following_error_inc = fe
         window = int(self._e_fe_window.value)
         exceeded = window != FOLLOWING_ERROR_OFF and abs(fe) > window

@@ -395,10 +395,21 @@ _REAL_BITS = {DataType.REAL32: ("<I", "<f", 8), DataType.REAL64: ("<Q", "<d", 16
 _HEX = re.compile(r"0X[0-9A-F]+", re.IGNORECASE)
 _OBJECT_LISTS = ("MandatoryObjects", "OptionalObjects", "ManufacturerObjects")
 _SECTION = re.compile(r"([0-9A-F]{4})(?:SUB([0-9A-F]+))?", re.IGNORECASE)
+#: The CiA 306 sections besides the object sections (lower case).
+_EDS_SECTIONS = frozenset({"fileinfo", "deviceinfo", "dummyusage", "comments",
+                           "mandatoryobjects", "optionalobjects", "manufacturerobjects",
+                           "devicecomissioning", "devicecommissioning"})
 _INT_LITERAL = re.compile(r"([+-]?)(?:0X([0-9A-F]+)|(0[0-7]+)|([0-9]+))", re.IGNORECASE)
 _NODEID = re.compile(r"\+?\$NODEID\+?", re.IGNORECASE)
 _REAL32_MAX = struct.unpack("<f", b"\xff\xff\x7f\x7f")[0]
+#: The largest finite REAL32 (about 3.4028235e38): what a REAL32 object holds.
+REAL32_MAX: float = _REAL32_MAX
 _REAL32_TINY = struct.unpack("<f", b"\x01\x00\x00\x00")[0]
+
+
+def _eds_like_section(name: str) -> bool:
+    """``name`` is an object section (``1018sub1``) or a CiA 306 section (``FileInfo``)."""
+    return _SECTION.fullmatch(name) is not None or name.lower() in _EDS_SECTIONS
 
 
 def _parse_int(text: str, data_type: DataType, node_id: int) -> tuple[int, int | None, bool]:
@@ -514,18 +525,37 @@ class _EdsReader:
                 f"{self.name}: not UTF-8 (byte 0x{raw[err.start]:02X} on line {line}); "
                 f"read as {codec}",
             )
+        # The messages name lines, never their text: a file that is no EDS (a wrong path)
+        # may hold anything, and its contents are not echoed.
         try:
             self.eds.read_string(text, source=self.name)
         except configparser.DuplicateSectionError as err:
+            if not _eds_like_section(err.section):
+                raise EdsError(f"{self.name}: not an EDS file: a section appears twice "
+                               f"(line {err.lineno})") from None
             raise EdsError(
                 f"{self.name}: section [{err.section}] appears twice (line {err.lineno})"
-            ) from err
+            ) from None
         except configparser.DuplicateOptionError as err:
+            if not _eds_like_section(err.section):
+                raise EdsError(f"{self.name}: not an EDS file: a key appears twice in one "
+                               f"section (line {err.lineno})") from None
             raise EdsError(
                 f"{self.name} [{err.section}]: key {err.option} appears twice (line {err.lineno})"
-            ) from err
+            ) from None
+        except configparser.MissingSectionHeaderError as err:
+            raise EdsError(
+                f"{self.name}: not an EDS file: line {err.lineno} comes before any [section] "
+                "header (an EDS begins with [FileInfo], [DeviceInfo] or [MandatoryObjects])"
+            ) from None
+        except configparser.ParsingError as err:
+            lines = [n for n, _ in err.errors]
+            more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
+            raise EdsError(f"{self.name}: not an EDS file: line {lines[0]} is neither a "
+                           f"[section] header nor a key=value line{more}") from None
         except configparser.Error as err:
-            raise EdsError(f"{self.name}: not an EDS file: {' '.join(str(err).split())}") from err
+            raise EdsError(
+                f"{self.name}: not an EDS file ({type(err).__name__})") from None
 
     def read(self) -> dict[int, OdObject]:
         self.load()

@@ -234,6 +234,11 @@ class PdoEngine:
             tpdo = TxPdo(number, can_id_of(cob_id), valid, transmission, entries, codec)
             _put(self.tpdos, self.tpdo_numbers, tpdo)
 
+    def rx_mapped(self, index: int, subindex: int) -> bool:
+        """True when object ``index``.``subindex`` is mapped in a valid RPDO."""
+        return any(pdo.valid and any(e.index == index and e.subindex == subindex
+                                     for e in pdo.entries) for pdo in self.rpdos)
+
     # ------------------------------------------------------------------ cyclic
 
     def receive(self, pdo: RxPdo, data: bytes | bytearray) -> bool:

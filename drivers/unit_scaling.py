@@ -350,21 +350,31 @@ class DriveTwin:
     quick_stop_decel_m_s2 : float
         The stop ramp's deceleration when the drive has no 0x6085 or it reads 0, m/s²;
         0: none (then such a drive stops at once, without a ramp).
+    position_feedforward : float
+        In CSP and interpolated position: the fraction (0..1) of the position target's slope
+        the drive adds to its velocity set-point, the velocity feed-forward a drive's position
+        loop derives from its own command (a manufacturer parameter on real drives; 0: none,
+        the axis then lags by v / Kv_pos).
 
     Raises
     ------
     UnitsError
-        If ``quick_stop_decel_m_s2`` is negative or not finite.
+        If ``quick_stop_decel_m_s2`` is negative or not finite, or ``position_feedforward``
+        is outside 0..1.
     """
 
     units: DriveUnits
     gains: FirmwareGains | None = None
     quick_stop_decel_m_s2: float = 0.0
+    position_feedforward: float = 0.0
 
     def __post_init__(self) -> None:
         decel = self.quick_stop_decel_m_s2
         if not (math.isfinite(decel) and decel >= 0.0):
             raise UnitsError(f"quick_stop_decel_m_s2 = {decel!r} must be finite and >= 0")
+        ff = self.position_feedforward
+        if not (math.isfinite(ff) and 0.0 <= ff <= 1.0):
+            raise UnitsError(f"position_feedforward = {ff!r} must be within 0..1")
 
     @property
     def firmware_gains(self) -> FirmwareGains:
@@ -513,7 +523,7 @@ class UnitScaling:
 
     # ------------------------------------------------------------------ drive units -> SI
 
-    def m_of_pu(self, position: int) -> float:
+    def m_of_pu(self, position: float) -> float:
         """Position units (or units/s, /s²) -> m (m/s, m/s²) of the linear axis."""
         return position * self.m_per_pu
 

@@ -61,7 +61,8 @@ The drive runs on any CiA 402 EDS. From the EDS it takes its object dictionary (
 rights, limits and defaults: it refuses by SDO abort what the vendor drive would refuse), its
 supported modes (0x6502: writing 0x6060 with a mode the EDS lacks is refused with abort
 0x06090030; a mode the EDS has but the firmware does not run, e.g. profile position, is
-accepted and faults when the drive is enabled in it: the firmware runs CSP, CSV and CST),
+accepted and faults when the drive is enabled in it: the firmware runs CSP, CSV, CST and,
+where the EDS has the data record 0x60C1.1, interpolated position),
 its PDOs (how many, their default mappings, fixed mappings; :mod:`drivers.pdo_engine`), its
 identity 0x1018 and the rest of its objects as the file gives them.
 
@@ -86,6 +87,20 @@ interpolation period the EDS leaves unset starts at the bus cycle. Objects a ven
 are device-internal stand-ins, unreachable by SDO or PDO: no 0x6072 / 0x607D / 0x6080 means
 no such range check, no 0x6085 (or 0) ramps at the twin's ``quick_stop_decel_m_s2``, no
 0x60B1 / 0x60B2 offsets are zero. A drive without 0x6040 or 0x6041 is refused.
+
+*Interpolated position* (mode 7, CiA 402-2 §12) runs with linear interpolation (0x60C0 = 0,
+the only sub-mode accepted) and a one-record buffer: while controlword bit 4 (enable ip
+mode) is set in Operation enabled, the position of each SYNC's data record 0x60C1.1 is
+reached one interpolation period later, interpolated linearly across it (as CSP targets
+are); statusword bit 12 (ip mode active) says so. With bit 4 clear the axis holds the
+position it has. In CSP and interpolated position, the twin's ``position_feedforward`` adds
+the slope of the interpolated target to the velocity set-point (the velocity feed-forward a
+drive's position loop derives from its own command; 0 by default).
+
+A change of 0x6060 while the power stage is on is refused (abort 0x08000022) when the new
+mode's target is mapped in no RPDO: the axis would otherwise follow a target that nothing
+sends. 0x607D position limits whose minimum would exceed their maximum are refused
+(0x06040043).
 
 The drive is assembled from parts, each in its own module:
 
@@ -118,11 +133,13 @@ import can
 
 from drivers.cia402 import (
     CW_DISABLE_VOLTAGE,
+    CW_ENABLE_IP_BIT,
     CW_HALT_BIT,
     CW_QUICK_STOP,
     SW_DRIVE_FOLLOWS_COMMAND,
     SW_FOLLOWING_ERROR,
     SW_INTERNAL_LIMIT_ACTIVE,
+    SW_IP_MODE_ACTIVE,
     SW_TARGET_REACHED,
     Cia402StateMachine,
     Event,
@@ -146,6 +163,7 @@ from drivers.nmt import (
 )
 from drivers.od import (
     SERVO_DRIVE_EDS,
+    AbortCode,
     DataType,
     DeviceStateError,
     EdsError,
@@ -168,6 +186,13 @@ OWN_OBJECTS: tuple[int, ...] = (0x2000, 0x2001, 0x2100, 0x2200, 0x2300)
 #: The modes the firmware runs (:class:`drivers.firmware_api.FirmwareMode`).
 CYCLIC_MODES: tuple[OperationMode, ...] = (OperationMode.CSP, OperationMode.CSV,
                                            OperationMode.CST)
+#: The target object of each mode the firmware runs (interpolated position: the data record).
+MODE_TARGET_OBJECT: dict[int, tuple[int, int]] = {
+    OperationMode.CSP: (0x607A, 0),
+    OperationMode.CSV: (0x60FF, 0),
+    OperationMode.CST: (0x6071, 0),
+    OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),
+}
 #: Objects without which a node is no CiA 402 drive.
 _REQUIRED = ((0x6040, 0, "controlword"), (0x6041, 0, "statusword"))
 #: Scaling objects written while the power stage is on are refused.
@@ -333,6 +358,7 @@ class VirtualServoDrive:
         self.cycle_ns = cycle_ns
         self.tick_ns = tick_ns
         self._cycle_s = cycle_ns * 1e-9
+        self._tick_s = tick_ns * 1e-9
         self._standstill_rpm = standstill_rpm
         self._stop_hold_cycles = max(1, stop_hold_ms * _NS_PER_MS // cycle_ns)
         self._standstill_cycles = max(1, standstill_ms * _NS_PER_MS // cycle_ns)
@@ -349,6 +375,7 @@ class VirtualServoDrive:
                     "a drive without our manufacturer objects needs a DriveTwin (twin=...)")
             raise OwnObjectsError(f"{eds_name}: {need}; " + "; ".join(mismatches))
         self.twin = twin
+        self._position_feedforward = twin.position_feedforward if twin is not None else 0.0
         if twin is not None:
             self._take_twin(twin)
         self._fill_interpolation_period()
@@ -464,6 +491,8 @@ class VirtualServoDrive:
         self._e_target_position = e(0x607A, 0, DataType.INTEGER32, 0)
         self._e_target_velocity = e(0x60FF, 0, DataType.INTEGER32, 0)
         self._e_target_torque = e(0x6071, 0, DataType.INTEGER16, 0)
+        self._e_ip_record = e(0x60C1, 1, DataType.INTEGER32, 0)
+        self._has_ip = (0x60C1, 1) in od
         self._e_velocity_offset = e(0x60B1, 0, DataType.INTEGER32, 0)
         self._e_torque_offset = e(0x60B2, 0, DataType.INTEGER16, 0)
         self._e_max_torque = e(0x6072, 0, DataType.UNSIGNED16, 0)
@@ -489,6 +518,8 @@ class VirtualServoDrive:
         add(0x605A, validate=self._validate_quick_stop_option,
             changed=lambda e, v: setattr(self.state_machine, "quick_stop_option_code", int(v)))
         add(0x6060, validate=self._validate_mode, changed=self._mode_changed)
+        add(0x607D, validate=self._validate_position_limits)
+        add(0x60C0, validate=self._validate_ip_submode)
         scaling = [0x6072, 0x6076, 0x608F, 0x6091, 0x6092]
         if self.own_objects:
             scaling += [0x2000, 0x2200]
@@ -604,10 +635,13 @@ class VirtualServoDrive:
         self._now_ns = time_ns
         actual = self.firmware.actual
         self._capture_trace()
+        mode = int(self._e_mode.value)
         faults = self.monitor.supervise(
             actual, time_ns,
             operation_enabled=self.state_machine.state is State.OPERATION_ENABLED,
-            csp=int(self._e_mode.value) == OperationMode.CSP,
+            csp=mode in (OperationMode.CSP, OperationMode.INTERPOLATED_POSITION),
+            position_target=(self._prev_position_target
+                             if mode == OperationMode.INTERPOLATED_POSITION else None),
         )  # fmt: skip
         for fault in faults:
             self._fault(fault.code, fault.message, fault.manufacturer)
@@ -935,7 +969,10 @@ class VirtualServoDrive:
         if state is State.OPERATION_ENABLED and self._halted:
             extra |= SW_TARGET_REACHED  # halted at standstill (bit 8 of the controlword)
         elif state is State.OPERATION_ENABLED:
-            extra |= SW_DRIVE_FOLLOWS_COMMAND
+            if int(self._e_mode.value) != OperationMode.INTERPOLATED_POSITION:
+                extra |= SW_DRIVE_FOLLOWS_COMMAND
+            elif int(self._e_controlword.value) & CW_ENABLE_IP_BIT:
+                extra |= SW_IP_MODE_ACTIVE
             exceeded = self.monitor.following_error_exceeded
             if exceeded and int(self._e_mode.value) == OperationMode.CSP:
                 extra |= SW_FOLLOWING_ERROR
@@ -1066,29 +1103,40 @@ class VirtualServoDrive:
         unit = units.position_unit
         velocity_offset = int(self._e_velocity_offset.value)
         torque_offset = int(self._e_torque_offset.value)
-        if mode == OperationMode.CSP:
-            target = int(self._e_target_position.value)
+        if mode == OperationMode.CSP or (mode == OperationMode.INTERPOLATED_POSITION
+                                         and self._has_ip):
+            ip = mode == OperationMode.INTERPOLATED_POSITION
+            previous = self._prev_position_target
+            if ip and not int(self._e_controlword.value) & CW_ENABLE_IP_BIT:
+                # ip mode inactive: hold where the axis is (or where the records left it)
+                target = units.position_pu(actual) if previous is None else previous
+            else:
+                target = int((self._e_ip_record if ip else self._e_target_position).value)
+            index = 0x60C1 if ip else 0x607A
+            what = "interpolation data record" if ip else "target position"
             low, high = int(self._e_pos_min.value), int(self._e_pos_max.value)
             if low < high and not low <= target <= high:
                 return self._target_fault(
-                    0x607A,
-                    f"target position {target} {unit} outside 0x607D limits {low}..{high}",
-                )
-            previous = self._prev_position_target
+                    index, f"{what} {target} {unit} outside 0x607D limits {low}..{high}")
+            feedforward = 0.0
             if previous is None:
                 previous = units.position_pu(actual)
+            else:
+                feedforward = self._position_feedforward * (target - previous) / self._cycle_s
             speed = abs(target - previous) / self._cycle_s
             if speed > max_speed:
                 return self._target_fault(
-                    0x607A,
-                    f"target position step {target - previous} {unit} in one cycle is "
+                    index,
+                    f"{what} step {target - previous} {unit} in one cycle is "
                     f"{speed:.0f} {unit}/s, above 0x6080 = {int(self._e_max_speed.value)} rpm",
                 )
             self._prev_position_target = target
             self.firmware.set_command(
                 FirmwareMode.CSP,
-                position_target=m_of_pu(target),
-                velocity_offset=m_of_pu(velocity_offset),
+                # The firmware's reference at tick k is the interpolated target of tick k+1;
+                # with feed-forward that would run the axis one tick ahead of the demand.
+                position_target=m_of_pu(target - feedforward * self._tick_s),
+                velocity_offset=m_of_pu(velocity_offset + feedforward),
                 torque_offset_Nm=torque_of(torque_offset),
             )
         elif mode == OperationMode.CSV:
@@ -1124,7 +1172,8 @@ class VirtualServoDrive:
             # An SDO write of 0x6060 is range-checked; an RPDO that maps 0x6060 is not.
             if mode in [int(m) for m in self._supported_modes]:
                 why = (f"{OperationMode(mode).name} is in 0x6502 of the EDS, but the virtual "
-                       "drive's firmware runs CSP, CSV and CST only")
+                       "drive's firmware runs CSP, CSV, CST and (with 0x60C1.1) interpolated "
+                       "position only")
             else:
                 why = "not supported in this drive"
             return self._target_fault(0x6060, f"mode of operation {mode} (0x6060): {why}")
@@ -1216,6 +1265,37 @@ class VirtualServoDrive:
         if value not in [int(m) for m in supported]:
             names = ", ".join(f"{m.name}={int(m)}" for m in supported)
             raise ValueRangeError(f"0x6060 = {value!r}: supported modes (0x6502) are {names}")
+        self._validate_mode_target_mapped(value)
+
+    def _validate_mode_target_mapped(self, value: Value) -> None:
+        """While the power stage is on, the new mode's target must come by RPDO."""
+        if not self.state_machine.power_enabled or value == int(self._e_mode.value):
+            return
+        target = MODE_TARGET_OBJECT.get(int(value))
+        if target is None or self.pdos.rx_mapped(*target):
+            return
+        raise DeviceStateError(
+            f"0x6060 = {int(value)} ({OperationMode(int(value)).name}) with the power stage on: "
+            f"its target 0x{target[0]:04X}.{target[1]} is mapped in no RPDO"
+        )
+
+    def _validate_position_limits(self, entry: OdEntry, value: Value) -> None:
+        if entry.subindex not in (1, 2) or (0x607D, 1) not in self.od \
+                or (0x607D, 2) not in self.od:
+            return
+        low = int(value) if entry.subindex == 1 else int(self._e_pos_min.value)
+        high = int(value) if entry.subindex == 2 else int(self._e_pos_max.value)
+        if low > high:
+            raise ValueRangeError(
+                f"0x607D position limits: minimum {low} above maximum {high} (write the "
+                "maximum first when raising both)", AbortCode.PARAMETER_INCOMPATIBLE,
+            )
+
+    def _validate_ip_submode(self, entry: OdEntry, value: Value) -> None:
+        if int(value) != 0:
+            raise ValueRangeError(
+                f"0x60C0 = {int(value)}: only linear interpolation (0) is supported"
+            )
 
     def _mode_changed(self, entry: OdEntry, value: Value) -> None:
         self._e_mode_display.value = value

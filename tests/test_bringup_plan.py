@@ -99,6 +99,18 @@ class EdsText:
                          *(f"{n}={v}" for n, v in enumerate(kept, 1)), ""]
         return self
 
+    def add(self, section: str, list_name: str = "OptionalObjects", **keys: str) -> EdsText:
+        """Add object ``section`` (e.g. ``"6007"``) with ``key=value`` lines, listed in
+        ``list_name``."""
+        self.blocks.append([f"[{section}]", *(f"{k}={v}" for k, v in keys.items()), ""])
+        block = self._block(list_name)
+        entries = [line.split("=", 1)[1] for line in block[1:]
+                   if "=" in line and not line.lower().startswith("supportedobjects")]
+        entries.append(f"0x{section.upper()}")
+        block[1:] = [f"SupportedObjects={len(entries)}",
+                     *(f"{n}={v}" for n, v in enumerate(entries, 1)), ""]
+        return self
+
     def write(self, path: Path) -> Path:
         path.write_text("\n".join(line for b in self.blocks for line in b) + "\n",
                         encoding="latin-1")
@@ -277,8 +289,17 @@ def test_shipped_eds_virtual_drive_plan_writes_everything() -> None:
         ("RPDO1", "configured"), ("RPDO2", "disabled"), ("RPDO3", "disabled"),
         ("RPDO4", "disabled")]
     assert [(r.index, r.subindex) for r in plan.reads if not r.after_writes] == [
-        (0x1000, 0), (0x1018, 1), (0x1018, 2), (0x1018, 3), (0x6502, 0)]
+        (0x1000, 0), (0x1018, 1), (0x1018, 2), (0x1018, 3), (0x1018, 4), (0x6502, 0)]
     assert plan.rpdo_values == {}
+
+
+def test_quick_stop_deceleration_is_written_in_the_drives_units() -> None:
+    """0x6085 = 5 m/s² of table travel in the drive's position units/s²: 2^20 inc per 20 mm
+    of the shipped EDS, so 262 144 000 inc/s²; not written when the config gives none."""
+    plan = plan_bringup(_real(SERVO_DRIVE_EDS, quick_stop_decel_m_s2=5.0))
+    assert {(w.index, w.subindex): w.value for w in plan.writes}[(0x6085, 0)] == 262_144_000
+    plan = plan_bringup(_real(SERVO_DRIVE_EDS))
+    assert (0x6085, 0) not in _objects(plan.writes)
 
 
 def test_real_drive_never_gets_0x6076_and_is_read_instead() -> None:
@@ -411,14 +432,18 @@ def test_identity_objects_the_eds_lacks_are_reported_not_fatal(tmp_path: Path, b
     path = eds.write(tmp_path / "no1018_23.eds")
     plan = plan_bringup(_real(path))
     assert plan.ok
-    assert [(r.index, r.subindex) for r in plan.reads if r.index == 0x1018] == [(0x1018, 1)]
+    assert [(r.index, r.subindex) for r in plan.reads if r.index == 0x1018] == [
+        (0x1018, 1), (0x1018, 4)]
     assert "0x1018:02 product code: not in the drive's EDS; not read" in plan.skipped
     assert "0x1018:03 revision number: not in the drive's EDS; not read" in plan.skipped
     bench = bench_of(path)
     assert bench.drive is not None
     with bench.drive.serving():
         report = bring_up(bench.cnc, _real(path), timeout_s=1.0)
-    assert (report.vendor_id, report.product_code, report.revision) == (0, None, None)
+    assert (report.vendor_id, report.product_code, report.revision,
+            report.serial_number) == (0, None, None, 1)
+    assert report.identity == {"vendor_id": "0x00000000", "product_code": None,
+                               "revision": None, "serial_number": "0x00000001"}
     assert "0x1018:02 product code: not in the drive's EDS; not read" in report.skipped
 
 
@@ -584,6 +609,31 @@ def test_drive_check_offline_prints_the_plan(capsys) -> None:
     assert "0x6076    =" not in out
 
 
+def test_drive_check_takes_a_machine_files_drive(capsys) -> None:
+    """``--machine``: the axis's node-ID, EDS and settings, as ``cosim cnc`` brings it up."""
+    assert main(["drive-check", "--machine", "rackpinion", "--axis", "1",
+                 "--set", "axes.1.node_id=9"]) == EXIT_OK
+    out = capsys.readouterr().out.splitlines()
+    assert out[0] == f"drive-check of {SERVO_DRIVE_EDS} for node 9, CSV"
+    assert out[1].startswith("configuration: drive 1 of rackpinion, manufacturer_objects = true")
+    assert "  RPDO1  0x209  configured: 0x6040:00/16 Controlword, 0x60FF:00/32 Target " \
+        "velocity" in out
+    # our manufacturer objects are written to our own drive (the machine file says so)
+    assert any(line.startswith("  0x2200:02 = ") for line in out)
+
+
+@pytest.mark.filterwarnings("ignore::UserWarning")
+def test_drive_check_interpolated_position_of_a_vendor_drive(capsys) -> None:
+    technosoft = Path(__file__).parent / "data" / "eds" / "technosoft_iPOS.eds"
+    assert main(["drive-check", "--eds", str(technosoft), "--mode", "IP"]) == EXIT_OK
+    out = capsys.readouterr().out.splitlines()
+    assert "  0x1600:02 = 0x60C10120  RPDO1 entry 2: 0x60C1:01/32 (needed)" in out
+    assert any(line.startswith("  0x60C0    = 0") and "linear" in line for line in out)
+    assert "result: the CNC can bring this drive up in INTERPOLATED_POSITION" in out
+    assert main(["drive-check", "--machine", "ballscrew", "--axis", "2"]) == EXIT_USAGE
+    assert "--axis 2: the machine has drives 0..0" in capsys.readouterr().err
+
+
 def test_drive_check_exits_2_and_names_what_is_missing(tmp_path: Path, capsys) -> None:
     eds = lacking_needed(tmp_path)
     assert main(["drive-check", "--eds", str(eds)]) == EXIT_USAGE
@@ -648,3 +698,24 @@ def test_drive_check_of_a_vendor_eds_with_the_usual_gaps(capsys) -> None:
     assert "0x6076 motor rated torque: not in the drive's EDS" in out
     assert "0x60C2:02 interpolation time index: ro in the drive's EDS (10^-3 s)" in out
     assert "RPDO1  0x201  configured: 0x6040:00/16" in out and "0x6060:00/8" in out
+
+
+def test_a_drive_without_a_heartbeat_producer_is_not_watched(tmp_path: Path) -> None:
+    """No 0x1017 in the EDS: the drive sends no heartbeat, so the CNC's heartbeat watch
+    (cnc.drive_heartbeat_timeout_ms = 300) leaves it alone instead of quick-stopping the
+    axis after 300 ms; the bring-up events say why."""
+    import json
+
+    from cosim.cli import main
+
+    eds = EdsText().drop("1017").write(tmp_path / "no_1017.eds")
+    out = tmp_path / "out"
+    rc = main(["cnc", "ballscrew", "--in-process", "--moves", "2", "--no-progress",
+               "--out", str(out), "--set", f'axes.0.eds="{eds}"',
+               "--set", "output.rerun=false", "--set", 'bus.spec="virtual:no-1017"'])
+    summary = json.loads((out / "summary.json").read_text())
+    assert rc == 0, summary["error"]
+    assert summary["simulated_time_s"] > 0.3  # longer than the 300 ms heartbeat watch
+    assert summary["heartbeats_lost"] == []
+    events = [e["text"] for e in summary["events"]]
+    assert any("0x1017" in t and "does not watch the drive's heartbeat" in t for t in events)

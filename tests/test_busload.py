@@ -147,6 +147,26 @@ def test_meter_measures_load_over_sim_time() -> None:
     assert meter.mean_percent(0.3) == pytest.approx(44.0)
 
 
+def test_bring_up_before_the_first_sync_is_counted_apart() -> None:
+    """500 SDO request/response pairs at t = 0 (the bring-up has no simulation time): in a
+    100 ms window they would read as 130 %; they are counted apart, and the windows and the
+    mean are those of the cyclic exchange alone."""
+    meter = BusLoadMeter(1_000_000, window_s=0.1)
+    for _ in range(500):
+        for cob in (0x601, 0x581):
+            meter.on_message_received(can.Message(arbitration_id=cob, is_extended_id=False,
+                                                  data=bytes(8), timestamp=0.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no BusLoadWarning for the bring-up burst
+        _feed(meter, n_axes=1, cycles=300)
+        meter.stop()
+    assert meter.setup_frames == 1000
+    assert meter.setup_time_s == pytest.approx(1000 * 135e-6)  # 8-byte frames, 135 bits
+    assert [w.load_percent for w in meter.windows] == pytest.approx([44.0] * 3)
+    assert meter.total_frames == 1200
+    assert meter.mean_percent(0.3) == pytest.approx(44.0)
+
+
 def test_meter_warns_above_80_percent() -> None:
     meter = BusLoadMeter(1_000_000, window_s=0.1)
     with pytest.warns(BusLoadWarning, match="82.5 %"):
@@ -358,3 +378,18 @@ def test_budget_validation() -> None:
     big = CycleBudget(1e-3, many, (), (tuple(f.name for f in many),))
     with pytest.raises(BusConfigError, match="72 bytes exceed 64"):
         big.frames(BusConfiguration(1_000_000, 5_000_000), packed=True)
+
+
+def test_the_meter_keeps_the_latest_windows_and_the_peak_of_all() -> None:
+    meter = BusLoadMeter(1_000_000, window_s=0.1, keep_windows=2)
+    with pytest.warns(BusLoadWarning):
+        _feed(meter, n_axes=2, cycles=150)  # 82.5 % in the first window
+    _feed_from = 0.15
+    for k in range(300):  # then 300 ms with SYNCs only
+        meter.on_message_received(can.Message(arbitration_id=0x80, is_extended_id=False,
+                                              timestamp=_feed_from + k * 1e-3))
+    meter.stop()
+    assert len(meter.windows) == 2  # the latest two
+    assert meter.windows[-1].load_percent < 10.0
+    assert meter.peak_percent == pytest.approx(82.5)  # of every window
+    assert meter.windows_over_limit == 1

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import can
+import numpy as np
 
 
 def _serve(out: Path, *args: str, seconds: float) -> int:
@@ -44,6 +45,15 @@ def test_machine_serves_until_sigterm_and_writes_its_trace(tmp_path: Path) -> No
     assert frames[0].data == b"\x00"
 
 
+def test_machine_without_bus_log_writes_no_trace(tmp_path: Path) -> None:
+    out = tmp_path / "nolog"
+    _serve(out, "--bus", "virtual:cli-nolog", "--set", "output.bus_log=false", seconds=0.3)
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames"] >= 1  # the boot-up frame, counted
+    assert not (out / "bus.log").exists()
+    assert "bus.log" not in summary["files"]
+
+
 def test_realtime_machine_with_a_blf_trace_runs_its_own_clock(tmp_path: Path) -> None:
     """--realtime without any controller: the machine's own cycles run (no SYNC) at about
     the wall-clock rate, and --trace picks python-can's BLF writer."""
@@ -56,3 +66,21 @@ def test_realtime_machine_with_a_blf_trace_runs_its_own_clock(tmp_path: Path) ->
     frames = list(can.BLFReader(str(out / "machine.blf")))
     # the boot-up only: the heartbeat producer 0x1017 is off until a CNC configures it
     assert [(f.arbitration_id, bytes(f.data)) for f in frames] == [(0x701, b"\x00")]
+
+
+def test_served_machine_streams_its_signals_decimated(tmp_path: Path) -> None:
+    """The plant's ports and the statusword go to signals.arrow as it serves, every
+    ``output.signal_decimation``-th cycle; SIGTERM closes the file (complete)."""
+    from cosim.signals import read_signals
+
+    out = tmp_path / "sig"
+    _serve(out, "--bus", "virtual:cli-sig", "--realtime", "--set", "output.signal_decimation=5",
+           seconds=0.8)
+    summary = json.loads((out / "summary.json").read_text())
+    data = read_signals(out)
+    assert data.complete and data.metadata["decimation"] == "5"
+    assert {"x_table", "omega_m", "statusword_node1"} <= set(data.signals)
+    assert data.units["x_table"] == "m" and data.units["omega_m"] == "rad/s"
+    assert data.t_ns.size == summary["cycles"] // 5 > 20
+    assert np.all(np.diff(data.t_ns) == 5_000_000)
+    assert data.signals["x_table"][-1] == summary["plant"]["x_table"]

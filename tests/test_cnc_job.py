@@ -23,6 +23,7 @@ from cosim.machine_server import MachineServer
 from cosim.machines import load_machine
 from cosim.machines import run_cnc as run_cnc_job
 from cosim.scenario import Scenario, load_scenario
+from cosim.signals import read_signals
 
 _channel = itertools.count()
 _QUIET = ["output.rerun=false"]
@@ -59,7 +60,7 @@ def test_cnc_over_the_bus_is_bit_identical_to_in_process(
     assert ref.summary["moves_done"] == moves
     assert 1e-7 < ref.summary["max_following_error_m"] < fe_max_m
     assert abs(ref.summary["final_position_error_m"]) <= end_m
-    saved = np.load(tmp_path / "remote" / "signals.npz")
+    saved = read_signals(tmp_path / "remote").signals
     assert np.array_equal(saved["position"], remote.signals["position"])
     summary = json.loads((tmp_path / "remote" / "summary.json").read_text())
     assert summary["stepping"] == "lockstep over the bus" and summary["error"] is None

@@ -235,3 +235,28 @@ def test_endless_segmented_download_aborts_out_of_memory() -> None:
         assert rig.sdo(upload_request(0x6040, 0))[:1] == b"\x4b"  # the channel still works
     finally:
         rig.close()
+
+
+# ------------------------------------------------------------------ mode switch, 0x6060
+
+
+def test_a_mode_whose_target_no_rpdo_carries_is_refused_while_powered(moving: Rig) -> None:
+    rig = moving
+    # CST (10): its target 0x6071 is in no valid RPDO (RPDO1 carries 0x6040 + 0x607A).
+    # SDO abort, 0x6060:00, 0x08000022 (not in the present device state)
+    assert rig.sdo_write(0x6060, 0, bytes((10,))) == bytes.fromhex("8060600022000008")
+    assert rig.drive.od.get(0x6060) == 9
+    for _ in range(20):  # the axis goes on at its speed in CSV
+        rig.cycle(rig.rpdo1(0x0F, 0))
+    assert speed_m_s(rig) == pytest.approx(V0_M_S, rel=1e-2)
+    # CSP (8): 0x607A is in RPDO1, so the switch is taken
+    assert rig.sdo_write(0x6060, 0, bytes((8,))) == bytes.fromhex("6060600000000000")
+
+
+def test_a_mode_switch_with_the_power_stage_off_is_accepted() -> None:
+    rig = Rig()
+    try:
+        assert rig.sdo_write(0x6060, 0, bytes((10,))) == bytes.fromhex("6060600000000000")
+        assert rig.drive.od.get(0x6060) == 10
+    finally:
+        rig.close()

@@ -25,6 +25,7 @@ from cosim.cnc.bringup_plan import plan_bringup
 from cosim.cnc.cyclic import CyclicAxis
 from cosim.cnc.dbc import build_database
 from cosim.cnc.drive_config import DriveConfig
+from cosim.signals import read_signals
 from drivers.od import SERVO_DRIVE_EDS
 from drivers.unit_scaling import DriveUnits
 
@@ -135,7 +136,7 @@ def test_cnc_moves_a_drive_whose_position_unit_is_a_thousandth_rev(tmp_path: Pat
     # it by up to one position unit (the encoder truncates) plus the screw's elastic
     # deflection while accelerating. A CNC scaling in encoder increments would record
     # 1048.576 times less travel.
-    signals = np.load(out / "signals.npz")
+    signals = read_signals(out).signals
     motor, scale = signals["position_motor"], signals["position"]
     seen = np.isfinite(motor) & np.isfinite(scale)
     assert seen.sum() > 100

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
 import pytest
 
 from cosim.errors import CosimError
@@ -56,3 +57,24 @@ def test_resync_starts_a_new_schedule_and_keeps_statistics() -> None:
 def test_bad_period() -> None:
     with pytest.raises(CosimError, match="-5"):
         RealtimePacer(-5)
+
+
+def test_the_statistics_stay_bounded_and_within_half_a_microsecond() -> None:
+    """Over a run of any length the pacer keeps a 1 µs histogram and the latest cycles only:
+    the median and p99 of 200 000 recorded starts agree with numpy's within 0.5 µs (plus the
+    interpolation of numpy's percentile), the maximum exactly."""
+    from cosim.realtime import RECENT_CYCLES
+
+    pacer = RealtimePacer(1_000_000)
+    jitter = np.random.default_rng(7).gamma(2.0, 20_000.0, 200_000).astype(np.int64)
+    jitter[123] = 150_000_000  # one start 150 ms late: beyond the histogram, still the max
+    for j in jitter:
+        pacer._record(int(j))
+    timing = pacer.timing()
+    assert timing.cycles == 200_000
+    assert timing.jitter_median_us == pytest.approx(np.median(jitter) * 1e-3, abs=0.6)
+    assert timing.jitter_p99_us == pytest.approx(np.percentile(jitter, 99) * 1e-3, abs=0.6)
+    assert timing.jitter_max_us == 150_000.0
+    recent = pacer.jitter_ns
+    assert len(recent) == RECENT_CYCLES
+    assert np.array_equal(recent, jitter[-RECENT_CYCLES:])

@@ -12,6 +12,7 @@ import math
 import struct
 import time
 from collections.abc import Callable
+from pathlib import Path
 
 import can
 import numpy as np
@@ -147,12 +148,13 @@ _channels = itertools.count()
 class Rig:
     """CNC bus + drive + fake firmware, stepped in lockstep by hand."""
 
-    def __init__(self, node_id: int = NODE) -> None:
+    def __init__(self, node_id: int = NODE, eds_path: Path | None = None) -> None:
         channel = f"vd-{next(_channels)}-{time.monotonic_ns()}"
         self.cnc = open_bus(f"virtual:{channel}", preserve_timestamps=True)
         self.fw = RigidAxisFirmware()
         self.drive = VirtualServoDrive(
-            open_bus(f"virtual:{channel}", preserve_timestamps=True), node_id, self.fw
+            open_bus(f"virtual:{channel}", preserve_timestamps=True), node_id, self.fw,
+            eds_path=eds_path,
         )
         self.node = node_id
         self.t_ns = 0

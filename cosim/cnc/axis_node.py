@@ -210,6 +210,8 @@ class CncAxisNode:
     def _watch_heartbeats(self, time_ns: int) -> None:
         timeout_ns = self.heartbeat_timeout_ms * 1_000_000
         for ax in self.axes:
+            if not ax.produces_heartbeat:
+                continue  # the drive has no heartbeat producer (0x1017) to watch
             node = ax.node_id
             last = self._last_heartbeat_ns.setdefault(node, time_ns)  # watched from now on
             if time_ns - last > timeout_ns and node not in self.heartbeats_lost:

@@ -2,7 +2,7 @@
 
 :func:`bring_up` follows the drive's bring-up plan (:mod:`cosim.cnc.bringup_plan`, made from
 its EDS; a drive the CNC cannot bring up is refused before a frame is sent). It puts the drive
-in pre-operational, reads its identity 0x1018:01..03 (where the EDS has it), its supported
+in pre-operational, reads its identity 0x1018:01..04 (where the EDS has it), its supported
 modes 0x6502 and, on a real drive, its rated torque 0x6076; configures its PDOs exactly as
 CiA 301 prescribes (disable the PDO by COB-ID bit 31, clear the mapping count, write the
 entries, set the count, enable; a fixed or kept mapping is read and compared instead); writes
@@ -76,8 +76,8 @@ class BringUpReport:
     node_id : int
     device_type : int
         0x1000.
-    vendor_id, product_code, revision : int or None
-        0x1018.1..3; None where the EDS lacks the object or the drive aborted its read
+    vendor_id, product_code, revision, serial_number : int or None
+        0x1018.1..4; None where the EDS lacks the object or the drive aborted its read
         (then :attr:`skipped` says so).
     supported_modes : tuple[OperationMode, ...]
         From 0x6502 (empty when the EDS lacks it).
@@ -117,6 +117,7 @@ class BringUpReport:
     vendor_id: int | None = None
     product_code: int | None = None
     revision: int | None = None
+    serial_number: int | None = None
     supported_modes: tuple[OperationMode, ...] = ()
     mode_display: int | None = None
     writes: list[SdoWrite] = field(default_factory=list)
@@ -130,6 +131,12 @@ class BringUpReport:
     sdo_transfers: int = 0
     wall_time_s: float = 0.0
 
+    @property
+    def identity(self) -> dict[str, str | None]:
+        """0x1018 as read, in hex (``"0x0000009A"``; None where not read), for a summary."""
+        return {name: None if value is None else f"0x{value:08X}" for name, value in (
+            ("vendor_id", self.vendor_id), ("product_code", self.product_code),
+            ("revision", self.revision), ("serial_number", self.serial_number))}
 
 
 def bringup_writes(config: DriveConfig, *, rated_torque_mNm: int | None = None
@@ -446,7 +453,8 @@ def _take(report: BringUpReport, r: SdoRead, value: Value | None, config: DriveC
                 "on with the CiA 402 objects its EDS has"
             )
     elif r.index == 0x1018:
-        field_name = {1: "vendor_id", 2: "product_code", 3: "revision"}.get(r.subindex)
+        field_name = {1: "vendor_id", 2: "product_code", 3: "revision",
+                      4: "serial_number"}.get(r.subindex)
         if field_name is not None:
             setattr(report, field_name, int(value))
     elif key == (0x6502, 0):

@@ -85,12 +85,14 @@ NEEDED_OBJECTS: dict[tuple[int, int], str] = {
     (0x607A, 0): "the CSP target in the RPDO",
     (0x60FF, 0): "the CSV target in the RPDO",
     (0x6071, 0): "the CST target in the RPDO",
+    (0x60C1, 1): "the interpolated position data record in the RPDO",
 }
 #: Objects the CNC writes (or reads) when they are there, and what it means when not.
 OPTIONAL_OBJECTS: dict[tuple[int, int], str] = {
     (0x6076, 0): "the CNC reads torques in ‰ of the drive's own rated torque",
     (0x6072, 0): "the drive keeps its own torque limit",
     (0x608F, 1): "the CNC scales positions with its own encoder increments per revolution",
+    (0x60C0, 0): "the drive keeps its own interpolation sub-mode (linear by default)",
     (0x60C2, 1): "the drive keeps its own interpolation period",
     (0x60C2, 2): "the drive keeps its own interpolation period",
     (0x1006, 0): "the drive is not told the SYNC period",
@@ -102,6 +104,7 @@ OPTIONAL_OBJECTS: dict[tuple[int, int], str] = {
     (0x1018, 1): "not read",
     (0x1018, 2): "not read",
     (0x1018, 3): "not read",
+    (0x1018, 4): "not read",
     (0x6502, 0): "the mode is checked through 0x6061 after the write",
     (0x6061, 0): "the drive's mode is not confirmed after the write",
 }
@@ -133,6 +136,8 @@ OBJECT_NAMES: dict[tuple[int, int], str] = {
     (0x6091, 2): "gear ratio: shaft revolutions",
     (0x6092, 1): "feed constant: feed",
     (0x6092, 2): "feed constant: shaft revolutions",
+    (0x60C0, 0): "interpolation sub mode select",
+    (0x60C1, 1): "interpolation data record: position",
     (0x60C2, 1): "interpolation time period value",
     (0x60C2, 2): "interpolation time index",
     (0x60FF, 0): "target velocity",
@@ -141,9 +146,9 @@ OBJECT_NAMES: dict[tuple[int, int], str] = {
     (0x2200, 1): "linear scale resolution",
     (0x2200, 2): "feed constant",
 }
-#: The identity sub-indices read (0x1018): vendor-ID, product code, revision number. The
-#: serial number 0x1018:04 identifies one unit, not the drive type, and is not read.
-IDENTITY_SUBINDICES = (1, 2, 3)
+#: The identity sub-indices read (0x1018): vendor-ID, product code, revision number and the
+#: serial number, which says which unit was commissioned (the summary records it).
+IDENTITY_SUBINDICES = (1, 2, 3, 4)
 #: The manufacturer-specific profile area (CiA 301 §7.4.1).
 MANUFACTURER_AREA = range(0x2000, 0x6000)
 
@@ -668,13 +673,13 @@ class _Planner:
                           and p.number == c.rpdo_numbers[0]), None)
         tx_objects = {e[:2] for pdo in c.tpdos for e in pdo}
         checks = [((0x6040, 0), {e[:2] for e in rpdo}, "RPDO"),
-                  ((target, 0), {e[:2] for e in rpdo}, "RPDO"),
+                  (target, {e[:2] for e in rpdo}, "RPDO"),
                   ((0x6041, 0), tx_objects, "TPDO"),
                   ((0x6064, 0), tx_objects, "TPDO")]
         for obj, mapped, kind in checks:
             label = self.label(*obj)
             why = NEEDED_OBJECTS[obj]
-            if obj == (target, 0):
+            if obj == target:
                 why = f"the {c.mode.name} target in the RPDO"
             if obj not in od:
                 plan.refused.append(f"{label}: not in {self.eds} (needed: {why})")
@@ -736,9 +741,14 @@ class _Planner:
                    needed=False, consequence=OPTIONAL_OBJECTS[(0x6065, 0)])
         self.write(0x6066, 0, c.following_error_timeout_ms, "following error time out, ms",
                    needed=False, consequence=OPTIONAL_OBJECTS[(0x6066, 0)])
+        if c.quick_stop_decel_m_s2 > 0:
+            decel = round(c.quick_stop_decel_m_s2 / units.m_per_position_unit)
+            self.write(0x6085, 0, decel, f"quick stop deceleration, position units/s² "
+                       f"({c.quick_stop_decel_m_s2:g} m/s²)", needed=False,
+                       consequence=OPTIONAL_OBJECTS[(0x6085, 0)])
         self.write(0x1017, 0, c.heartbeat_ms, "producer heartbeat time, ms", needed=False,
-                   consequence=f"{OPTIONAL_OBJECTS[(0x1017, 0)]}; with none, set "
-                   "cnc.drive_heartbeat_timeout_ms = 0")
+                   consequence=f"{OPTIONAL_OBJECTS[(0x1017, 0)]}; without one, the CNC "
+                   "does not watch the drive's heartbeat")
         if c.heartbeat_consumer_ms:
             self.write(0x1016, 1, consumer_entry(c.cnc_node_id, c.heartbeat_consumer_ms),
                        f"consume CNC heartbeat (node {c.cnc_node_id})", needed=False,
@@ -754,8 +764,12 @@ class _Planner:
                        f"{c.gains.torque_limit_Nm:g} N m)")
 
     def interpolation(self) -> None:
-        """0x60C2: both sub-indices, or sub-index 1 alone for the index the EDS fixes."""
+        """0x60C2: both sub-indices, or sub-index 1 alone for the index the EDS fixes; in
+        interpolated position also 0x60C0 = 0, linear interpolation."""
         c, od, plan = self.c, self.od, self.plan
+        if c.mode is OperationMode.INTERPOLATED_POSITION:
+            self.write(0x60C0, 0, 0, "interpolation sub mode: linear", needed=False,
+                       consequence=OPTIONAL_OBJECTS[(0x60C0, 0)])
         value, index = interpolation_period(c.cycle_us)
         consequence = f"{OPTIONAL_OBJECTS[(0x60C2, 1)]}: check it is {c.cycle_us} µs"
         sub2 = (0x60C2, 2)
@@ -783,7 +797,7 @@ class _Planner:
         c, od, plan = self.c, self.od, self.plan
         if not c.rpdos:
             return
-        driven = {(0x6040, 0), (MODE_TARGET[c.mode], 0)}
+        driven = {(0x6040, 0), MODE_TARGET[c.mode]}
         for index, subindex, _ in c.rpdos[0]:
             if (index, subindex) in driven:
                 continue

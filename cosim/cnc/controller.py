@@ -101,6 +101,8 @@ class CncController:
         self._drive_faulted = drive_faulted
         self.wall_s = 0.0
         self.sim_s = 0.0
+        #: The bring-up report of every drive of the last :meth:`configure`, by node-ID.
+        self.reports: dict[int, BringUpReport] = {}
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record an event (passed to the ``event`` callback)."""
@@ -128,12 +130,14 @@ class CncController:
             self.master.run_cycles(50, all_disabled)
         axes: list[CyclicAxis] = []
         report: BringUpReport | None = None
+        self.reports.clear()
         for i, config in enumerate(configs):
             serving = self._serving(i) if self._serving else contextlib.nullcontext()
             with serving:
                 report = bring_up(self.bus, config, timeout_s=timeout_s)
             while self.bus.recv(0.0) is not None:  # SDO answers canopen already consumed
                 pass
+            self.reports[config.node_id] = report
             axes.append(CyclicAxis(config, rpdo_values=report.rpdo_values,
                                    units=report.units))
             self.event(

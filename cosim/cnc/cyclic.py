@@ -35,9 +35,15 @@ from dataclasses import dataclass
 
 import can
 
-from cosim.cnc.drive_config import MODE_TARGET, DriveConfig, initial_rpdo_value
+from cosim.cnc.drive_config import (
+    MODE_TARGET,
+    POSITION_MODES,
+    DriveConfig,
+    initial_rpdo_value,
+)
 from cosim.errors import CommissioningError
 from drivers.cia402 import (
+    CW_ENABLE_IP_BIT,
     CW_QUICK_STOP,
     OperationMode,
     State,
@@ -163,16 +169,16 @@ class CyclicAxis:
         target_index = MODE_TARGET[config.mode]
         rpdo = config.rpdos[0] if config.rpdos else ()
         objects = [e[:2] for e in rpdo]
-        for needed in (0x6040, target_index):
-            if (needed, 0) not in objects:
+        for needed in ((0x6040, 0), target_index):
+            if needed not in objects:
                 raise CommissioningError(
                     f"axis node {node}: the RPDO ({config.eds_path.name}) lacks "
-                    f"0x{needed:04X}, needed for {config.mode.name}"
+                    f"0x{needed[0]:04X}.{needed[1]}, needed for {config.mode.name}"
                 )
         self._rpdo_cob_id = config.rpdo_cob_ids[0]
         self._rpdo_codec = build_codec(rpdo, type_of)
         self._cw_slot = objects.index((0x6040, 0))
-        self._target_slot = objects.index((target_index, 0))
+        self._target_slot = objects.index(target_index)
         given = rpdo_values or {}
         self._rpdo_values: list[int | float] = []
         for slot, (index, subindex) in enumerate(objects):
@@ -207,6 +213,15 @@ class CyclicAxis:
         #: timestamp: over a real bus the timestamp is the receive time, not the latch time.
         self.sync_time_s: float | None = None
 
+    @property
+    def produces_heartbeat(self) -> bool:
+        """The drive can produce a heartbeat: its EDS has 0x1017, writable (the bring-up sets
+        it) or with a producer time. A drive without one is not watched by the CNC."""
+        if (0x1017, 0) not in self._types:
+            return False
+        entry = self._types.entry(0x1017, 0)
+        return entry.writable or (isinstance(entry.value, int) and entry.value > 0)
+
     def _type_of(self, index: int, subindex: int) -> DataType:
         if index < 0x20 and (index, subindex) not in self._types:
             return DataType(index)  # a dummy entry of a fixed mapping (CiA 301)
@@ -229,8 +244,8 @@ class CyclicAxis:
         self._quick_stop_reason = None
 
     def target_units(self, target: float) -> int:
-        """Drive units of an SI target: CSP m -> position units, CSV m/s -> position units/s,
-        CST N m -> ‰ of the rated torque (see :attr:`units`).
+        """Drive units of an SI target: CSP and interpolated position m -> position units, CSV
+        m/s -> position units/s, CST N m -> ‰ of the rated torque (see :attr:`units`).
 
         Raises
         ------
@@ -263,7 +278,8 @@ class CyclicAxis:
         controlword : int
             0x6040 to send (see :meth:`next_controlword`).
         target : float
-            CSP: position, m of table travel; CSV: velocity, m/s; CST: torque, N m.
+            CSP and interpolated position: position, m of table travel; CSV: velocity,
+            m/s; CST: torque, N m.
         timestamp_s : float
             Simulation time of the cycle, s.
 
@@ -339,16 +355,22 @@ class CyclicAxis:
     def next_controlword(self, goal: State = State.OPERATION_ENABLED) -> int:
         """Controlword that walks the drive towards ``goal`` from its last reported state
         (shutdown 0x06 -> switch on 0x07 -> enable 0x0F; fault reset on a 0->1 edge of bit
-        7); 0x0000 while no statusword has arrived."""
+        7); 0x0000 while no statusword has arrived. In interpolated position, a drive in
+        Operation enabled also gets bit 4 (enable ip mode): 0x1F."""
         state = self.actual.state
         if state is None:
             return 0x0000
-        return controlword_towards(state, goal, last_controlword=self.last_controlword)
+        controlword = controlword_towards(state, goal, last_controlword=self.last_controlword)
+        if (self._mode is OperationMode.INTERPOLATED_POSITION
+                and goal is State.OPERATION_ENABLED and state is State.OPERATION_ENABLED):
+            controlword |= CW_ENABLE_IP_BIT  # follow the data records from now on
+        return controlword
 
     def hold_target(self) -> float:
-        """A target that holds the axis where it is: CSP the actual position (m), CSV 0 m/s,
-        CST 0 N m. Send it while enabling so the first CSP target does not jump."""
-        if self._mode is OperationMode.CSP:
+        """A target that holds the axis where it is: CSP and interpolated position the actual
+        position (m), CSV 0 m/s, CST 0 N m. Send it while enabling so the first position
+        target does not jump."""
+        if self._mode in POSITION_MODES:
             if self.actual.position_inc is None:
                 return 0.0
             return self.actual.position_inc * self._m_per_pu

@@ -18,7 +18,7 @@ of the factor group with the values the CNC writes, :attr:`BringUpPlan.units
 ==========================================  ====================================  ======
 objects                                      factor                                unit
 ==========================================  ====================================  ======
-0x6064, 0x607A, 0x60F4, 0x6062 (position)    m per position unit (0x608F, 0x6092)  m
+0x6064, 0x607A, 0x60C1, 0x60F4, 0x6062      m per position unit (0x608F, 0x6092)  m
 0x606C, 0x60FF, 0x60B1 (velocity)            m per position unit                   m/s
 0x6077, 0x6071, 0x60B2, 0x6074 (torque)      0x6076 rated torque / 1000            N m
 0x60E4.n (additional position, the scale)    scale resolution (0x2200.1)           m
@@ -62,7 +62,7 @@ HEARTBEAT_BASE = 0x700
 CNC_NODE = "CNC"
 
 #: Objects in position units (increments of the motor encoder, CiA 402 0x608F).
-POSITION_OBJECTS = frozenset({0x6062, 0x6064, 0x607A, 0x60F4})
+POSITION_OBJECTS = frozenset({0x6062, 0x6064, 0x607A, 0x60C1, 0x60F4})
 #: Objects in velocity units (increments per second).
 VELOCITY_OBJECTS = frozenset({0x606C, 0x60FF, 0x60B1})
 #: Objects in ‰ of the rated torque 0x6076.

@@ -56,11 +56,14 @@ MappingTuple = tuple[int, int, int]
 Mapping = tuple[MappingTuple, ...]
 
 #: Target object of each cyclic synchronous mode (CiA 402-2).
-MODE_TARGET: dict[OperationMode, int] = {
-    OperationMode.CSP: 0x607A,  # target position, inc
-    OperationMode.CSV: 0x60FF,  # target velocity, inc/s
-    OperationMode.CST: 0x6071,  # target torque, ‰ of 0x6076
+MODE_TARGET: dict[OperationMode, tuple[int, int]] = {
+    OperationMode.CSP: (0x607A, 0),  # target position, position units
+    OperationMode.CSV: (0x60FF, 0),  # target velocity, position units/s
+    OperationMode.CST: (0x6071, 0),  # target torque, ‰ of 0x6076
+    OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),  # interpolation data record, position
 }
+#: Modes whose target is a position (the CNC sends its interpolated demand).
+POSITION_MODES = frozenset({OperationMode.CSP, OperationMode.INTERPOLATED_POSITION})
 CONTROLWORD = (0x6040, 0, 16)
 STATUSWORD = (0x6041, 0, 16)
 POSITION_ACTUAL = (0x6064, 0, 32)
@@ -222,9 +225,9 @@ def has_own_objects(od: ObjectDictionary) -> bool:
     return own_object_mismatches(od) == []
 
 
-def _carries(mapping: Mapping, *indices: int) -> bool:
-    objects = {(e[0], e[1]) for e in mapping}
-    return all((i, 0) in objects for i in indices)
+def _carries(mapping: Mapping, *objects: tuple[int, int]) -> bool:
+    mapped = {(e[0], e[1]) for e in mapping}
+    return all(o in mapped for o in objects)
 
 
 def _own_tpdos(od: ObjectDictionary) -> tuple[Mapping, Mapping]:
@@ -290,6 +293,9 @@ class DriveConfig:
         Keep the drive's own PDO mapping (the EDS defaults, at their own PDO numbers): the
         CNC writes no mapping parameter, only enables the PDOs it uses (synchronous) and
         disables the others. ``rpdo`` and ``tpdo`` must then be None.
+    quick_stop_decel_m_s2 : float
+        Quick-stop deceleration written to 0x6085 (in the drive's position units/s²), m/s²
+        of table travel; 0: not written (the drive keeps its own).
 
     Attributes
     ----------
@@ -324,6 +330,7 @@ class DriveConfig:
     eds_path: Path = field(default=SERVO_DRIVE_EDS)
     manufacturer_objects: bool = True
     keep_mapping: bool = False
+    quick_stop_decel_m_s2: float = 0.0
     rpdo_numbers: tuple[int, ...] = field(init=False, default=())
     tpdo_numbers: tuple[int, ...] = field(init=False, default=())
     rpdo_cob_ids: tuple[int, ...] = field(init=False, default=())
@@ -343,7 +350,9 @@ class DriveConfig:
         except ValueError as err:
             raise ScenarioError(f"mode={self.mode!r} is not a CiA 402 mode") from err
         if mode not in MODE_TARGET:
-            raise ScenarioError(f"mode={mode.name} is not a cyclic synchronous mode (CSP/CSV/CST)")
+            raise ScenarioError(
+                f"mode={mode.name} is not a mode the CNC runs (CSP, CSV, CST, "
+                "INTERPOLATED_POSITION)")
         object.__setattr__(self, "mode", mode)
         object.__setattr__(self, "eds_path", Path(self.eds_path))
         if not self.eds_path.is_file():
@@ -351,6 +360,9 @@ class DriveConfig:
         od = ObjectDictionary.from_eds(self.eds_path, self.node_id)
         self._check_timing()
         self._check_scaling()
+        decel = self.quick_stop_decel_m_s2
+        if not (isinstance(decel, (int, float)) and math.isfinite(decel) and decel >= 0):
+            raise ScenarioError(f"quick_stop_decel_m_s2={decel!r} must be finite and >= 0")
         if self.keep_mapping and (self.rpdo is not None or self.tpdo is not None):
             raise ScenarioError(
                 "keep_mapping=True keeps the drive's own PDO mapping: rpdo and tpdo must be "
@@ -384,7 +396,7 @@ class DriveConfig:
         # EDS defaults lack is refused by the bring-up plan (every object in one message).
         if not self.rpdo_from_eds:
             rx_objects = {e[:2] for e in self.rpdos[0]}
-            for needed in (CONTROLWORD, (MODE_TARGET[mode], 0, 0)):
+            for needed in (CONTROLWORD, (*MODE_TARGET[mode], 0)):
                 if needed[:2] not in rx_objects:
                     raise ScenarioError(
                         f"rpdo mapping {self.rpdo} lacks 0x{needed[0]:04X} needed for "
@@ -472,7 +484,7 @@ class DriveConfig:
         """The CNC's RPDO from the EDS, and its number (see the module docstring); empty when
         no RPDO can carry the controlword and the target (the plan refuses it)."""
         target = MODE_TARGET[mode]
-        carrying = [p for p in pdos if _carries(p.mapping, 0x6040, target)]
+        carrying = [p for p in pdos if _carries(p.mapping, (0x6040, 0), target)]
         if self.keep_mapping:
             return ((carrying[0].mapping,), (carrying[0].number,)) if carrying else ((), ())
         writable = [p for p in pdos if not p.fixed]
@@ -481,8 +493,8 @@ class DriveConfig:
         if writable:
             if carrying:
                 return (carrying[0].mapping,), (writable[0].number,)
-            synthesised = tuple((index, 0, bits) for index in (0x6040, target)
-                                if (bits := object_bits(od, index)) is not None)
+            synthesised = tuple((index, sub, bits) for index, sub in ((0x6040, 0), target)
+                                if (bits := object_bits(od, index, sub)) is not None)
             return (synthesised,), (writable[0].number,)
         return ((pdos[0].mapping,), (pdos[0].number,)) if pdos else ((), ())
 

@@ -9,8 +9,9 @@ The job is what a CNC does at a commissioned axis, through the bus only:
    jerk-limited profile, P loop with velocity feed-forward, CSV), forward and back, for
    ``moves`` moves or until ``duration_s`` of simulated time;
 4. record what the CNC sees (demand, actual positions, following error, velocity, torque,
-   statusword; per cycle), the bus trace, and write ``summary.json``, ``signals.npz`` and, if
-   enabled, ``recording.rrd``.
+   statusword; per cycle), the bus trace, and write ``summary.json``, ``signals.arrow``
+   (streamed block by block as the run goes, :mod:`cosim.signals`) and, if enabled,
+   ``recording.rrd``.
 
 Where the drives are is the caller's choice:
 
@@ -28,7 +29,6 @@ stops the axis, keeps the recording up to the fault and is reported in the summa
 from __future__ import annotations
 
 import gc
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -43,11 +43,13 @@ from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.plan import CncPlan, CncProgram, ReversingMoves
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of, feed_constants_of
-from cosim.errors import CommissioningError, CosimError, ScenarioError
+from cosim.errors import CommissioningError, CosimError, OutputWriteError, ScenarioError
 from cosim.master import CycleLoop, LockstepMaster
 from cosim.observers import BusTrace, Progress, SignalRecorder
 from cosim.realtime import RealtimePacer
+from cosim.run_folder import write_summary
 from cosim.scenario import Scenario
+from cosim.signals import SIGNALS_FILE, SignalData, SignalWriter, read_signals
 from drivers.bus import BusSpec, open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode
@@ -72,20 +74,46 @@ SIGNALS: tuple[tuple[str, str], ...] = (
 class CncJobResult:
     """What a CNC job leaves behind (also written to its output folder).
 
+    The job keeps no signals in memory, whatever its length: :attr:`t_ns` and
+    :attr:`signals` are read back from ``signals.arrow`` on first use (bit for bit as
+    recorded), and then kept by this result.
+
     Attributes
     ----------
     summary : dict
         ``summary.json``.
-    t_ns : numpy.ndarray
-        Time of each recorded cycle, ns.
-    signals : dict of str to numpy.ndarray
-        The recorded signals by name (see :data:`SIGNALS`; torques of further drives as
-        ``torque_node<N>``).
+    out_dir : pathlib.Path
+        The output folder holding the signals file.
+    stamp : tuple of int, optional
+        ``(inode, size, mtime_ns)`` of the file when the job closed it: a later run in the
+        same folder replaces the file, and reading this result's signals then raises
+        rather than return that run's.
     """
 
     summary: dict[str, Any]
-    t_ns: np.ndarray
-    signals: dict[str, np.ndarray] = field(default_factory=dict)
+    out_dir: Path
+    stamp: tuple[int, int, int] | None = None
+    _data: SignalData | None = field(default=None, init=False, repr=False, compare=False)
+
+    def _read(self) -> SignalData:
+        if self._data is None:
+            path = self.out_dir / SIGNALS_FILE
+            if self.stamp is not None and _stamp(path) != self.stamp:
+                raise CosimError(f"{path} was replaced after this job (by a later run in the "
+                                 "same folder?); its signals are no longer on disk")
+            self._data = read_signals(path)
+        return self._data
+
+    @property
+    def t_ns(self) -> np.ndarray:
+        """Time of each recorded cycle, ns."""
+        return self._read().t_ns
+
+    @property
+    def signals(self) -> dict[str, np.ndarray]:
+        """The recorded signals by name (see :data:`SIGNALS`; positions and torques of
+        further drives as ``position_node<N>``, ``torque_node<N>``)."""
+        return self._read().signals
 
     @property
     def ok(self) -> bool:
@@ -103,13 +131,21 @@ class CncJobResult:
     def text_summary(self) -> str:
         """A few lines for the console."""
         s = self.summary
+
+        def fig(key: str, fmt: str, scale: float = 1.0, unit: str = "") -> str:
+            v = s.get(key)  # null in summary.json when there is no such figure
+            if v is None:
+                note = s.get(key.removesuffix("_m") + "_note")
+                return "n/a" + (f" ({note})" if note else "")
+            return f"{v * scale:{fmt}}{unit}"
+
         lines = [
             (f"{s['machine']} over {s['bus']} ({s['stepping']}): {s['cycles']} cycles, "
              f"{s['simulated_time_s']:.3f} s simulated at a real-time factor of "
-             f"{s['realtime_factor']:.1f}"),
+             f"{fig('realtime_factor', '.1f')}"),
             (f"moves: {s['moves_done']}, max |following error| "
-             f"{s['max_following_error_m'] * 1e6:.2f} µm, end error "
-             f"{s['final_position_error_m'] * 1e6:+.2f} µm"),
+             f"{fig('max_following_error_m', '.2f', 1e6, ' µm')}, end error "
+             f"{fig('final_position_error_m', '+.2f', 1e6, ' µm')}"),
         ]
         if s.get("realtime"):
             rt = s["realtime"]
@@ -121,6 +157,14 @@ class CncJobResult:
         if s.get("error"):
             lines.append(f"STOPPED: {s['error']}")
         return "\n".join(lines)
+
+
+def _stamp(path: Path) -> tuple[int, int, int] | None:
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    return st.st_ino, st.st_size, st.st_mtime_ns
 
 
 def _check(scenario: Scenario, plan: CncPlan, moves: int, duration_s: float | None) -> None:
@@ -178,7 +222,7 @@ class CncJob:
             else:
                 self._feeds_m = feed_constants_of(scenario)
             self._acc_gain_s = self.plan.acc_gain_s(scenario)
-            self.mode = self.plan.mode
+            self.mode = self.plan.mode_for(scenario)
             self._scale_feedback = scenario.experiments.move.position_feedback == "scale"
             self.configs = self.configs_for(self.mode)
             self.bus = open_bus(self.spec, preserve_timestamps=True)
@@ -196,7 +240,17 @@ class CncJob:
                      for q, u in (("position", "m"), ("torque", "N m"))]
             self.units = {f"{entity}/{n}": u for n, u in (*SIGNALS, *extra)}
             self.names = list(self.units)
-            self.signals = SignalRecorder(self.names, self._sample)
+            # Streamed: each block of samples goes to signals.arrow (and to the Rerun
+            # recording) as it fills, and the recorder reuses it (flat memory).
+            self.signals = SignalRecorder(self.names, self._sample, keep=False)
+            self.signal_file = SignalWriter(
+                out_dir, [n.rsplit("/", 1)[-1] for n in self.names],
+                {n.rsplit("/", 1)[-1]: u for n, u in self.units.items()},
+                metadata={"machine": scenario.machine.name, "entity": entity,
+                          "bus_cycle_ns": str(clock.cycle_ns)},
+            )
+            self._closers.append(self.signal_file.close)
+            self.signals.add_listener(self.signal_file.write)
             observers: list = [self.signals, self.trace]
             self.recorder: RerunRecorder | None = None
             if out.rerun:
@@ -323,44 +377,69 @@ class CncJob:
             self.controller.run(n, self.program)
             self.program.moves_done = max(self.program.moves_done,
                                           -(-n * cycle_ns // self.program.move_ns))
+        except OutputWriteError as err:  # a full disk: no result to go on with
+            self._finish_after(err, t_wall)
+            raise
         except (CommissioningError, CosimError) as err:
             error = err
             self.event(str(err), "ERROR")
         except BaseException as err:
-            self._finish(err, t_wall)
+            self._finish_after(err, t_wall)
             raise
         return self._finish(error, t_wall)
 
+    def _finish_after(self, error: BaseException, t_wall: float) -> None:
+        """:meth:`_finish` on the way out of an exception (an interruption, a full disk): a
+        further failure to write (the disk is still full) must not hide ``error``; the run
+        folder records the outcome (:mod:`cosim.run_folder`)."""
+        try:
+            self._finish(error, t_wall)
+        except Exception as err:  # noqa: BLE001 - error propagates; this one is noted
+            self.event(f"results not written: {err}", "ERROR")
+
     def _finish(self, error: BaseException | None, t_wall: float) -> CncJobResult:
-        self.master.stop(error)
-        self.trace.drain()
-        t_ns = self.signals.t_ns.copy()
-        signals = {name.rsplit("/", 1)[-1]: self.signals.values(name).copy()
-                   for name in self.names}
-        summary = self._summary(error, t_wall, t_ns, signals)
-        np.savez(self.out_dir / "signals.npz", t_ns=t_ns, **signals)  # type: ignore[arg-type]
-        (self.out_dir / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+        closing: OutputWriteError | OSError | None = None
+        try:
+            try:
+                self.master.stop(error)  # the recorder hands its last samples to the file
+            finally:
+                self.signal_file.close()  # the footer: a complete Arrow IPC file
+            self.trace.drain()
+        except OSError as err:  # a full disk: the summary says so, then the error goes on
+            closing = err
+        summary = self._summary(error if error is not None else closing, t_wall)
+        write_summary(self.out_dir, summary, summary["status"])
+        if closing is not None:
+            raise closing
         if self.recorder is not None and self.events and not self.recorder.closed:
             self.recorder.text_log(
                 f"/{self.scenario.machine.name}/events",
                 np.asarray([e[0] for e in self.events], dtype=np.int64),
                 [e[1] for e in self.events], level=[e[2] for e in self.events],
             )
-        return CncJobResult(summary, t_ns, signals)
+        return CncJobResult(summary, self.out_dir, _stamp(self.signal_file.path))
 
-    def _summary(self, error: BaseException | None, t_wall: float, t_ns: np.ndarray,
-                 signals: dict[str, np.ndarray]) -> dict[str, Any]:
+    def _summary(self, error: BaseException | None, t_wall: float) -> dict[str, Any]:
         sc = self.scenario
-        fe = signals["following_error"]
-        fe = fe[np.isfinite(fe)]
+        # From the recorder's running figures: the samples themselves are on disk.
+        rec, entity = self.signals, self.names[0].rsplit("/", 1)[0]
+        fe_max = rec.max_abs(f"{entity}/following_error")
         prog = self.program
-        x = signals["position"]
-        demand = signals["position_demand"]
+        x_end = rec.last(f"{entity}/position")
+        demand_end = rec.last(f"{entity}/position_demand")
         # The end error of the last move, when the run ended at rest on it (not mid-move, as
         # a --duration run may).
-        final_err = math.nan
-        if prog is not None and x.size and demand[-1] == prog.target_m:
-            final_err = prog.target_m - float(x[-1])
+        final_err: float | None = None
+        if prog is not None and rec.count and demand_end == prog.target_m:
+            final_err = prog.target_m - x_end
+        # JSON has no NaN: a figure that does not exist is null, with the reason beside it.
+        notes: dict[str, str] = {}
+        if final_err is None:
+            notes["final_position_error_note"] = (
+                "no move ran" if prog is None or not rec.count
+                else "stopped mid-move" if error is not None else "ended mid-move")
+        if not math.isfinite(fe_max):
+            notes["max_following_error_note"] = "no sample with a position demand"
         sim_s = self.master.clock.time_ns * 1e-9
         wall = time.perf_counter() - t_wall
         stepping = ("lockstep, machine in this process" if self.in_process
@@ -368,19 +447,26 @@ class CncJob:
         if self.in_process and self.realtime:
             stepping = "real time, machine in this process"
         out: dict[str, Any] = {
+            "status": ("complete" if error is None else "interrupted"
+                       if isinstance(error, KeyboardInterrupt) else "failed"),
             "machine": sc.machine.name, "bus": str(self.spec), "stepping": stepping,
             "seed": sc.seed, "drives": [c.node_id for c in self.configs],
             "cycles": int(self.master.clock.cycles), "simulated_time_s": sim_s,
-            "wall_time_s": wall, "realtime_factor": sim_s / wall if wall > 0 else math.nan,
+            "wall_time_s": wall, "realtime_factor": sim_s / wall if wall > 0 else None,
             "moves_done": prog.moves_done if prog is not None else 0,
-            "max_following_error_m": float(np.max(np.abs(fe))) if fe.size else math.nan,
+            "completed": ([] if self.stage in ("set-up", "bring-up") else ["bring-up"]) + (
+                [f"{prog.moves_done} move(s)"] if prog is not None and prog.moves_done else []),
+            "max_following_error_m": fe_max if math.isfinite(fe_max) else None,
             "final_position_error_m": final_err,
+            **notes,
             "late_cycles": getattr(self.master, "late_cycles", 0),
             "missing_tpdos": getattr(self.master, "missing_tpdos", 0),
             "heartbeats_lost": list(self.cnc.heartbeats_lost),
             "emcy": {str(a.node_id): [f"0x{m.code:04X}" for m in a.emcy] for a in self.cnc.axes},
             "states": {str(a.node_id): (a.actual.state.name if a.actual.state else None)
                        for a in self.cnc.axes},
+            "identity": {str(node): r.identity
+                         for node, r in self.controller.reports.items()},
             "bus_frames": self.trace.count,
             "bus_load_mean_percent": self.load.mean_percent(),
             "events": [{"t_s": t * 1e-9, "text": text, "level": lvl}
@@ -427,7 +513,7 @@ def run_cnc_job(
     scenario : Scenario
         The scenario; ``bus.spec`` is where the drives are (unless ``in_process``).
     out_dir : Path
-        Output folder: ``summary.json``, ``signals.npz``, the bus trace, ``recording.rrd``.
+        Output folder: ``summary.json``, ``signals.arrow``, the bus trace, ``recording.rrd``.
     in_process : bool
         Run the scenario's virtual machine in this process (the lockstep reference).
     realtime : bool

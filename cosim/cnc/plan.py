@@ -5,10 +5,22 @@ drives up, runs a program under the position loop, records and reports. What dif
 between machine types is said by a :class:`CncPlan`, which the machine type hands to the job
 (:mod:`cosim.machines`); the job itself never asks which machine it runs.
 
-The default plan is that of a torque-in servo axis: every drive in cyclic synchronous
-velocity, jerk-limited moves forward and back under the CNC position loop with velocity
-feed-forward (:class:`ReversingMoves`), active damping on where the axis has an acceleration
-signal and the machine was commissioned with it.
+The default plan is that of a torque-in servo axis: jerk-limited moves forward and back
+(:class:`ReversingMoves`), active damping on where the axis has an acceleration signal and
+the machine was commissioned with it. The mode is ``[cnc] mode``:
+
+* CSV (cyclic synchronous velocity): the CNC closes the position loop, P with velocity
+  feed-forward, and sends a velocity each cycle;
+* CSP (cyclic synchronous position) and IP (interpolated position, mode 7, for drives
+  without a cyclic synchronous mode): the drive closes the position loop on the CNC's
+  interpolated demand, sent each cycle as the position the axis is to reach one cycle later
+  (its velocity feed-forward is the drive's own, e.g. ``drive.position_feedforward`` of a
+  virtual drive);
+* ``"auto"`` (the default): the first of CSV, CSP, IP that every drive's EDS offers
+  (0x6502), so a drive with interpolated position only is moved in IP.
+
+CST (cyclic synchronous torque) needs the velocity loop in the CNC, which the move program
+does not close: it is refused with the modes that would run.
 """
 
 from __future__ import annotations
@@ -19,9 +31,9 @@ from typing import TYPE_CHECKING, Protocol
 from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.position_loop import PositionLoop
 from cosim.cnc.profile import JerkLimitedProfile
-from cosim.errors import CommissioningError
+from cosim.errors import CommissioningError, ScenarioError
 from cosim.scenario import Scenario
-from drivers.cia402 import OperationMode
+from drivers.cia402 import OperationMode, modes_from_bits
 
 if TYPE_CHECKING:
     from cosim.cnc.axis_node import CncAxisNode
@@ -32,6 +44,8 @@ class JobOperations(Protocol):
     :class:`~cosim.cnc.job.CncJob` and of the commissioning session alike)."""
 
     cnc: CncAxisNode
+    #: The mode the drives run the program in (:meth:`CncPlan.mode_for`).
+    mode: OperationMode
 
     def configure(self, mode: OperationMode) -> object:
         """Bring every drive up for ``mode`` by SDO."""
@@ -81,11 +95,17 @@ class ReversingMoves:
         Simulation time of the program's first cycle, ns.
     cycle_ns : int
         Bus cycle, ns.
+    mode : OperationMode
+        CSV: each cycle a velocity command of the CNC's position loop, m/s. CSP or
+        interpolated position: each cycle the demand position one cycle ahead, m (the drive
+        reaches it at the end of the interpolation period).
     """
 
-    def __init__(self, scenario: Scenario, start_m: float, t0_ns: int, cycle_ns: int) -> None:
+    def __init__(self, scenario: Scenario, start_m: float, t0_ns: int, cycle_ns: int,
+                 mode: OperationMode = OperationMode.CSV) -> None:
         mv = scenario.experiments.move
         self._mv = mv
+        self._position_mode = mode in (OperationMode.CSP, OperationMode.INTERPOLATED_POSITION)
         self.cycle_ns = cycle_ns
         self.demand_m = start_m
         self.moves_done = 0
@@ -116,6 +136,13 @@ class ReversingMoves:
                 mv.feedforward, lead_s=1.5 * self.cycle_ns * 1e-9, feedback=mv.position_feedback,
             )
         assert self._loop is not None
+        if self._position_mode:
+            loop = self._loop
+            at = loop.profile.at
+            t0_s = loop.t0_ns * 1e-9
+            self.demand_m = at(actual.time_s - t0_s)[0] if math.isfinite(actual.time_s) \
+                else self.demand_m
+            return at((t_ns + self.cycle_ns) * 1e-9 - t0_s)[0]
         v = self._loop(t_ns, actual)
         self.demand_m = self._loop.demand_m
         return v
@@ -146,8 +173,10 @@ class CncPlan:
         first axis has an acceleration port.
     """
 
-    #: The CiA 402 mode the drives run the program in.
-    mode: OperationMode = OperationMode.CSV
+    #: The CiA 402 modes the plan's program runs, in the order ``cnc.mode = "auto"`` tries
+    #: them against the drives' EDS (0x6502).
+    modes: tuple[OperationMode, ...] = (OperationMode.CSV, OperationMode.CSP,
+                                        OperationMode.INTERPOLATED_POSITION)
     #: Hold each drive at its own position when no program runs (independent axes, two
     #: cylinders) instead of sending every drive the master's hold target (master–slave).
     per_drive_hold: bool = False
@@ -164,6 +193,43 @@ class CncPlan:
             Naming the offending key. (The default plan runs any servo axis.)
         """
 
+    def mode_for(self, scenario: Scenario) -> OperationMode:
+        """The mode the drives run the program in: ``[cnc] mode``, or with ``"auto"`` the
+        first of :attr:`modes` that every drive's EDS offers (0x6502; a drive whose EDS has
+        no 0x6502 offers all).
+
+        Raises
+        ------
+        ScenarioError
+            Naming ``cnc.mode``, the modes the drives have and those the program runs.
+        """
+        offered = _drive_modes(scenario)
+        runs = ", ".join(_MODE_KEYS[m] for m in self.modes)
+        requested = scenario.cnc.mode
+        if requested != "auto":
+            mode = next((m for m, key in _MODE_KEYS.items() if key == requested), None)
+            if mode is None:
+                keys = ", ".join(repr(k) for k in _MODE_KEYS.values())
+                raise ScenarioError(f"cnc.mode = {requested!r}: must be 'auto' or one of {keys}")
+            if mode not in self.modes:
+                raise ScenarioError(
+                    f"cnc.mode = {requested!r}: this machine's CNC program runs {runs}"
+                    + (" (CST needs the velocity loop in the CNC)"
+                       if mode is OperationMode.CST else ""))
+            lacking = [(where, modes) for where, modes in offered if mode not in modes]
+            if lacking:
+                where, modes = lacking[0]
+                raise ScenarioError(
+                    f"cnc.mode = {requested!r}: {where} offers {_names(modes)} (0x6502)")
+            return mode
+        for mode in self.modes:
+            if all(mode in modes for _, modes in offered):
+                return mode
+        where, modes = next((w, m) for w, m in offered if not set(self.modes) & set(m))
+        raise ScenarioError(
+            f"cnc.mode = 'auto': {where} offers {_names(modes)} (0x6502); the CNC program "
+            f"runs {runs}")
+
     def acc_gain_s(self, scenario: Scenario) -> float:
         """The acceleration-feedback gain the drives are brought up with, s."""
         if self.active_damping and scenario.axes[0].ports.a_load:
@@ -172,7 +238,7 @@ class CncPlan:
 
     def bring_up(self, job: JobOperations, scenario: Scenario) -> None:
         """Configure every drive for :attr:`mode` and enable it."""
-        job.configure(self.mode)
+        job.configure(job.mode)
         job.enable()
 
     def start(self, job: JobOperations, scenario: Scenario) -> None:
@@ -193,8 +259,38 @@ class CncPlan:
         start = a.scale_position_m if mv.position_feedback == "scale" else a.position_m
         if not math.isfinite(start):
             raise CommissioningError(f"no position from drive node {job.cnc.axis.node_id}")
-        return (ReversingMoves(scenario, start, t0_ns, cycle_ns),
-                f"moves of {mv.distance_m} m from {start:.6f} m")
+        what = (f"{_MODE_KEYS.get(job.mode, job.mode.name)} moves of {mv.distance_m} m from "
+                f"{start:.6f} m")
+        return ReversingMoves(scenario, start, t0_ns, cycle_ns, job.mode), what
+
+
+#: ``[cnc] mode`` values of the modes.
+_MODE_KEYS: dict[OperationMode, str] = {
+    OperationMode.CSV: "CSV",
+    OperationMode.CSP: "CSP",
+    OperationMode.CST: "CST",
+    OperationMode.INTERPOLATED_POSITION: "IP",
+}
+
+
+def _names(modes: tuple[OperationMode, ...]) -> str:
+    return ", ".join(m.name for m in modes) or "no mode"
+
+
+def _drive_modes(scenario: Scenario) -> list[tuple[str, tuple[OperationMode, ...]]]:
+    """``(where, modes)`` of every axis: its EDS and the modes of its 0x6502 (all modes
+    where the EDS has none)."""
+    from cosim.cnc.scenario_drives import eds_path_of
+    from drivers.od import ObjectDictionary
+
+    result = []
+    for i, ax in enumerate(scenario.axes):
+        path = eds_path_of(scenario, i)
+        od = ObjectDictionary.from_eds(path, ax.node_id)
+        bits = od.get(0x6502) if (0x6502, 0) in od else 0
+        modes = modes_from_bits(bits) if isinstance(bits, int) and bits else tuple(OperationMode)
+        result.append((f"axes[{i}] (node {ax.node_id}, {path.name})", modes))
+    return result
 
 
 __all__ = ["CncPlan", "CncProgram", "JobOperations", "ReversingMoves"]

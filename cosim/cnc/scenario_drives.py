@@ -51,6 +51,13 @@ def feed_constants_of(scenario: Scenario) -> list[float]:
     return [feed_constant_m(md, scenario, i) for i in range(len(scenario.axes))]
 
 
+def eds_path_of(scenario: Scenario, index: int) -> Path:
+    """The EDS of drive number ``index``: ``axes[index].eds``, else ``drive.eds``, else the
+    shipped ``drivers/eds/servo_drive.eds``."""
+    eds = scenario.axes[index].eds or scenario.drive.eds
+    return Path(eds) if eds else SERVO_DRIVE_EDS
+
+
 def drive_config_of(
     scenario: Scenario,
     mode: OperationMode,
@@ -68,7 +75,7 @@ def drive_config_of(
     scenario : Scenario
         The machine (``[[axes]]``, ``[drive]``, ``[cnc]``, ``[timing]``).
     mode : OperationMode
-        CSP, CSV or CST.
+        CSP, CSV, CST or interpolated position.
     axis : int
         Index of the drive in ``[[axes]]`` (0: the first, the master of a master–slave axis).
     feed_m_per_rev : float
@@ -93,7 +100,7 @@ def drive_config_of(
     g = d.gains
     gains = FirmwareGains(
         Kp=g.Kp, Ki=g.Ki, Ka=g.Ka, Kt=g.Kt, torque_limit_Nm=g.torque_limit_Nm,
-        acc_gain_s=acc_gain_s, current_tau_s=g.current_tau_s,
+        acc_gain_s=acc_gain_s, current_tau_s=g.current_tau_s, Kv_pos=g.Kv_pos,
         feedback_scale=feed_m_per_rev / (2.0 * math.pi),
         encoder_counts=counts,
     )
@@ -115,9 +122,10 @@ def drive_config_of(
         gains=gains,
         cnc_node_id=scenario.cnc.node_id,
         heartbeat_consumer_ms=d.heartbeat_consumer_ms,
-        eds_path=Path(ax.eds or d.eds) if (ax.eds or d.eds) else SERVO_DRIVE_EDS,
+        eds_path=eds_path_of(scenario, axis),
         manufacturer_objects=d.manufacturer_objects,
         keep_mapping=d.keep_mapping,
+        quick_stop_decel_m_s2=d.quick_stop_decel_m_s2,
     )
     if check_plan:
         plan_bringup(config).raise_if_refused()

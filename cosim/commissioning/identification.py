@@ -66,6 +66,13 @@ def _column(daq: dict[str, np.ndarray], u: np.ndarray, starts: list[int], n_swee
                   input_unit=unit, output_units=list(OUTPUT_UNITS))
 
 
+def planned_simulated_time_s(sc: Scenario) -> float:
+    """Simulated time of :func:`run_identification`, s: settling, then the shaker and one
+    torque chirp per drive, each ``experiments.shaker.duration_s`` × ``repeats``."""
+    sh = sc.experiments.shaker
+    return sh.settle_s + 3 * sh.duration_s * sh.repeats
+
+
 def run_identification(sc: Scenario, out_dir: Path, *, progress: bool = False) -> MimoFrf:
     """Run the three low-gain experiments and identify the open-loop P.
 
@@ -89,7 +96,7 @@ def run_identification(sc: Scenario, out_dir: Path, *, progress: bool = False) -
     dsc = drive_scenario(low)
     out_dir.mkdir(parents=True, exist_ok=True)
     session = CommissioningSession(dsc, out_dir, entity="/rackpinion/x", blueprint_images=[],
-                                   total_sim_s=3 * sh.duration_s * sh.repeats, progress=progress)
+                                   total_sim_s=planned_simulated_time_s(low), progress=progress)
     with session:
         plant = InstrumentedPlant(session.machine.plant, DAQ)
         session.master.plant = plant

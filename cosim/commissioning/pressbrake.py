@@ -53,6 +53,7 @@ from cosim.errors import AnalysisError, CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
 from cosim.plant import PlantStepper
 from cosim.scenario import PressBrakeSection, Scenario
+from cosim.scenario_limits import check_units
 from drivers.cia402 import OperationMode
 
 ENTITY = "/pressbrake/y1"  # the first axis of the machine file; Y2 is /pressbrake/y2
@@ -121,6 +122,31 @@ def check_pressbrake(sc: Scenario) -> None:
             f"pressbrake.speed_change_m = {pb.speed_change_m!r} m puts the speed-change point "
             f"above the top of stroke (sheet at {sheet} m)"
         )
+    # What bring_up writes by SDO, in increments of the encoder resolution.
+    res = plant_value(sc, "encoder_resolution")
+    check_units(f"drive.quick_stop_decel_m_s2 = {sc.drive.quick_stop_decel_m_s2:g} m/s² over "
+                f"plant.encoder_resolution = {res:g} m", sc.drive.quick_stop_decel_m_s2 / res,
+                "increments/s²", "quick stop deceleration (UNSIGNED32)", whole=False)
+    v_max = _max_speed_m_s(pb)
+    check_units(f"plant.encoder_resolution = {res:g} m at the maximum speed {v_max:g} m/s "
+                "(1.5 × pressbrake.rapid_speed_m_s or 3 × pressbrake.return_speed_m_s)",
+                math.ceil(v_max / res * 60.0), "increments/min", "max motor speed (UNSIGNED32)")
+
+
+def _max_speed_m_s(pb: PressBrakeSection) -> float:
+    """The maximum speed written to 0x6080: 1.5 × the fastest programmed speed (the return
+    speed of Y2 may be up to twice that of Y1)."""
+    return 1.5 * max(pb.rapid_speed_m_s, pb.return_speed_m_s * 2.0)
+
+
+def planned_simulated_time_s(sc: Scenario, targets: BendTargets | None = None) -> float:
+    """Simulated time of one bending cycle from ``plant.y1_start`` (``targets``, when
+    already computed), s: the commissioning's cycle (the progress bar's total) and one
+    program cycle of ``cosim cnc``; checked against ``limits.max_simulated_time_s``."""
+    if targets is None:
+        targets = bend_targets(sc.pressbrake, plant_value(sc, "sheet_top"),
+                               plant_value(sc, "y1_start"))
+    return targets.y1_m.size * _CYCLE_S
 
 
 def drive_scenario(sc: Scenario) -> Scenario:
@@ -273,7 +299,7 @@ def bring_up(session: CommissioningSession, sc: Scenario) -> None:
     pb = sc.pressbrake
     res = plant_value(sc, "encoder_resolution")
     session.configure(OperationMode.CSP)
-    v_max = 1.5 * max(pb.rapid_speed_m_s, pb.return_speed_m_s * 2.0)
+    v_max = _max_speed_m_s(pb)
     rpm = math.ceil(v_max / res * 60.0)  # 0x6080 in rpm of 1 inc/"rev"
     decel = round(sc.drive.quick_stop_decel_m_s2 / res)  # 0x6085 in inc/s²
     for node in range(len(session.cnc.axes)):
@@ -342,16 +368,19 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
     targets = bend_targets(pb, sheet, start)
     images = [f"{ENTITY}/plots/{name}" for name in PLOTS]
     session = CommissioningSession(dsc, out_dir, entity=ENTITY, blueprint_images=images,
-                                   total_sim_s=targets.y1_m.size * _CYCLE_S, progress=progress)
+                                   total_sim_s=planned_simulated_time_s(sc, targets),
+                                   progress=progress)
     with session:
         try:
             bring_up(session, sc)
             t0_ns = session.master.clock.time_ns
             cycle = BendCycle(session.cnc, targets, pb.deviation_limit_m,
                               plant=session.machine.plant)
+            session.step_done("bring-up (CSP)")
             session.event("bending cycle started")
             session.run(targets.y1_m.size, cycle)
             session.event("bending cycle done")
+            session.step_done("bending cycle")
         except BaseException as err:
             session.stop(err)
             raise
@@ -367,6 +396,7 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         f_formula = hyd.natural_frequency(y_mean, params) / (2 * math.pi)
         result = _analyse(sc, session, cycle, rec, targets, (f_meas, f_formula, y_mean, coherence),
                           out_dir)
+        session.step_done("natural frequency, analysis and plots")
         if session.recorder is not None:
             for name, file in PLOTS.items():
                 if (out_dir / file).exists():
@@ -377,6 +407,7 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         from cosim.commissioning.pressbrake_report import write_pressbrake_report
 
         write_pressbrake_report(result, out_dir)
+        session.step_done("report")
     return result
 
 

@@ -179,6 +179,14 @@ def _analytic(sc: Scenario, values: dict[str, float | int | bool]) -> dict[str, 
             "unmodelled_parameters": unmodelled}
 
 
+def planned_simulated_time_s(sc: Scenario) -> float:
+    """Simulated time of the commissioning, s: settling under the position loop, then the
+    shaker's sweeps (the progress bar's total; checked against
+    ``limits.max_simulated_time_s`` before the run)."""
+    sh = sc.experiments.shaker
+    return sh.settle_s + sh.duration_s * sh.repeats + 0.1
+
+
 def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> CommissioningResult:
     """Run the rack-and-pinion commissioning and write its results into ``out_dir``.
 
@@ -191,7 +199,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
     sh = sc.experiments.shaker
     rp = sc.rackpinion
     dsc = drive_scenario(sc)
-    total = sh.settle_s + sh.duration_s * sh.repeats + 0.1
+    total = planned_simulated_time_s(sc)
     images = [f"{ENTITY}/plots/{name}" for name in PLOTS]
     session = CommissioningSession(dsc, out_dir, entity=ENTITY, blueprint_images=images,
                                    total_sim_s=total, progress=progress)
@@ -205,6 +213,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
             session.enable()
             session.sdo_write((OBJ_TENSION_TORQUE, 1, rp.preload_percent))
             session.event(f"tension torque M_T = {rp.preload_percent} % by SDO 0x2300.1")
+            session.step_done("bring-up (CSV) and preload")
             hold = PositionHold(session.cnc.axis.actual.scale_position_m,
                                 rp.Kv_m_min_mm * KV_UNIT_1_S, session)
             session.run(max(1, round(sh.settle_s * 1e9 / clock.cycle_ns)), hold)
@@ -216,11 +225,13 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
             n = math.ceil(len(shaker.force_N) / plant.n)
             session.run(n, hold)
             traces = plant.stop()
+            session.step_done("shaker test")
         except BaseException as err:
             session.stop(err)
             raise
         session.stop()
         result = _analyse(sc, session, hold, traces, shaker.sweep_samples, tick_s, out_dir)
+        session.step_done("analysis and plots")
         if session.recorder is not None:
             _log_traces(session, traces, clock.tick_ns)
             for name, file in PLOTS.items():
@@ -232,6 +243,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         from cosim.commissioning.rackpinion_report import write_rackpinion_report
 
         write_rackpinion_report(result, out_dir)
+        session.step_done("report")
     return result
 
 

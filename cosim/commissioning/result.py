@@ -2,24 +2,9 @@
 
 from __future__ import annotations
 
-import json
-import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-
-def _clean(value: Any) -> Any:
-    """JSON-safe copy: NaN/inf become None (JSON has no NaN), numpy scalars become floats."""
-    if isinstance(value, dict):
-        return {str(k): _clean(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_clean(v) for v in value]
-    if hasattr(value, "item") and not isinstance(value, (str, bytes)):
-        value = value.item()
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
 
 
 def _section_lines(s: dict[str, Any]) -> list[str]:
@@ -78,10 +63,12 @@ class CommissioningResult:
         return all(self.checks.values())
 
     def write_summary(self) -> Path:
-        """Write ``summary.json``."""
-        path = self.out_dir / "summary.json"
-        path.write_text(json.dumps(_clean(self.summary), indent=2) + "\n", encoding="utf-8")
-        return path
+        """Write ``summary.json`` (strict JSON, atomically: NaN and ±inf as null) with
+        ``"status": "complete"``, through the run folder when the CLI claimed one
+        (:func:`cosim.run_folder.write_summary`)."""
+        from cosim.run_folder import write_summary
+
+        return write_summary(self.out_dir, self.summary, "complete")
 
     def text_summary(self) -> str:
         """A few lines for the terminal (per axis on a machine of several axes)."""

@@ -110,6 +110,8 @@ class CommissioningSession:
         self.entity = entity
         self.events = Events()
         self.timing = Timing()
+        #: The steps of the job done so far (:meth:`step_done`).
+        self.completed: list[str] = []
         self._closers: list = []
         try:
             self.machine = VirtualMachine(scenario)
@@ -260,6 +262,15 @@ class CommissioningSession:
             return tuple(out)
 
         return SignalRecorder(list(self._signal_units()), sample)
+
+    def step_done(self, what: str) -> None:
+        """Note a completed step of the job (an experiment, the analysis): kept in
+        :attr:`completed` and in the run folder's ``summary.json`` as the run goes, so an
+        interrupted or killed run says what it finished (:func:`cosim.run_folder.step_done`)."""
+        from cosim.run_folder import step_done
+
+        self.completed.append(what)
+        step_done(self.out_dir, what)
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a session event at the current simulation time."""

@@ -172,7 +172,11 @@ def check_torque_axes(sc: Scenario) -> None:
                 )
 
 
-def _total_sim_s(sc: Scenario) -> float:
+def planned_simulated_time_s(sc: Scenario) -> float:
+    """Simulated time of the commissioning of every axis, s: the mechanics chirps, the
+    velocity-loop chirps with and without active damping (each times its repeats), the move
+    and its dwell (the progress bar's total; checked against
+    ``limits.max_simulated_time_s`` before the run)."""
     ex = sc.experiments
     mv = ex.move
     prof = JerkLimitedProfile(0.0, mv.distance_m, mv.v_max_m_s, mv.a_max_m_s2, mv.j_max_m_s3)
@@ -244,7 +248,7 @@ def run_torque_axes(
     images.append(f"{first}/plots/bus")
     session = CommissioningSession(
         scenario, out_dir, entity=first, blueprint_images=images,
-        total_sim_s=_total_sim_s(scenario), progress=progress,
+        total_sim_s=planned_simulated_time_s(scenario), progress=progress,
     )
     with session:
         try:
@@ -254,6 +258,7 @@ def run_torque_axes(
             raise
         session.stop()
         result = _analyse(scenario, session, runs, out_dir, model)
+        session.step_done("analysis and plots")
         if session.recorder is not None:
             files = plot_files(runs)
             for r in runs:
@@ -267,6 +272,7 @@ def run_torque_axes(
     result.write_summary()
     if scenario.output.report:
         (report or write_torque_axes_report)(result, out_dir)
+        session.step_done("report")
     return result
 
 
@@ -286,13 +292,17 @@ def _run_experiments(session: CommissioningSession, sc: Scenario) -> list[AxisRu
     # 1-2: bring-up in CST, mechanics FRF with a torque chirp, axis by axis.
     session.configure(OperationMode.CST)
     session.enable()
+    session.step_done("bring-up (CST)")
     for r in runs:
         r.mechanics = _measure(session, ExcitationPoint.TORQUE, ex.mechanics, r.index)
+        session.step_done(f"mechanics FRF {r.name}")
     # 3: closed velocity loop, then with acceleration feedback s/ω0 (0x2000.5 = 1/ω0).
     session.configure(OperationMode.CSV)
     session.enable()
+    session.step_done("bring-up (CSV)")
     for r in runs:
         r.velocity_loop = _measure(session, ExcitationPoint.VELOCITY, ex.velocity_loop, r.index)
+        session.step_done(f"velocity-loop FRF {r.name}")
     acc_gain = 1.0 / ex.active_damping.omega0_rad_s
     for r in runs:
         if r.has_acceleration:
@@ -301,9 +311,11 @@ def _run_experiments(session: CommissioningSession, sc: Scenario) -> list[AxisRu
             session.event(f"{on}active damping on: 0x2000.5 = 1/ω0 = {acc_gain:.4e} s")
             r.active_damping = _measure(session, ExcitationPoint.VELOCITY, ex.velocity_loop,
                                         r.index)
+            session.step_done(f"active-damping FRF {r.name}")
     # 4: point-to-point move under the CNC position loop, active damping kept on.
     for r in runs:
         r.move = _run_move(session, sc, r, runs)
+        session.step_done(f"move {r.name}")
     return runs
 
 

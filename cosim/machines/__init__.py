@@ -16,6 +16,7 @@ checks it against its machine type (:mod:`cosim.machines.registry`) and its plan
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -28,8 +29,9 @@ from cosim.machines.registry import (
     machine_types,
     register,
 )
-from cosim.plant_check import check_plant, plant_fmu_path, read_plant_fmu
+from cosim.plant_check import check_plant, feed_constant_m, plant_fmu_path, read_plant_fmu
 from cosim.scenario import Scenario, load_scenario
+from cosim.scenario_limits import check_drive_values, check_simulated_time
 
 if TYPE_CHECKING:
     from cosim.cnc.job import CncJobResult
@@ -63,17 +65,62 @@ def load_machine(
     ------
     ScenarioError
         For a bad file, key or value, an unknown machine type, a firmware path or drive type
-        the type does not run; :class:`cosim.plant_check.PlantFmuError` and
+        the type does not run, a value the drives cannot hold
+        (:func:`cosim.scenario_limits.check_drive_values`);
+        :class:`cosim.plant_check.PlantFmuError` and
         :class:`cosim.plant_check.PlantShapeError` (both ScenarioErrors) for a plant FMU that
         is no FMI 2.0 co-simulation FMU or does not fit the file.
     """
     sc = load_scenario(name_or_path, overrides)
     mt = check_machine(sc)
     sc = mt.effective(sc)
+    feeds: list[float] | None = None
     if check_fmu:
         md = read_plant_fmu(plant_fmu_path(sc))
         check_plant(md, sc, drive_kind=sc.machine.drive_type)
+        feeds = [feed_constant_m(md, sc, i) for i in range(len(sc.axes))]
+    elif all(ax.feed_constant_m > 0 for ax in sc.axes):
+        feeds = [ax.feed_constant_m for ax in sc.axes]
+    check_drive_values(sc, feeds, derived=mt.derived, experiments=mt.experiments)
     return sc
+
+
+def check_run_time(scenario: Scenario) -> None:
+    """Refuse a ``cosim run`` whose commissioning would simulate more than
+    ``limits.max_simulated_time_s`` (:attr:`MachineType.planned_time_s`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the planned time and the key that raises the limit.
+    """
+    mt = machine_type(scenario.machine.type)
+    if mt.planned_time_s is not None:
+        check_simulated_time(scenario, mt.planned_time_s(scenario),
+                             f"the commissioning of machine type {mt.name!r} (its "
+                             f"[experiments] or [{mt.name}] settings: durations × repeats, "
+                             "settling, moves and dwells)")
+
+
+def check_cnc_time(scenario: Scenario, moves: int, duration_s: float | None) -> None:
+    """Refuse a ``cosim cnc`` run of ``moves`` moves (or ``duration_s``) that would simulate
+    more than ``limits.max_simulated_time_s`` (:attr:`MachineType.cnc_move_s`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming the planned time and the key that raises the limit.
+    """
+    if duration_s is not None:
+        if math.isfinite(duration_s) and duration_s > 0:  # else refused by the job
+            check_simulated_time(scenario, duration_s, f"cosim cnc --duration {duration_s:g}")
+        return
+    mt = machine_type(scenario.machine.type)
+    if mt.cnc_move_s is not None and moves >= 1:
+        move_s = mt.cnc_move_s(scenario)
+        check_simulated_time(scenario, moves * move_s,
+                             f"cosim cnc --moves {moves} ({move_s:g} s each: "
+                             "experiments.move's profile and dwell_s)")
 
 
 def run_commissioning(
@@ -97,8 +144,10 @@ def run_commissioning(
     Raises
     ------
     ScenarioError
-        For an unknown machine type.
+        For an unknown machine type, or a commissioning longer than
+        ``limits.max_simulated_time_s`` (:func:`check_run_time`).
     """
+    check_run_time(scenario)
     return machine_type(scenario.machine.type).commission(scenario, out_dir, progress)
 
 
@@ -107,6 +156,7 @@ def run_cnc(scenario: Scenario, out_dir: Path, **kwargs: Any) -> CncJobResult:
     (:func:`cosim.cnc.job.run_cnc_job`; ``kwargs`` are its keyword arguments)."""
     from cosim.cnc.job import run_cnc_job  # loaded when it runs: other commands start fast
 
+    check_cnc_time(scenario, kwargs.get("moves", 2), kwargs.get("duration_s"))
     return run_cnc_job(scenario, out_dir, plan=machine_type(scenario.machine.type).cnc_plan,
                        **kwargs)
 
@@ -115,7 +165,9 @@ __all__ = [
     "ENTRY_POINT_GROUP",
     "SHIPPED_TYPES",
     "MachineType",
+    "check_cnc_time",
     "check_machine",
+    "check_run_time",
     "load_machine",
     "machine_type",
     "machine_types",

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 
 from cosim.cnc.plan import CncPlan
 from cosim.machines.registry import MachineType, register
+from cosim.machines.torque_axes import planned_time_s
 from cosim.scenario import Scenario
 
 if TYPE_CHECKING:
@@ -29,4 +30,5 @@ MACHINE_TYPE = register(MachineType(
                 "beside its analytic model",
     commission=_commission,
     cnc_plan=CncPlan(active_damping=True),
+    planned_time_s=planned_time_s,
 ))

@@ -94,7 +94,7 @@ class BendPrograms:
 class PressBrakePlan(CncPlan):
     """Bending cycles in CSP on both cylinders, each held at its own position."""
 
-    mode = OperationMode.CSP
+    modes = (OperationMode.CSP,)
     per_drive_hold = True
 
     def bring_up(self, job: JobOperations, scenario: Scenario) -> None:
@@ -122,6 +122,12 @@ def _effective(scenario: Scenario) -> Scenario:
     return drive_scenario(scenario)
 
 
+def _planned_time_s(scenario: Scenario) -> float:
+    from cosim.commissioning.pressbrake import planned_simulated_time_s
+
+    return planned_simulated_time_s(scenario)
+
+
 def _check(scenario: Scenario) -> None:
     from cosim.commissioning.pressbrake import check_pressbrake
 
@@ -136,6 +142,14 @@ MACHINE_TYPE = register(MachineType(
     effective=_effective,
     check=_check,
     cnc_plan=PressBrakePlan(),
+    experiments=(),
+    planned_time_s=_planned_time_s,
+    cnc_move_s=_planned_time_s,  # one bending cycle
+    derived={
+        "drive.gains.torque_limit_Nm": "from pressbrake.force_limit_N",
+        "drive.rated_torque_Nm": "1.25 × pressbrake.force_limit_N",
+        "drive.scale_resolution_m": "from plant.encoder_resolution",
+    },
     firmware_paths=("fast",),
     drive_types=("hydraulic",),
     firmware_path_reasons={"python": "its hydraulic axis controllers run in the FMU only"},

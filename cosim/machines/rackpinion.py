@@ -12,6 +12,7 @@ from cosim.cnc.plan import CncPlan, JobOperations
 from cosim.machine import OBJ_TENSION_TORQUE
 from cosim.machines.registry import MachineType, register
 from cosim.scenario import Scenario
+from drivers.cia402 import OperationMode
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
@@ -27,7 +28,10 @@ def _effective(scenario: Scenario) -> Scenario:
 
 
 class RackPinionPlan(CncPlan):
-    """CSV moves of the master–slave axis, with the preload M_T written first."""
+    """CSV moves of the master–slave axis, with the preload M_T written first (CSV only: the
+    slave's preload controller follows the master's velocity loop)."""
+
+    modes = (OperationMode.CSV,)
 
     def start(self, job: JobOperations, scenario: Scenario) -> None:
         """Write M_T (% of the rated torque) to the master by SDO 0x2300.1 (our virtual
@@ -36,6 +40,12 @@ class RackPinionPlan(CncPlan):
             pct = scenario.rackpinion.preload_percent
             job.sdo_write((OBJ_TENSION_TORQUE, 1, pct))
             job.event(f"preload M_T = {pct} % by SDO 0x2300.1")
+
+
+def _planned_time_s(scenario: Scenario) -> float:
+    from cosim.commissioning.rackpinion import planned_simulated_time_s
+
+    return planned_simulated_time_s(scenario)
 
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
@@ -51,6 +61,13 @@ MACHINE_TYPE = register(MachineType(
     commission=_commission,
     effective=_effective,
     cnc_plan=RackPinionPlan(),
+    experiments=("shaker", "move"),
+    planned_time_s=_planned_time_s,
+    derived={
+        "drive.gains.Kp": "rackpinion.Kp_Nms_rad / plant.r_pinion",
+        "drive.gains.Ki": "rackpinion.Kp_Nms_rad / (rackpinion.Ti_s × plant.r_pinion)",
+        "drive.gains.torque_limit_Nm": "from rackpinion.torque_limit_Nm",
+    },
     firmware_paths=("fast",),
     firmware_path_reasons={
         "python": "the torque equalisation that couples the two drives runs in the FMU; the "

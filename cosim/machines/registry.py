@@ -13,7 +13,7 @@ through the entry-point group ``feeddrive_cosim.machines`` (each entry point nam
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -39,6 +39,19 @@ def _unchanged(scenario: Scenario) -> Scenario:
 
 def _no_check(scenario: Scenario) -> None:
     return None
+
+
+def reversing_move_s(scenario: Scenario) -> float:
+    """Simulated time of one move of ``cosim cnc``'s default program (the jerk-limited
+    profile of ``[experiments.move]`` and its dwell, in whole bus cycles), s."""
+    from cosim.cnc.plan import ReversingMoves
+
+    cycle_ns = scenario.timing.bus_cycle_us * 1000
+    return ReversingMoves(scenario, 0.0, 0, cycle_ns).move_ns * 1e-9
+
+
+#: The ``[experiments.*]`` of the torque-axes commissioning (and the move of ``cosim cnc``).
+TORQUE_AXES_EXPERIMENTS = ("mechanics", "velocity_loop", "active_damping", "move")
 
 
 @dataclass(frozen=True)
@@ -68,6 +81,18 @@ class MachineType:
         The ``machine.firmware_path`` values it runs.
     drive_types : tuple of str
         The ``machine.drive_type`` values it runs.
+    experiments : tuple of str
+        The ``[experiments.*]`` sections its commissioning and its ``cosim cnc`` program run
+        (``shaker``: the tool-tip FRF that ``cosim sweep`` tabulates).
+    planned_time_s : callable, optional
+        ``planned_time_s(scenario)``: the simulated time of its commissioning, s, checked
+        against ``limits.max_simulated_time_s`` before ``cosim run`` (None: not checked).
+    cnc_move_s : callable, optional
+        ``cnc_move_s(scenario)``: the simulated time of one move (one program cycle) of
+        ``cosim cnc``, s (None: not checked).
+    derived : mapping of str to str
+        The keys :attr:`effective` sets from the type's own settings -> where from, for the
+        messages that refuse such a value.
     """
 
     name: str
@@ -79,6 +104,10 @@ class MachineType:
     firmware_paths: tuple[str, ...] = ("fast", "python")
     drive_types: tuple[str, ...] = ("servo",)
     firmware_path_reasons: dict[str, str] = field(default_factory=dict)
+    experiments: tuple[str, ...] = TORQUE_AXES_EXPERIMENTS
+    planned_time_s: Callable[[Scenario], float] | None = None
+    cnc_move_s: Callable[[Scenario], float] | None = reversing_move_s
+    derived: Mapping[str, str] = field(default_factory=dict)
 
 
 _REGISTRY: dict[str, MachineType] = {}

@@ -20,6 +20,13 @@ def _check(scenario: Scenario) -> None:
     check_torque_axes(scenario)
 
 
+def planned_time_s(scenario: Scenario) -> float:
+    """The commissioning's simulated time (loaded when asked: the job is heavy)."""
+    from cosim.commissioning.torque_axes import planned_simulated_time_s
+
+    return planned_simulated_time_s(scenario)
+
+
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
     # loaded when it runs (the job's analysis is heavy): every other command starts fast
     from cosim.commissioning.torque_axes import run_torque_axes
@@ -34,4 +41,5 @@ MACHINE_TYPE = register(MachineType(
     commission=_commission,
     check=_check,
     cnc_plan=CncPlan(active_damping=True),
+    planned_time_s=planned_time_s,
 ))

@@ -76,7 +76,6 @@ first mismatches.
 from __future__ import annotations
 
 import argparse
-import json
 import math
 from pathlib import Path
 from typing import Any
@@ -206,9 +205,11 @@ def run_replay_command(args: argparse.Namespace) -> int:
     except ReplayError as err:
         print(f"cosim replay: error: {err}", file=sys.stderr)
         return EXIT_USAGE
+    from cosim.json_out import write_json
+
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "replay.json").write_text(json.dumps(result.to_json(), indent=2) + "\n")
+    write_json(out / "replay.json", result.to_json())  # strict JSON, atomically
     print(result.text_summary())
     print(f"summary written to {out / 'replay.json'}")
     return EXIT_OK if result.identical else EXIT_CHECK_FAILED

@@ -26,6 +26,7 @@ import pytest
 
 from cosim.machines import load_machine
 from cosim.machines import run_cnc as run_cnc_job
+from cosim.signals import read_signals
 
 from .conftest import CosimProcess
 
@@ -59,7 +60,8 @@ def test_two_process_lockstep_is_bit_identical(
     # The same job with the machine in this process (the lockstep reference).
     sc = load_machine("ballscrew", JOB)
     ref = run_cnc_job(sc, tmp_path / "ref", in_process=True, moves=1)
-    remote = np.load(tmp_path / "cnc" / "signals.npz")
+    saved = read_signals(tmp_path / "cnc")
+    remote = {"t_ns": saved.t_ns, **saved.signals}
     assert np.array_equal(remote["t_ns"], ref.t_ns)
     differing = [name for name, values in ref.signals.items()
                  if not np.array_equal(remote[name], values, equal_nan=True)]
@@ -132,7 +134,7 @@ def test_dead_machine_stops_the_lockstep_cnc(
     # 20 TPDO1 frames were seen before the kill: at least 19 whole cycles (the last one may
     # have lost its TPDO2 with the machine)
     assert summary["error_kind"] == "DriveSilentError" and summary["cycles"] >= 19
-    assert np.load(tmp_path / "cnc" / "signals.npz")["t_ns"].size == summary["cycles"]
+    assert read_signals(tmp_path / "cnc").t_ns.size == summary["cycles"]
 
 
 @pytest.mark.skipif(EMULATED, reason="real-time pacing at 1 kHz is meaningless under QEMU "
