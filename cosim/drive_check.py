@@ -339,9 +339,14 @@ def live_check(bus: Any, plan: BringUpPlan, *, timeout_s: float = 1.0
 
 def run(args: argparse.Namespace) -> int:
     """Run ``cosim drive-check`` (see the module docstring); returns the exit code."""
+    from cosim.scenario_build import refuse_network_bus
+
     eds = Path(args.eds) if args.eds else None
     mode = MODES[args.mode]
     try:
+        if args.bus is not None:  # before anything is printed or opened
+            refuse_network_bus(args.bus, "--bus", allowed=args.allow_network_bus,
+                               how_to_allow="--allow-network-bus")
         if args.machine:
             config = machine_config(args.machine, args.set, args.axis, mode, eds=eds,
                                     node_id=args.node)
@@ -426,6 +431,9 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                         "position) (default CSV)")
     parser.add_argument("--bus", metavar="SPEC", help="also read the live drive on this bus, "
                         "e.g. socketcan:can0, pcan:PCAN_USBBUS1")
+    parser.add_argument("--allow-network-bus", action="store_true",
+                        help="allow a --bus whose frames leave this machine (udp_multicast, "
+                        "socketcand, a serial URL to another host)")
     parser.add_argument("--timeout", type=float, default=1.0, metavar="SECONDS",
                         help="SDO response timeout, s (default 1)")
     parser.set_defaults(func=run)

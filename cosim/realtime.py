@@ -159,8 +159,7 @@ class RealtimePacer:
         self._recent[self._cycles % RECENT_CYCLES] = jitter_ns
         self._hist[min(jitter_ns // _BIN_NS, _BINS - 1)] += 1
         self._cycles += 1
-        if jitter_ns > self._jitter_max_ns:
-            self._jitter_max_ns = jitter_ns
+        self._jitter_max_ns = max(self._jitter_max_ns, jitter_ns)
 
     def resync(self) -> None:
         """Start a new schedule at the next :meth:`wait` (after a pause in which no cycle

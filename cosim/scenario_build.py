@@ -259,20 +259,36 @@ def _validate_output(sc: Scenario) -> None:
 def _validate_bus(sc: Scenario) -> None:
     """``bus.spec`` parses, and keeps the CAN traffic on this machine unless
     ``bus.allow_network`` (:func:`drivers.bus.network_exposure`)."""
+
+    b = sc.bus
+    refuse_network_bus(b.spec, "bus.spec", allowed=b.allow_network,
+                       how_to_allow="bus.allow_network = true", bitrate=b.bitrate)
+
+
+def refuse_network_bus(text: str, key: str, *, allowed: bool, how_to_allow: str,
+                       bitrate: int | None = None) -> None:
+    """Refuse the bus ``text`` (given as ``key``: a scenario key or a command-line option)
+    when it does not parse, or when its frames leave this machine
+    (:func:`drivers.bus.network_exposure`) and ``allowed`` is False.
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``key``, the spec and, for a network bus, ``how_to_allow``.
+    """
     from drivers.bus import BusSpec, network_exposure
     from drivers.errors import BusConfigError
 
-    b = sc.bus
     try:
-        spec = BusSpec.parse(b.spec, bitrate=b.bitrate)
+        spec = BusSpec.parse(text, bitrate=bitrate)
     except BusConfigError as err:
-        raise ScenarioError(f"bus.spec = {b.spec!r}: {err}") from None
+        raise ScenarioError(f"{key} = {text!r}: {err}") from None
     reason = network_exposure(spec)
-    if reason is not None and not b.allow_network:
+    if reason is not None and not allowed:
         raise ScenarioError(
-            f"bus.spec = {b.spec!r}: {reason}; anyone on that network could read the drives' "
+            f"{key} = {text!r}: {reason}; anyone on that network could read the drives' "
             "frames and send them commands. Use a local bus (virtual, socketcan, a USB "
-            "adapter), or allow it with bus.allow_network = true")
+            f"adapter), or allow it with {how_to_allow}")
 
 
 def _validate_machine(sc: Scenario) -> None:

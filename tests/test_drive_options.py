@@ -24,13 +24,13 @@ from test_drive_reactions import (
     BOOTUP,
     RAMP_CYCLES,
     SLACK_CYCLES,
-    V0_INC_S,
     V0_M_S,
     frames_of,
+    moving_rig,
     run_to_standstill,
     speed_m_s,
 )
-from test_virtual_drive import CYCLE_NS, M_PER_INC, NODE, Rig
+from test_virtual_drive import CYCLE_NS, M_PER_INC, NODE
 
 from drivers.cia402 import State
 
@@ -54,23 +54,8 @@ def options_eds(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return eds.write(tmp_path_factory.mktemp("eds") / "options.eds")
 
 
-def _moving(eds: Path, abort_option: int = 1) -> Rig:
-    rig = Rig(eds_path=eds)
-    rig.drive.od.write(0x6007, 0, abort_option)
-    rig.drive.od.write(0x6060, 0, 9)  # CSV
-    rig.drive.od.write(0x60FF, 0, V0_INC_S)
-    rig.collect()
-    rig.start()
-    rig.enable()
-    for _ in range(100):
-        rig.cycle(rig.rpdo1(0x0F, 0))
-    assert speed_m_s(rig) == pytest.approx(V0_M_S, rel=1e-2)
-    rig.frames.clear()
-    return rig
-
-
 def test_abort_option_3_quick_stops_without_a_fault(options_eds: Path) -> None:
-    rig = _moving(options_eds, abort_option=3)
+    rig = moving_rig(options_eds, {0x6007: 3})
     try:
         rig.send(0x000, bytes((0x82, NODE)))  # NMT reset communication
         assert rig.drive.poll(rig.t_ns) is False
@@ -84,7 +69,7 @@ def test_abort_option_3_quick_stops_without_a_fault(options_eds: Path) -> None:
 
 
 def test_abort_option_2_disables_the_voltage_and_the_axis_coasts(options_eds: Path) -> None:
-    rig = _moving(options_eds, abort_option=2)
+    rig = moving_rig(options_eds, {0x6007: 2})
     try:
         rig.send(0x000, bytes((0x82, NODE)))
         assert rig.drive.poll(rig.t_ns) is False
@@ -100,7 +85,7 @@ def test_abort_option_2_disables_the_voltage_and_the_axis_coasts(options_eds: Pa
 
 
 def test_halt_option_1_ramps_on_the_profile_deceleration(options_eds: Path) -> None:
-    rig = _moving(options_eds)
+    rig = moving_rig(options_eds)
     try:
         n = run_to_standstill(rig, HALT_CYCLES + SLACK_CYCLES, rig.rpdo1(0x010F, 0))
         assert n >= HALT_CYCLES - 1, n  # 0x6084 (1 m/s²), ten times slower than 0x6085
@@ -110,7 +95,7 @@ def test_halt_option_1_ramps_on_the_profile_deceleration(options_eds: Path) -> N
 
 
 def test_sync_with_a_counter_byte_is_a_sync_when_0x1019_enables_it(options_eds: Path) -> None:
-    rig = _moving(options_eds)
+    rig = moving_rig(options_eds)
     try:
         rig.send(0x080, b"\x01")  # SYNC, counter 1
         assert rig.drive.poll(rig.t_ns) is True

@@ -11,6 +11,7 @@ segmented download buffer limit with golden SDO abort frames.
 from __future__ import annotations
 
 import struct
+from pathlib import Path
 
 import can
 import pytest
@@ -31,10 +32,12 @@ EMCY_8100 = bytes.fromhex("0081110000000000")
 BOOTUP = (0x700 + NODE, b"\x00")
 
 
-@pytest.fixture
-def moving() -> Rig:
-    """The axis in Operation enabled, CSV, at 0.1 m/s (the PI settled)."""
-    rig = Rig()
+def moving_rig(eds_path: Path | None = None, writes: dict[int, int] | None = None) -> Rig:
+    """A rig whose axis is in Operation enabled, CSV, at 0.1 m/s (the PI settled);
+    ``writes`` (index -> value of sub-index 0) go to the drive's objects first."""
+    rig = Rig(eds_path=eds_path)
+    for index, value in (writes or {}).items():
+        rig.drive.od.write(index, 0, value)
     rig.drive.od.write(0x6060, 0, 9)  # CSV
     rig.drive.od.write(0x60FF, 0, V0_INC_S)
     rig.collect()
@@ -44,6 +47,13 @@ def moving() -> Rig:
         rig.cycle(rig.rpdo1(0x0F, 0))
     assert rig.fw.omega * rig.fw.gains.feedback_scale == pytest.approx(V0_M_S, rel=1e-2)
     rig.frames.clear()
+    return rig
+
+
+@pytest.fixture
+def moving() -> Rig:
+    """The axis in Operation enabled, CSV, at 0.1 m/s (the PI settled)."""
+    rig = moving_rig()
     yield rig
     rig.close()
 

@@ -378,6 +378,25 @@ def test_a_network_bus_is_refused_unless_allowed() -> None:
     assert sc.bus.allow_network
 
 
+@pytest.mark.parametrize("args", [
+    ("drive-check", "--eds", "EDS", "--bus", "udp_multicast:239.74.163.2"),
+    ("replay", "--to", "cnc", "trace.log", "--bus", "udp_multicast:239.74.163.2"),
+], ids=["drive-check", "replay"])
+def test_commands_that_open_a_bus_refuse_a_network_one(tmp_path: Path,
+                                                        args: tuple[str, ...]) -> None:
+    """``cosim drive-check --bus`` and ``cosim replay --bus`` take the bus from the command
+    line: a bus that leaves the machine needs --allow-network-bus (nothing is opened)."""
+    from drivers.od import SERVO_DRIVE_EDS
+
+    args = tuple(str(SERVO_DRIVE_EDS) if a == "EDS" else a for a in args)
+    proc = cosim(tmp_path, *args)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "--bus = 'udp_multicast:239.74.163.2'" in proc.stderr
+    assert "--allow-network-bus" in proc.stderr
+    assert proc.stdout == ""  # refused before the plan or anything else is printed
+
+
 def test_a_network_bus_from_the_command_line_is_refused(tmp_path: Path) -> None:
     refused(tmp_path, "cnc", "ballscrew", "--no-progress", "--bus", "socketcand:can0",
             named=("bus.spec = 'socketcand:can0'", "bus.allow_network = true"))

@@ -2,8 +2,8 @@
 
 Over the bus, as on the machine:
 
-1. **bring-up** of the two hydraulic axis drives Y1 (node ``drive.node_id``) and Y2 (the
-   next node) by SDO in CSP (the CiA 402-like mapping of :mod:`cosim.hydraulic_plant`:
+1. **bring-up** of the two hydraulic axis drives Y1 and Y2 (their ``[[axes]]``
+   ``node_id``) by SDO in CSP (the CiA 402-like mapping of :mod:`cosim.hydraulic_plant`:
    one 5 µm encoder count per increment), then 0x6080 (max speed) and 0x6085 (quick-stop
    deceleration) by SDO, and Operation enabled through the CiA 402 state machine;
 2. the **CNC bending cycle** at 1 kHz in CSP, one target per cylinder from the same time

@@ -179,6 +179,9 @@ Writes replay.json (counts, first mismatches) to --out.""",
                    help="machine: scenario name or TOML file, then the trace; cnc: the trace")
     p.add_argument("--bus", help="python-can interface[:channel], e.g. socketcan:vcan0 "
                    "(required with --to cnc)")
+    p.add_argument("--allow-network-bus", action="store_true",
+                   help="allow a --bus whose frames leave this machine (udp_multicast, "
+                   "socketcand, a serial URL to another host)")
     p.add_argument("--out", default="results/replay",
                    help="folder for replay.json (default results/replay)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -220,6 +223,15 @@ def _run(args: argparse.Namespace) -> ReplayResult:
         raise ReplayError(f"--cnc-node {args.cnc_node} is outside 1..127")
     if not (math.isfinite(args.timeout_s) and args.timeout_s > 0):
         raise ReplayError(f"--timeout-s {args.timeout_s} must be > 0")
+    if args.bus:
+        from cosim.errors import ScenarioError
+        from cosim.scenario_build import refuse_network_bus
+
+        try:
+            refuse_network_bus(args.bus, "--bus", allowed=args.allow_network_bus,
+                               how_to_allow="--allow-network-bus")
+        except ScenarioError as err:
+            raise ReplayError(str(err)) from None
     if args.to == "machine":
         if len(args.inputs) != 2:
             raise ReplayError(f"--to machine takes SCENARIO TRACE, got {args.inputs}")
