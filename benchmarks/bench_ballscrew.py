@@ -6,9 +6,13 @@ Python (Python path). The drive is in CSV with a sinusoidal velocity command.
 
 Printed, measured in one run:
 
-* the real-time factor (simulated s per wall s) of the bare lockstep loop (no observers),
-  with the per-cycle signal recorder, and with every observer of ``cosim run`` (recorder,
-  bus trace to bus.log, bus load meter, Rerun recording);
+* the plant alone: the same FMU with its C firmware, one ``doStep`` per bus cycle
+  (``bench_plant.bench_stepper``), the floor of the fast path;
+* the real-time factor (simulated s per wall s) of the bare lockstep loop (no observers and
+  nothing listening on the bus: the trace's sniffer is taken off the channel,
+  :func:`bench_common.nothing_listening`), with the per-cycle signal recorder, and with every
+  observer of ``cosim run`` (recorder, bus trace to bus.log, bus load meter, Rerun
+  recording);
 * a bare fmpy loop that makes the same FMU calls per cycle (set the firmware inputs, one
   doStep of 1 ms, get the outputs and the traces) with fmpy's wrappers, and the overhead
   ratio of the full stack over it.
@@ -21,6 +25,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import shutil
 import sys
@@ -30,6 +35,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from bench_common import nothing_listening
+from bench_plant import bench_stepper
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
@@ -59,10 +66,13 @@ def bench_stack(path: str, seconds: float, observers: str, out: Path) -> float:
         }[observers]
         s.master.observers = [o for o in s.master.observers if o in keep]
         n = round(seconds * 1000)
-        t0 = time.perf_counter()
         s.cnc.program = program
-        s.master.run_cycles(n)
-        wall = time.perf_counter() - t0
+        listening = (nothing_listening(s.bus_trace.sniffer) if observers == "none"
+                     else contextlib.nullcontext())
+        with listening:
+            t0 = time.perf_counter()
+            s.master.run_cycles(n)
+            wall = time.perf_counter() - t0
         s.master.observers = list(keep)
         s.stop()
     return wall
@@ -119,17 +129,22 @@ def main() -> None:
     out = Path(tempfile.mkdtemp(prefix="bench-ballscrew-"))
     try:
         bare = bench_bare_fmpy(sim)
-        rows = [("bare fmpy loop, same FMU calls (no bus, no controller)", bare)]
+        rows = [("plant alone: FMU + C firmware, PlantStepper (fast path)",
+                 bench_stepper(ensure_fmu("ballscrew"), sim, python_path=False)),
+                ("bare fmpy loop, same FMU calls (no bus, no controller)", bare)]
         for obs in ("none", "recorder", "all"):
             wall = bench_stack(args.path, sim, obs, out / obs)
-            rows.append((f"full stack ({args.path} path), observers: {obs}", wall))
+            what = "none, nothing on the bus" if obs == "none" else obs
+            rows.append((f"full stack ({args.path} path), observers: {what}", wall))
     finally:
         shutil.rmtree(out, ignore_errors=True)
     print(f"ballscrew closed loop, {sim:g} s simulated, 8 kHz drive tick, 1 kHz SYNC lockstep, "
           "one axis, virtual bus")
-    print(f"{'case':<62} {'µs/cycle':>9} {'RTF':>7} {'× bare':>7}")
+    plant = rows[0][1]
+    print(f"{'case':<64} {'µs/cycle':>9} {'RTF':>7} {'× bare':>7} {'× plant':>8}")
     for name, wall in rows:
-        print(f"{name:<62} {1e6 * wall / (sim * 1000):9.1f} {sim / wall:7.1f} {wall / bare:7.2f}")
+        print(f"{name:<64} {1e6 * wall / (sim * 1000):9.1f} {sim / wall:7.1f} "
+              f"{wall / bare:7.2f} {wall / plant:8.2f}")
 
 
 if __name__ == "__main__":

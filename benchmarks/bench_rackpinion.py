@@ -17,6 +17,7 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import shutil
 import sys
@@ -25,6 +26,8 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench_common import nothing_listening
 
 from cosim.commissioning.rackpinion import KV_UNIT_1_S, PositionHold, drive_scenario
 from cosim.commissioning.session import CommissioningSession
@@ -47,9 +50,12 @@ def bench_axis(seconds: float, observers: bool, out: Path) -> float:
         if not observers:
             s.master.observers = []
         s.cnc.program = hold
-        t0 = time.perf_counter()
-        s.master.run_cycles(round(seconds * 1000))
-        wall = time.perf_counter() - t0
+        listening = (contextlib.nullcontext() if observers
+                     else nothing_listening(s.bus_trace.sniffer))  # "no observers": none on the bus
+        with listening:
+            t0 = time.perf_counter()
+            s.master.run_cycles(round(seconds * 1000))
+            wall = time.perf_counter() - t0
         s.master.observers = kept
         s.stop()
     return wall
