@@ -47,10 +47,11 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     scenario = load_machine(args.scenario, args.set)
     check_run_time(scenario)  # before the run folder is claimed
+    _check_view(args, scenario)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / scenario.machine.name
-    with _run_folder(args, out, "run", scenario) as folder:
+    with _run_folder(args, out, "run", scenario) as folder, _live_view(args):
         result = run_commissioning(scenario, out, progress=not args.no_progress)
     print(result.text_summary())
     return _finished(folder, EXIT_OK if result.ok else EXIT_CHECK_FAILED)
@@ -67,6 +68,116 @@ def _run_folder(args: argparse.Namespace, out: Path, command: str,
         trace = scenario.output.trace if scenario.output.bus_log else None
     return RunFolder(out, command, machine=machine, trace=trace,
                      argv=getattr(args, "argv", None))
+
+
+def _check_view(args: argparse.Namespace, scenario: Scenario) -> None:
+    """Refuse ``--view`` (before anything is simulated) when the run writes no recording or
+    its port on 127.0.0.1 is taken (rerun would fail to listen, and the run with it)."""
+    from cosim.errors import ScenarioError
+    from cosim.rerun_conventions import LOOPBACK_BIND_IP
+
+    if not args.view:
+        return
+    if not scenario.output.rerun:
+        raise ScenarioError("--view: output.rerun = false, so the run writes no recording "
+                            "to view")
+    import socket
+
+    with socket.socket() as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # as rerun's server
+        try:
+            probe.bind((LOOPBACK_BIND_IP, args.view_port))
+        except OSError as err:
+            raise ScenarioError(
+                f"--view-port {args.view_port}: {LOOPBACK_BIND_IP}:{args.view_port} cannot be "
+                f"served ({err.strerror or err}; an open Rerun viewer listens on 9876 by "
+                "default): choose a free port with --view-port") from None
+
+
+@contextlib.contextmanager
+def _live_view(args: argparse.Namespace) -> Iterator[None]:
+    """With ``--view``: the run's recording is also served over gRPC on 127.0.0.1 while the
+    run goes (:func:`cosim.rerun_recorder.live_view`); once it serves, a Rerun viewer
+    connected to it is started when there is a display, else the command to connect is
+    printed."""
+    if not args.view:
+        yield
+        return
+    from cosim.rerun_log import LiveView, live_view
+
+    with live_view(LiveView(args.view_port, on_serve=_on_serve)):
+        yield
+
+
+def _on_serve(uri: str) -> None:
+    """Start a Rerun viewer connected to ``uri`` (with a display) or say how to connect."""
+    print(f"live view: {uri} (127.0.0.1 only) serves the recording while the run goes",
+          flush=True)
+    why = "no display (neither DISPLAY nor WAYLAND_DISPLAY is set)"
+    if _has_display():
+        exe = _rerun_executable()
+        why = "no rerun executable beside this Python or on PATH"
+        if exe is not None:
+            import subprocess
+
+            try:
+                # Its own session: Ctrl-C of the run leaves the viewer open; its own server
+                # (--connect starts one on a free port) on the loopback too.
+                viewer = subprocess.Popen(
+                    [exe, "--bind", "127.0.0.1", "--connect", uri],
+                    stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL, start_new_session=True)
+            except OSError as err:
+                why = f"the viewer could not be started ({err.strerror or err})"
+            else:
+                print(f"live view: started the Rerun viewer (pid {viewer.pid}) on it",
+                      flush=True)
+                return
+    from urllib.parse import urlsplit
+
+    port = urlsplit(uri).port
+    print(f"live view: {why}; follow the run with\n"
+          f"  rerun --connect {uri}\n"
+          f"  (from another computer: ssh -L {port}:127.0.0.1:{port} to this one first; a "
+          "viewer keeps what it received when the run ends)", flush=True)
+
+
+def _has_display() -> bool:
+    """A native viewer window can open: macOS and Windows, or X11/Wayland elsewhere."""
+    if sys.platform in ("darwin", "win32"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def _rerun_executable() -> str | None:
+    """rerun-sdk's ``rerun`` beside this interpreter (a venv's bin/), else on PATH."""
+    import shutil
+
+    beside = Path(sys.executable).parent / ("rerun.exe" if sys.platform == "win32" else "rerun")
+    return str(beside) if beside.is_file() else shutil.which("rerun")
+
+
+def _view_port(text: str) -> int:
+    """``--view-port``: a TCP port 1..65535."""
+    try:
+        port = int(text)
+    except ValueError:
+        port = 0
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a TCP port (1..65535)")
+    return port
+
+
+def _add_view_options(parser: argparse.ArgumentParser) -> None:
+    """``--view`` and ``--view-port`` of a command that writes a Rerun recording."""
+    parser.add_argument(
+        "--view", action="store_true",
+        help="follow the run live in Rerun: the recording is also served over gRPC on "
+        "127.0.0.1 while the run goes; with a display a Rerun viewer connected to it is "
+        "started, else the 'rerun --connect URL' command is printed (recording.rrd is "
+        "written all the same)")
+    parser.add_argument("--view-port", type=_view_port, default=9876, metavar="PORT",
+                        help="port of the live view's gRPC server on 127.0.0.1 (default 9876)")
 
 
 def _finished(folder: RunFolder, code: int) -> int:
@@ -238,10 +349,11 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
         overrides.append(f'bus.spec="{args.bus}"')
     scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
     check_cnc_time(scenario, args.moves, args.duration)  # before the run folder is claimed
+    _check_view(args, scenario)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-cnc"
-    with _run_folder(args, out, "cnc", scenario) as folder:
+    with _run_folder(args, out, "cnc", scenario) as folder, _live_view(args):
         result = run_cnc(scenario, out, in_process=args.in_process, realtime=args.realtime,
                          moves=args.moves, duration_s=args.duration,
                          progress=not args.no_progress)
@@ -351,6 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
         "or plant.J_m=6e-4 (repeatable)",
     )
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_view_options(run)
     run.add_argument(
         "--trace", metavar="FILE",
         help="bus trace file (default bus.log); the extension picks python-can's logger: "
@@ -444,6 +557,7 @@ def build_parser() -> argparse.ArgumentParser:
     cnc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value (repeatable)")
     cnc.add_argument("--no-progress", action="store_true", help="no progress bar")
+    _add_view_options(cnc)
     cnc.set_defaults(func=_cmd_cnc)
 
     from cosim.busload_report import register as register_busload
@@ -482,28 +596,41 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-class _UnsetDefaults:
-    """Collapse the EDS reader's one-per-object "no DefaultValue" warnings into one line per
-    file at the end of a command (a vendor EDS often leaves a hundred objects without a
-    default; ``cosim drive-check`` shows what the CNC does with the ones it uses)."""
+class _Warnings:
+    """How a command shows warnings, for the time of the ``with`` block (one hook of
+    :func:`warnings.showwarning`):
+
+    * the tool's own warnings as one line ``cosim: warning: <message>`` on stderr
+      (:mod:`cosim.cli_warnings`), not in Python's ``file:line: Category`` format, which
+      names a line of python-can or of the module that called ``warn``;
+    * the EDS reader's one-per-object "no DefaultValue" warnings collapsed into one note
+      per file at the end of the command (a vendor EDS often leaves a hundred objects
+      without a default; ``cosim drive-check`` shows what the CNC does with the ones it
+      uses);
+    * foreign warnings (numpy, python-can's own, ...) as Python shows them.
+
+    The filters are Python's: a warning filtered out (``-W ignore``, ``PYTHONWARNINGS``)
+    is not shown, and a repeated one is shown once per place it comes from.
+    """
 
     def __enter__(self) -> Self:
+        from cosim.cli_warnings import one_line
         from drivers.od import EdsUnsetWarning
 
         self.counts: dict[str, int] = {}
         self._show = warnings.showwarning
         counts = self.counts
-        show = self._show
+        show = one_line(self._show)
 
-        def collapse(message: Warning | str, category: type[Warning], filename: str,
-                     lineno: int, file: Any = None, line: str | None = None) -> None:
+        def display(message: Warning | str, category: type[Warning], filename: str,
+                    lineno: int, file: Any = None, line: str | None = None) -> None:
             if issubclass(category, EdsUnsetWarning):
                 name = str(message).split(" [", 1)[0]
                 counts[name] = counts.get(name, 0) + 1
                 return
             show(message, category, filename, lineno, file, line)
 
-        warnings.showwarning = collapse
+        warnings.showwarning = display
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -561,7 +688,7 @@ def _main(args: argparse.Namespace) -> int:
     try:
         # SIGTERM (and SIGHUP) stop a run as Ctrl-C does: the recording and the trace are
         # closed, summary.json says "interrupted".
-        with signals_as_interrupt(), _UnsetDefaults():
+        with signals_as_interrupt(), _Warnings():
             return int(args.func(args))
     except (ScenarioError, OutputFolderError) as err:
         print(f"cosim: error: {err}", file=sys.stderr)

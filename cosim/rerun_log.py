@@ -8,7 +8,7 @@ their names, so ``from cosim.rerun_log import RerunRecorder`` keeps working:
 * :mod:`cosim.rerun_conventions`: the ``sim_time`` timeline, entity paths, the errors, the
   strict-mode wrapper of every rerun call, the shared input checks and column names;
 * :mod:`cosim.rerun_recorder`: :class:`RerunRecorder`, the ``.rrd`` file (and opt-in
-  loopback gRPC stream), flush and close;
+  loopback gRPC stream, also for a whole run: :func:`live_view`), flush and close;
 * :mod:`cosim.rerun_loggers`: the typed loggers the recorder inherits, scalar series
   (``send_columns`` with ``rr.Scalars.columns``, styling logged once as static data),
   text logs, PNG images (FRF and Bode plots drawn with matplotlib, since Rerun has no
@@ -37,7 +37,7 @@ from cosim.rerun_conventions import (
     RecordingNotFoundError,
 )
 from cosim.rerun_loggers import TypedLoggers
-from cosim.rerun_recorder import RerunRecorder
+from cosim.rerun_recorder import LiveView, RerunRecorder, live_view
 
 __all__ = [
     "BUS_FRAMES_ENTITY",
@@ -45,10 +45,12 @@ __all__ = [
     "TEXT_LOG_LEVELS",
     "TIMELINE",
     "Color",
+    "LiveView",
     "RecordingError",
     "RecordingInputError",
     "RecordingNotFoundError",
     "RerunRecorder",
     "TypedLoggers",
     "default_blueprint",
+    "live_view",
 ]

@@ -6,7 +6,9 @@ batches, of data through the typed loggers it inherits (:mod:`cosim.rerun_logger
 
 The recording is saved to an ``.rrd`` file with a default blueprint stored inside it
 (:mod:`cosim.rerun_blueprint`). Serving a viewer is opt-in and binds the loopback address
-only (rerun's own default bind is every interface). :meth:`RerunRecorder.flush` writes the
+only (rerun's own default bind is every interface): per recorder (``serve_grpc_port``), or
+for the first recorder a run opens inside :func:`live_view` (``cosim run/cnc --view``, whose
+machine types open their recorders themselves). :meth:`RerunRecorder.flush` writes the
 chunks logged so far, so a hard crash loses only what came after it.
 """
 
@@ -15,7 +17,7 @@ from __future__ import annotations
 import errno
 import os
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
@@ -38,6 +40,49 @@ from cosim.rerun_loggers import TypedLoggers, _EntityState
 #: Free bytes below which a failed write of the recording is taken for a full disk (rerun's
 #: messages are up to a few MB).
 _FULL_BYTES = 8 << 20
+
+
+class LiveView:
+    """A loopback gRPC server for the first recording opened inside :func:`live_view`.
+
+    Parameters
+    ----------
+    port : int
+        The server's port on 127.0.0.1 (1..65535).
+    on_serve : callable or None
+        Called with the server's URI (``rerun+http://127.0.0.1:PORT/proxy``) once the
+        recorder serves, e.g. to print it or to start a viewer connected to it.
+
+    Attributes
+    ----------
+    uri : str or None
+        The URI once a recorder serves this view (None before, and when the run opened no
+        recording).
+    """
+
+    def __init__(self, port: int, on_serve: Callable[[str], None] | None = None) -> None:
+        if not 1 <= int(port) <= 65535:
+            raise RecordingInputError(f"live view port {port} must be in 1..65535")
+        self.port = int(port)
+        self.on_serve = on_serve
+        self.uri: str | None = None
+
+
+#: The view of the :func:`live_view` block being run, if any.
+_LIVE_VIEW: LiveView | None = None
+
+
+@contextmanager
+def live_view(view: LiveView) -> Iterator[LiveView]:
+    """For the time of the block, the first :class:`RerunRecorder` opened without a
+    ``serve_grpc_port`` also serves ``view`` (its file is written all the same); the
+    recorders opened after it write their files only (one server per port)."""
+    global _LIVE_VIEW
+    previous, _LIVE_VIEW = _LIVE_VIEW, view
+    try:
+        yield view
+    finally:
+        _LIVE_VIEW = previous
 
 
 class RerunRecorder(TypedLoggers):
@@ -66,8 +111,9 @@ class RerunRecorder(TypedLoggers):
     serve_grpc_port : int or None
         Opt-in: also serve the recording over gRPC on ``127.0.0.1:serve_grpc_port`` so a
         viewer can follow the run live (``rerun --connect <uri>``). None (the default)
-        serves nothing. Port 0 is refused because rerun does not report the port the OS
-        picks.
+        serves nothing, or the view of the enclosing :func:`live_view` block when no
+        recorder has served it yet. Port 0 is refused because rerun does not report the port
+        the OS picks.
 
     Raises
     ------
@@ -95,6 +141,11 @@ class RerunRecorder(TypedLoggers):
             raise RecordingNotFoundError(
                 f"folder {str(path.parent)!r} of the recording does not exist"
             )
+        view = _LIVE_VIEW if serve_grpc_port is None else None
+        if view is not None and view.uri is None:
+            serve_grpc_port = view.port
+        else:
+            view = None
         if serve_grpc_port is not None and not 1 <= int(serve_grpc_port) <= 65535:
             raise RecordingInputError(f"serve_grpc_port={serve_grpc_port} must be in 1..65535")
         self._path = path
@@ -117,6 +168,14 @@ class RerunRecorder(TypedLoggers):
                 server = rr.GrpcServerSink(bind_ip=LOOPBACK_BIND_IP, port=int(serve_grpc_port))
                 self._rec.set_sinks(rr.FileSink(path), server, default_blueprint=bp)
                 self._grpc_uri = f"rerun+http://{LOOPBACK_BIND_IP}:{int(serve_grpc_port)}/proxy"
+        if view is not None and self._grpc_uri is not None:
+            view.uri = self._grpc_uri
+            if view.on_serve is not None:
+                try:
+                    view.on_serve(self._grpc_uri)
+                except BaseException:
+                    self.close()  # the caller never gets the recorder to close
+                    raise
 
     # -- properties ---------------------------------------------------------------------
 

@@ -19,11 +19,13 @@ variable table when the FMU is loaded.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import tomllib
 import warnings
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from cosim.errors import ScenarioError
 from cosim.scenario_build import apply_overrides, parse_pdo_mappings, scenario_from_dict
@@ -70,12 +72,16 @@ def scenario_path(name_or_path: str) -> Path:
         When neither a file nor a shipped scenario of that name exists.
     """
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+    if p.suffix == ".toml" or p.is_file():
         if not p.is_file():
             raise ScenarioError(f"scenario file {str(p)!r} does not exist")
         return p
+    # A folder of that name (e.g. an output folder in the working directory) is no machine
+    # file: the shipped machine of the name is meant.
     shipped = resources.files("cosim") / "scenarios" / f"{name_or_path}.toml"
     if not shipped.is_file():
+        if p.exists():
+            raise ScenarioError(f"scenario file {str(p)!r} is not a file")
         raise ScenarioError(
             f"unknown scenario {name_or_path!r}; shipped: {', '.join(shipped_scenarios())}"
         )
@@ -110,12 +116,46 @@ def load_scenario(name_or_path: str, overrides: list[str] | None = None) -> Scen
         raise ScenarioError(f"{path}: not UTF-8 text ({err})") from err
     except ValueError as err:  # an integer of thousands of digits
         raise ScenarioError(f"{path}: {str(err).split(';')[0]}") from None
-    apply_overrides(data, overrides or [])
+    overrides = list(overrides or [])
     try:
-        sc = scenario_from_dict(data)
+        return _built(data, overrides, path)
     except ScenarioError as err:
-        raise ScenarioError(f"{path.name}: {err}") from None
-    return _resolve_paths(sc, path)
+        if str(err).startswith("--set "):  # a malformed item (apply_overrides)
+            raise
+        raise ScenarioError(f"{_origin(data, overrides, path, str(err))}: {err}") from None
+
+
+def _built(data: dict[str, Any], overrides: list[str], path: Path) -> Scenario:
+    """The scenario of the document ``data`` (left unchanged) with ``overrides`` applied,
+    its files resolved; a ScenarioError says what is wrong, without saying where."""
+    data = apply_overrides(copy.deepcopy(data), overrides)
+    return _resolve_paths(scenario_from_dict(data), path)
+
+
+def _origin(data: dict[str, Any], overrides: list[str], path: Path, message: str) -> str:
+    """Where the error ``message`` of the file ``path`` with ``overrides`` comes from: the
+    first ``--set`` item that brings it (``--set KEY=VALUE``), else the file's name (a file
+    that fails the same way without the overrides is the file's own error)."""
+    before: str | None = None
+    for k in range(len(overrides) + 1):
+        try:
+            _built(data, overrides[:k], path)
+            now = None
+        except ScenarioError as err:
+            now = str(err)
+        if now == message and before != message:
+            return path.name if k == 0 else f"--set {_shortened(overrides[k - 1])}"
+        before = now
+    return path.name
+
+
+def _shortened(item: str, limit: int = 60) -> str:
+    """A ``KEY=VALUE`` item for a message: its value cut to fit ``limit`` characters (the
+    message repeats the value as read)."""
+    if len(item) <= limit:
+        return item
+    key, _, value = item.partition("=")
+    return f"{key}={value[:max(8, limit - len(key) - 2)]}…"
 
 
 def _relative_file(value: str, key: str, path: Path) -> str:
@@ -123,7 +163,7 @@ def _relative_file(value: str, key: str, path: Path) -> str:
     p = Path(value).expanduser()
     p = p if p.is_absolute() else (path.parent / p)
     if not p.is_file():
-        raise ScenarioError(f"{path.name}: {key} = {value!r}: no such file ({p})")
+        raise ScenarioError(f"{key} = {value!r}: no such file ({p})")
     return str(p.resolve())
 
 
@@ -138,10 +178,10 @@ def _eds_file(value: str, key: str, path: Path, node_id: int) -> str:
         try:
             ObjectDictionary.from_eds(eds, node_id)
         except EdsError as err:
-            raise ScenarioError(f"{path.name}: {key} = {value!r} is not a usable EDS: "
+            raise ScenarioError(f"{key} = {value!r} is not a usable EDS: "
                                 f"{err}") from None
         except OSError as err:
-            raise ScenarioError(f"{path.name}: {key} = {value!r} cannot be read: "
+            raise ScenarioError(f"{key} = {value!r} cannot be read: "
                                 f"{err.strerror or type(err).__name__}") from None
     return eds
 

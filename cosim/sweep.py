@@ -24,6 +24,7 @@ import signal
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
@@ -32,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from cosim.cli_warnings import one_line
 from cosim.errors import ScenarioError
 from cosim.run_folder import step_done
 
@@ -158,11 +160,13 @@ def run_point(scenario: str, overrides: list[str], out_dir: str) -> dict[str, An
     keep = (frf.f_Hz >= band[0] - 5) & (frf.f_Hz <= band[1] + 5)
     w = 2 * np.pi * frf.f_Hz[keep]
     compliance = -np.asarray(frf.H)[keep].reshape(-1) / w**2
+    coherence = None if frf.coherence is None else np.asarray(frf.coherence)[keep].reshape(-1)
     return {
         "tool_tip_mode": result.summary["tool_tip_mode"],
         "realtime_factor": result.summary["realtime_factor"],
         "f_Hz": frf.f_Hz[keep],
         "compliance": compliance,
+        "coherence": coherence,  # that of the accelerance: a/F and X/F differ by -ω²
     }
 
 
@@ -205,6 +209,17 @@ def _point_label(point: dict[str, float]) -> str:
 def _point_overrides(point: dict[str, float], overrides: Sequence[str]) -> list[str]:
     """The ``--set`` items of one point: the sweep's own, then the point's values."""
     return [*overrides, *(f"{PARAM_ALIASES.get(k, k)}={v!r}" for k, v in point.items())]
+
+
+def _param_blamed(message: str, point: dict[str, float], overrides: Sequence[str]) -> str:
+    """``message`` of a point's load error, blaming ``--param NAME=v`` rather than the
+    ``--set`` item the point's value became (:func:`cosim.scenario.load_scenario` names the
+    item that brings an error)."""
+    for name, value in point.items():
+        item = f"{PARAM_ALIASES.get(name, name)}={value!r}"
+        if item not in overrides and message.startswith(f"--set {item}: "):
+            return f"--param {name}={value:g}: {message[len(item) + 8:]}"
+    return message
 
 
 #: The experiment whose tool-tip mode the sweep tabulates (``[experiments.shaker]``).
@@ -259,7 +274,8 @@ def check_sweep(
             check_run_time(load_machine(scenario, _point_overrides(point, overrides),
                                         check_fmu=False))
         except ScenarioError as err:
-            raise ScenarioError(f"sweep point {_point_label(point)}: {err}") from None
+            raise ScenarioError(f"sweep point {_point_label(point)}: "
+                                f"{_param_blamed(str(err), point, overrides)}") from None
     if lft:
         from cosim.commissioning.identification import planned_simulated_time_s
         from cosim.scenario_limits import check_simulated_time
@@ -419,7 +435,7 @@ def run_sweep(
         result.rows.append({**point, **{k: mode[k] for k in TABLE_COLUMNS[:-1]},
                             "source": "simulated"})
         result.frfs.append({"point": point, "f_Hz": out["f_Hz"], "compliance": out["compliance"],
-                            "source": "simulated"})
+                            "coherence": out.get("coherence"), "source": "simulated"})
         if P is not None:
             pred, lft_mode = lft_prediction(P, load_machine(scenario, task[1], check_fmu=False))
             result.rows.append({**point, **lft_mode, "source": "lft"})
@@ -474,7 +490,8 @@ def _run_pool(tasks: list[tuple[str, list[str], str]],
 
 
 def _worker_init(parent_pid: int) -> None:
-    """Start of each sweep worker: die with the parent, and leave Ctrl-C to it.
+    """Start of each sweep worker: die with the parent, leave Ctrl-C to it, and show the
+    tool's warnings as the CLI does (:mod:`cosim.cli_warnings`).
 
     On Linux the kernel sends the worker SIGTERM when the parent dies (``prctl
     PR_SET_PDEATHSIG``, even by SIGKILL); a parent that died before that was armed is
@@ -483,6 +500,7 @@ def _worker_init(parent_pid: int) -> None:
     stops them (:func:`_stop_workers`).
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    warnings.showwarning = one_line(warnings.showwarning)
     armed = False
     if sys.platform.startswith("linux"):
         try:
@@ -589,10 +607,21 @@ def write_table(result: SweepResult, out_dir: Path) -> None:
 
 def _plot(result: SweepResult, out_dir: Path) -> None:
     from cosim.analysis.frf import Frf
-    from cosim.plots import bode_plot
+    from cosim.plots import bode_plot, darker
 
-    frfs = [Frf(f_Hz=d["f_Hz"], H=d["compliance"]) for d in result.frfs]
-    labels = [", ".join(f"{k} {v:g}" for k, v in d["point"].items()) + f" ({d['source']})"
+    frfs = [Frf(f_Hz=d["f_Hz"], H=d["compliance"], coherence=d.get("coherence"),
+                input_label="F", output_labels=("X",), input_unit="N", output_units=("m",))
+            for d in result.frfs]
+    labels = [", ".join(f"{k} {v:g}" for k, v in d["point"].items())
+              + (" simulated (H1)" if d["source"] == "simulated" else " LFT prediction")
               for d in result.frfs]
-    bode_plot(out_dir / "frf_overlay.png", frfs, title="Tool-tip compliance X/F per sweep point",
-              labels=labels, show_coherence=False)
+    points = list(dict.fromkeys(_point_label(d["point"]) for d in result.frfs))
+    colors = [f"C{points.index(_point_label(d['point'])) % 10}" for d in result.frfs]
+    # simulated: solid; the LFT prediction of the same point dashed, darker, on top
+    styles = [{"color": c, "ls": "-", "lw": 2.0} if d["source"] == "simulated"
+              else {"color": darker(c), "ls": "--", "lw": 1.2, "zorder": 3}
+              for c, d in zip(colors, result.frfs, strict=True)]
+    bode_plot(out_dir / "frf_overlay.png", frfs,
+              title="Tool-tip compliance X/F per sweep point: simulated (solid) and LFT "
+                    "prediction (dashed)",
+              labels=labels, quantities=["X/F"] * len(frfs), styles=styles)

@@ -441,7 +441,8 @@ class VirtualServoDrive:
                 (0x2200, 2, round(units.feed_m_per_rev * 1e9),
                  f"feed = {units.feed_m_per_rev:g} m/rev"),
                 (0x6072, 0, round(gains.torque_limit_Nm / units.rated_torque_Nm * 1000.0),
-                 f"torque_limit_Nm = {gains.torque_limit_Nm:g} ‰ of the rated torque"),
+                 (f"torque_limit_Nm = {gains.torque_limit_Nm:g} N m (0x6072 in ‰ of the "
+                  f"rated torque {units.rated_torque_Nm:g} N m)")),
             ]
             values += [(0x2000, sub, float(getattr(gains, name)), f"gain {name}")
                        for name, sub in GAIN_SUBINDEX.items()]
@@ -1128,7 +1129,7 @@ class VirtualServoDrive:
                 return self._target_fault(
                     index,
                     f"{what} step {target - previous} {unit} in one cycle is "
-                    f"{speed:.0f} {unit}/s, above 0x6080 = {int(self._e_max_speed.value)} rpm",
+                    f"{speed:.0f} {unit}/s, above {self._max_speed_text()}",
                 )
             self._prev_position_target = target
             self.firmware.set_command(
@@ -1145,7 +1146,7 @@ class VirtualServoDrive:
                 return self._target_fault(
                     0x60FF,
                     f"target velocity {target} + offset {velocity_offset} {unit}/s above "
-                    f"0x6080 = {int(self._e_max_speed.value)} rpm ({max_speed:.0f} {unit}/s)",
+                    f"{self._max_speed_text()}",
                 )
             self._prev_position_target = None
             self.firmware.set_command(
@@ -1178,6 +1179,15 @@ class VirtualServoDrive:
                 why = "not supported in this drive"
             return self._target_fault(0x6060, f"mode of operation {mode} (0x6060): {why}")
         return True
+
+    def _max_speed_text(self) -> str:
+        """0x6080 for a message: in its own unit (rpm of the drive's revolution, in position
+        units) and as a speed in position units and in m/s."""
+        units = self.units
+        pu_s = units.max_speed_pu_s
+        return (f"0x6080 max motor speed = {int(self._e_max_speed.value)} rpm of "
+                f"{units.units.position_units_per_rev} {units.position_unit}/rev "
+                f"({pu_s:.0f} {units.position_unit}/s, {pu_s * units.m_per_pu:.4g} m/s)")
 
     def _target_fault(self, index: int, message: str) -> bool:
         self._fault(EmcyCode.PARAMETER_ERROR, message, struct.pack("<HB", index, 0))

@@ -127,6 +127,34 @@ def test_outputs_summary_report_recording_and_bus_log(bend: CommissioningResult)
     assert any("Operation enabled" in t for t in texts)
 
 
+def test_parallelism_is_one_signal_in_recording_summary_report_and_watch(
+        bend: CommissioningResult) -> None:
+    from cosim.commissioning.pressbrake import PARALLELISM
+    from cosim.rerun_read import read_recording
+
+    out = bend.out_dir
+    summary = json.loads((out / "summary.json").read_text())
+    data = read_recording(out / "recording.rrd", "/pressbrake/**")
+    _, dev = data[PARALLELISM]
+    _, fe1 = data["/pressbrake/y1/following_error"]
+    _, fe2 = data["/pressbrake/y2/following_error"]
+    cyc = np.isfinite(dev)
+    peak = float(np.max(np.abs(dev[cyc])))
+    assert peak == summary["bend"]["parallelism_max_m"]
+    np.testing.assert_array_equal(dev[cyc], fe1[cyc] - fe2[cyc])
+    # the CNC's watch saw the same deviation (the recorder's sample after each cycle is the
+    # watch's at the next one)
+    watch = bend.artifacts["deviation"]
+    np.testing.assert_array_equal(watch, dev[cyc][: watch.size])
+    assert f"{peak * 1e6:.1f}" in (out / "report.md").read_text()
+    verdict = next(v for v in summary["verdicts"] if "parallelism" in v["criterion"])
+    assert verdict["limit"] == 1e-3 and verdict["passed"]
+    # the bus fit fails on classic CAN at 1 Mbit/s, as a warning: the run passes
+    bus = [v for v in summary["verdicts"] if v["criterion"].startswith("bus fit")]
+    assert bus and all(v["advisory"] and not v["passed"] for v in bus)
+    assert summary["ok"] is True
+
+
 # ====================================================================== bad input
 
 

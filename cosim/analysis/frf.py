@@ -16,7 +16,7 @@ tells where the estimate can be trusted (γ² → 1 for a linear, noise-free pat
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import control as ct
@@ -343,6 +343,29 @@ def h1_frf(
         input_unit,
         tuple(output_units) if output_units is not None else ("",) * n_out,
     )
+
+
+def zoh_aligned(frf: Frf, tick_s: float) -> Frf:
+    """The FRF of a held input against a response sampled at the end of each tick, as the
+    continuous system's FRF.
+
+    An input sample k held over tick k and the response sampled at its end relate as
+    ``G·H_zoh·e^{jωT} = G·(e^{jωT} − 1)/(jωT)``: half a tick of apparent advance (a fit
+    would give a negative pure delay, −T/2 = −62.5 µs at 8 kHz) and the hold's magnitude
+    droop. That factor is divided out here.
+
+    Parameters
+    ----------
+    frf : Frf
+        The measured FRF (one or several outputs).
+    tick_s : float
+        The sample period T, s.
+    """
+    jwT = 2j * np.pi * frf.f_Hz * tick_s
+    with np.errstate(invalid="ignore", divide="ignore"):
+        factor = np.where(jwT == 0, 1.0, (np.exp(jwT) - 1.0) / np.where(jwT == 0, 1.0, jwT))
+    H = np.asarray(frf.H)
+    return replace(frf, H=H / (factor if H.ndim == 1 else factor[:, None]))
 
 
 def frf_from_model(

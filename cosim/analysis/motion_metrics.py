@@ -12,7 +12,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cosim.errors import AnalysisError
 
-__all__ = ["max_following_error", "overshoot", "settling_time"]
+__all__ = ["max_following_error", "overshoot", "peak_error", "settling_time"]
 
 
 def _series(name: str, x: ArrayLike, n: int | None = None) -> NDArray[np.float64]:
@@ -65,12 +65,45 @@ def max_following_error(
     tt = _time(t)
     d = _series("demand", demand, tt.size)
     a = _series("actual", actual, tt.size)
+    return peak_error(tt, d - a, window_s=window_s)
+
+
+def peak_error(
+    t: ArrayLike,
+    error: ArrayLike,
+    *,
+    window_s: tuple[float, float] | None = None,
+) -> float:
+    """Largest |error| of an error signal already formed (e.g. the recorded following
+    error, or the press brake's parallelism deviation), in its unit.
+
+    Parameters
+    ----------
+    t : array_like
+        Sample times, s, strictly increasing.
+    error : array_like
+        The error on ``t``.
+    window_s : (float, float), optional
+        Only samples with ``window_s[0] <= t <= window_s[1]`` count.
+
+    Returns
+    -------
+    float
+        Maximum absolute error; ``inf`` if any sample in the window is NaN or infinite.
+
+    Raises
+    ------
+    AnalysisError
+        If the lengths differ, ``t`` is not increasing, or the window holds no sample.
+    """
+    tt = _time(t)
+    e = _series("error", error, tt.size)
     sel = np.ones(tt.size, dtype=bool)
     if window_s is not None:
         sel = (tt >= window_s[0]) & (tt <= window_s[1])
         if not np.any(sel):
             raise AnalysisError(f"window {window_s} s holds no sample of t")
-    err = np.abs(d[sel] - a[sel])
+    err = np.abs(e[sel])
     if not np.all(np.isfinite(err)):
         return float("inf")
     return float(np.max(err))

@@ -266,6 +266,7 @@ def fit_rational(
     weights: Weights = "coherence",
     delay_init_s: float | None = None,
     max_delay_s: float | None = None,
+    min_delay_s: float | None = None,
 ) -> RationalFit:
     """Fit ``K·Π(s − z)/Π(s − p)·s^−i·exp(−sτ)`` to a single-output FRF in a band.
 
@@ -290,6 +291,11 @@ def fit_rational(
         starting delays in ``[−max_delay_s/4, max_delay_s]`` are tried.
     max_delay_s : float, optional
         Bound on |τ|, s; default a quarter period at the top of the band (90° of phase).
+    min_delay_s : float, optional
+        Lower bound on τ, s (default ``−max_delay_s``). ``0.0`` keeps the delay causal: a
+        pure delay below zero is not physical, and a fit that wants one says the FRF's
+        input and output samples are misaligned (e.g. a held input against a response
+        sampled at the end of the tick, :func:`cosim.analysis.frf.zoh_aligned`).
 
     Returns
     -------
@@ -315,12 +321,18 @@ def fit_rational(
     if not np.isfinite(max_delay_s) or max_delay_s <= 0:
         raise AnalysisError(f"max_delay_s = {max_delay_s} must be positive and finite")
     tau_max = max_delay_s * w_ref  # normalised delay bound
+    if min_delay_s is None:
+        min_delay_s = -max_delay_s
+    if not np.isfinite(min_delay_s) or min_delay_s > max_delay_s:
+        raise AnalysisError(f"min_delay_s = {min_delay_s} must be finite and <= max_delay_s "
+                            f"= {max_delay_s}")
+    tau_min = max(min_delay_s, -max_delay_s) * w_ref
     if delay_init_s is not None:
         if not np.isfinite(delay_init_s):
             raise AnalysisError(f"delay_init_s = {delay_init_s} is not finite")
         taus = [delay_init_s * w_ref]
     elif fit_delay:
-        taus = list(np.linspace(-0.25 * tau_max, tau_max, 11))
+        taus = list(np.linspace(max(-0.25 * tau_max, tau_min), tau_max, 11))
     else:
         taus = [0.0]
     logH = np.log(H)
@@ -335,7 +347,7 @@ def fit_rational(
         zf = _factorise(_roots(b, n_zeros), +1)
         pf = _factorise(_roots(a, n_poles), -1)
         model = _LogModel([f for f, _ in zf + pf], integrator, fit_delay, float(tau))
-        tau_c = float(np.clip(tau, -tau_max, tau_max))
+        tau_c = float(np.clip(tau, tau_min, tau_max))
         th0 = np.array([0.0] + [c for _, cs in zf + pf for c in cs]
                        + ([tau_c] if fit_delay else []))
         # K of the factored form: the SK model over the factor product at mid-band.
@@ -359,7 +371,7 @@ def fit_rational(
         lb = np.full(th0.size, -np.inf)
         ub = np.full(th0.size, np.inf)
         if fit_delay:
-            lb[-1], ub[-1] = -tau_max, tau_max
+            lb[-1], ub[-1] = tau_min, tau_max
 
         def fun(th: NDArray[np.float64], model: _LogModel = model) -> NDArray[np.float64]:
             lh, _ = model.log_h(th, x)

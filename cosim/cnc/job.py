@@ -42,6 +42,7 @@ from cosim.cnc.bus_master import BusMaster
 from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.plan import CncPlan, CncProgram, ReversingMoves
+from cosim.cnc.position_loop import following_error
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of, feed_constants_of
 from cosim.errors import CommissioningError, CosimError, OutputWriteError, ScenarioError
 from cosim.master import CycleLoop, LockstepMaster
@@ -311,8 +312,8 @@ class CncJob:
         x = a.scale_position_m if self._scale_feedback else a.position_m
         v_cmd = cnc.target if self.mode is OperationMode.CSV else math.nan
         others = [v for ax in cnc.axes[1:] for v in (ax.actual.position_m, ax.actual.torque_Nm)]
-        return (demand, x, a.position_m, demand - x, v_cmd, a.velocity_m_s, a.torque_Nm,
-                float(a.statusword or 0), *others)
+        return (demand, x, a.position_m, following_error(demand, x), v_cmd, a.velocity_m_s,
+                a.torque_Nm, float(a.statusword or 0), *others)
 
     def configs_for(self, mode: OperationMode) -> list[DriveConfig]:
         """The bring-up configuration of every drive of the scenario for ``mode``."""

@@ -21,6 +21,14 @@ from cosim.cnc.profile import JerkLimitedProfile
 from cosim.errors import ScenarioError
 
 
+def following_error(demand_m: float, actual_m: float) -> float:
+    """The following error: the demand at the instant the drive latched the actual position
+    minus that position, m. The one definition of the position loop, the CNC job's and the
+    commissioning session's recorded signal, ``summary.json`` and the report (works on
+    arrays as well)."""
+    return demand_m - actual_m
+
+
 class PositionLoop:
     """A P position loop with velocity feed-forward following a jerk-limited profile.
 
@@ -76,5 +84,5 @@ class PositionLoop:
         t_cmd = (time_ns - self.t0_ns) * 1e-9 + self.lead_s
         at = self.profile.at
         self.demand_m = at(t_meas)[0]
-        self.following_error_m = self.demand_m - x
+        self.following_error_m = following_error(self.demand_m, x)
         return self.ff * at(t_cmd)[1] + self.Kv * self.following_error_m

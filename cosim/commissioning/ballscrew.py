@@ -22,10 +22,21 @@ from cosim.analysis.deviation import deviation_fields
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.commissioning.torque_axes import AxisRun, run_torque_axes
+from cosim.commissioning.verdict import Verdict, at_most
 from cosim.scenario import Scenario
 
 #: The entity of the axis, ``/{machine}/{axis}`` of the shipped machine file.
 ENTITY = "/ballscrew/x"
+#: The modal figures checked against the model discretised at the drive tick (as the
+#: firmware runs), and the largest |deviation| accepted for each quantity, %.
+MODEL_FIGURES = (
+    ("open-loop motor mode", ("open_loop", "motor_mode")),
+    ("table anti-resonance", ("open_loop", "table_antiresonance")),
+    ("velocity loop", ("velocity_loop",)),
+    ("velocity loop with active damping", ("velocity_loop_active_damping",)),
+)
+MODEL_TOLERANCE_PERCENT = {"wn_rad_s": 1.0, "zeta": 5.0, "peak_attenuation_dB": 5.0}
+_QUANTITY = {"wn_rad_s": "ω_n", "zeta": "ζ", "peak_attenuation_dB": "peak attenuation"}
 
 
 def _with_deviation(analytic: dict[str, Any], measured: dict[str, Any]) -> dict[str, Any]:
@@ -83,6 +94,23 @@ def _model(sc: Scenario, session: CommissioningSession, runs: list[AxisRun],
     }
 
 
+def model_verdicts(summary: dict[str, Any]) -> list[Verdict]:
+    """The deviation of each measured modal figure from the 8 kHz model
+    (``analytic.discrete``): |deviation| in % against :data:`MODEL_TOLERANCE_PERCENT`."""
+    out: list[Verdict] = []
+    disc = summary["analytic"]["discrete"]
+    for label, path in MODEL_FIGURES:
+        block = disc
+        for key in path:
+            block = block[key]
+        for q, tol in MODEL_TOLERANCE_PERCENT.items():
+            dev = block.get(f"deviation_{q}_percent")
+            if dev is not None:
+                out.append(at_most(f"{label}: {_QUANTITY[q]} deviation from the 8 kHz model "
+                                   "(absolute)", abs(dev), tol, "%"))
+    return out
+
+
 def run_ballscrew(
     scenario: Scenario, out_dir: Path, *, progress: bool = True
 ) -> CommissioningResult:
@@ -101,4 +129,4 @@ def run_ballscrew(
     from cosim.commissioning.ballscrew_report import write_ballscrew_report
 
     return run_torque_axes(scenario, out_dir, progress=progress, model=_model,
-                           report=write_ballscrew_report)
+                           report=write_ballscrew_report, criteria=model_verdicts)

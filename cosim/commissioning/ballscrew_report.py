@@ -8,6 +8,7 @@ from cosim.analysis.deviation import format_deviation_of, unmodelled_statement
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.torque_axes_report import bus_table, move_table
+from cosim.commissioning.verdict import verdict_section
 from cosim.report import Section, Table, event_table, write_report
 
 _ROWS = (
@@ -72,6 +73,7 @@ def write_ballscrew_report(result: CommissioningResult, out_dir: Path) -> Path:
     load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [
+        verdict_section(result.verdicts),
         Section("Summary", [
             (f"Machine `{s['machine']}`, drive firmware on the **{s['firmware_path']}** path. "
              f"Simulated {s['simulated_time_s']:.2f} s at a real-time factor of "
@@ -96,9 +98,6 @@ def write_ballscrew_report(result: CommissioningResult, out_dir: Path) -> Path:
         Section("Bus", load_text, [bus, *load_tables], [("bus load", out_dir / "bus_load.png")]),
         Section("Commissioning log", [], [log]),
     ]
-    failed = [k for k, v in result.checks.items() if not v]
-    if failed:
-        sections[0].text.append("**Failed checks:** " + ", ".join(failed))
     return write_report(
         out_dir / "report.md", "Commissioning report: ballscrew feed drive", sections
     )

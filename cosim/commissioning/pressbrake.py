@@ -25,11 +25,15 @@ runs (:func:`check_pressbrake`).
 ``summary.json`` (SI units): ``bend.depth_error_m`` = plant position after the last dwell
 cycle minus the programmed depth, [Y1, Y2]; ``bend.tilt_rad`` the FMU's ram tilt then;
 ``bend.max_overshoot_m`` the largest excursion beyond the programmed depth up to the end of
-the dwell (either side); ``bend.parallelism_max_m`` the largest ``|(y2 − y1) − programmed
-offset|`` over the cycle (plant positions); ``bend.cycle_time_s`` from the first target to
+the dwell (either side); ``bend.parallelism_max_m`` the largest
+``|(y2 − y1) − (d2 − d1)|`` over the cycle, with the TPDO positions and the targets d they
+answer (:func:`parallelism_deviation`: the CNC's watch, and the recording's
+``/pressbrake/parallelism_deviation`` whose peak it is); ``bend.cap_pressure_limit_Pa``
+the axis controllers' limits; ``bend.cycle_time_s`` from the first target to
 both cylinders back within 0.1 mm of the start; ``supply_pressure`` min/max over the cycle;
 ``realtime_factor`` simulated over wall-clock time of the lockstep cycles (CAN included);
-``bus_load_table`` the cyclic budget on classic CAN and CAN FD (:mod:`cosim.busload_report`).
+``bus_load_table`` the cyclic budget on classic CAN and CAN FD (:mod:`cosim.busload_report`);
+``verdicts`` and ``ok`` the criteria (:func:`pressbrake_verdicts`).
 """
 
 from __future__ import annotations
@@ -43,12 +47,15 @@ from typing import Any
 import numpy as np
 
 from cosim.analysis import hydraulics as hyd
-from cosim.analysis.frf import h1_frf
-from cosim.analysis.modal import dominant_mode, fit_rational
+from cosim.analysis.frf import Frf, h1_frf
+from cosim.analysis.modal import RationalFit, dominant_mode, fit_rational
+from cosim.analysis.motion_metrics import peak_error
 from cosim.busload_report import run_entry
 from cosim.cnc.axis_node import CncAxisNode
+from cosim.cnc.position_loop import following_error
 from cosim.commissioning.result import CommissioningResult
-from cosim.commissioning.session import CommissioningSession
+from cosim.commissioning.session import CommissioningSession, DerivedSignal
+from cosim.commissioning.verdict import Verdict, at_least, at_most, bus_fit_of
 from cosim.errors import AnalysisError, CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
 from cosim.plant import PlantStepper
@@ -57,7 +64,9 @@ from cosim.scenario_limits import check_units
 from drivers.cia402 import OperationMode
 
 ENTITY = "/pressbrake/y1"  # the first axis of the machine file; Y2 is /pressbrake/y2
-PLOTS = {"bend": "bend_cycle.png"}
+#: The recorded Y1/Y2 parallelism deviation (:func:`parallelism_deviation`).
+PARALLELISM = "/pressbrake/parallelism_deviation"
+PLOTS = {"bend": "bend_cycle.png", "hydraulic_frf": "frf_hydraulic.png"}
 #: Programmable tilt limit (the FMU's mechanical stop is 3.2°).
 MAX_TILT_RAD = math.radians(3.0)
 #: Plant outputs recorded every cycle of the bending cycle.
@@ -237,6 +246,14 @@ def bend_targets(pb: PressBrakeSection, sheet_top_m: float, start_m: float = 0.0
                        dwell_end, return_end)  # fmt: skip
 
 
+def parallelism_deviation(following_error_y1: float, following_error_y2: float) -> float:
+    """The Y1/Y2 parallelism deviation ``(y2 − y1) − (d2 − d1)`` from the following errors
+    ``d − y`` of both sides (demand and position of one instant), m: the one definition of
+    the CNC's watch, the recording's ``/pressbrake/parallelism_deviation``, the summary's
+    ``bend.parallelism_max_m`` and the report (works on arrays as well)."""
+    return following_error_y1 - following_error_y2
+
+
 class BendCycle:
     """The CNC program of the bending cycle: both targets per cycle, the parallelism watch,
     and (in-process) a record of the plant's outputs.
@@ -267,16 +284,33 @@ class BendCycle:
         self.rows: list[np.ndarray] = []
         self.deviation_m: list[float] = []
         self.tripped: str | None = None
+        #: Simulation time of the first cycle (its first call), ns.
+        self.t0_ns: int | None = None
+
+    def targets_at(self, t_s: float) -> tuple[float, float]:
+        """The targets of Y1 and Y2 that the actual positions latched at simulation time
+        ``t_s`` answer: those of the cycle before (the drive takes a target at SYNC and
+        reaches it over the cycle), as :meth:`cosim.machines.pressbrake.BendPrograms.demand_at`
+        counts; NaN before the cycle started or for a NaN time, m."""
+        if self.t0_ns is None or not math.isfinite(t_s):
+            return math.nan, math.nan
+        tg = self.targets
+        k = round((t_s * 1e9 - self.t0_ns) * 1e-9 / _CYCLE_S) - 1
+        k = min(max(k, 0), tg.y1_m.size - 1)
+        return float(tg.y1_m[k]), float(tg.y2_m[k])
 
     def __call__(self, t_ns: int, actual: Any) -> tuple[float, float]:
         tg = self.targets
+        if self.t0_ns is None:
+            self.t0_ns = t_ns
         k = min(self.k, tg.y1_m.size - 1)
         if self.plant is not None:
             self.rows.append(self.plant.outputs[self._index].copy())
         a1, a2 = (ax.actual for ax in self.cnc.axes)
         if self.k > 0 and math.isfinite(a1.position_m) and math.isfinite(a2.position_m):
-            kp = k - 1  # the actual values answer last cycle's targets
-            dev = (a2.position_m - a1.position_m) - (tg.y2_m[kp] - tg.y1_m[kp])
+            d1, d2 = self.targets_at(a1.time_s)  # both latched at the same SYNC
+            dev = parallelism_deviation(following_error(d1, a1.position_m),
+                                        following_error(d2, a2.position_m))
             self.deviation_m.append(dev)
             if abs(dev) > self.limit and self.tripped is None:
                 self.tripped = (
@@ -304,22 +338,42 @@ def bring_up(session: CommissioningSession, sc: Scenario) -> None:
     decel = round(sc.drive.quick_stop_decel_m_s2 / res)  # 0x6085 in inc/s²
     for node in range(len(session.cnc.axes)):
         session.sdo_write((0x6080, 0, rpm), (0x6085, 0, decel), node=node)
-    session.event(f"0x6080 = {rpm} rpm ({v_max * 1e3:.0f} mm/s), 0x6085 = {decel} inc/s² "
-                  f"({sc.drive.quick_stop_decel_m_s2} m/s²) on both drives by SDO")
+    session.event(f"0x6080 max motor speed = {rpm} rpm of 1 inc/rev ({v_max:.4g} m/s), "
+                  f"0x6085 quick-stop deceleration = {decel} inc/s² "
+                  f"({sc.drive.quick_stop_decel_m_s2:.4g} m/s²) on both drives by SDO")
     session.cnc.per_drive_hold = True
     session.enable()
 
 
-def measure_natural_frequency(
-    fmu_path: Path, parameters: dict[str, Any]
-) -> tuple[float, float, float]:
-    """The hydraulic natural frequency by FRF at the plant level (module docstring, step 3).
+@dataclass(frozen=True)
+class HydraulicFrf:
+    """The plant-level FRF the hydraulic natural frequency is identified from.
 
-    Returns
-    -------
-    tuple of float
-        (f_measured_Hz, mean position y_m, minimum coherence on the excited lines).
+    Attributes
+    ----------
+    frf : Frf
+        H1 of the cylinder velocity v1 (m/s) over the spool position xv1 (normalised, 1),
+        every line of the 4 Hz grid.
+    fit : RationalFit
+        The two-pole rational fit over 40-140 Hz.
+    f_Hz : float
+        The fitted natural frequency, Hz.
+    position_m : float
+        Mean position of Y1 during the measurement, m.
+    min_coherence : float
+        Minimum coherence on the excited lines.
     """
+
+    frf: Frf
+    fit: RationalFit
+    f_Hz: float
+    position_m: float
+    min_coherence: float
+
+
+def hydraulic_frf(fmu_path: Path, parameters: dict[str, Any]) -> HydraulicFrf:
+    """The hydraulic natural frequency by FRF at the plant level (module docstring, step 3),
+    with the FRF and its fit (for the plot)."""
     fs_Hz, tick_ns = 8000.0, 125_000
     u0, amp, period_s, periods = 0.2, 0.0015, 0.25, 4
     freqs = np.arange(40.0, 140.0 + 1e-9, 4.0)
@@ -342,11 +396,28 @@ def measure_natural_frequency(
             fmu.do_step(tick_ns)
             if i >= n_settle:
                 rec[i - n_settle] = fmu.get_port(pout)
-    frf = h1_frf(rec[:, 0], rec[:, 1], fs_Hz, nperseg=n_period, noverlap=0, window="boxcar")
-    mode = dominant_mode(fit_rational(frf, (40.0, 140.0), 0, 2, fit_delay=False))
+    frf = h1_frf(rec[:, 0], rec[:, 1], fs_Hz, nperseg=n_period, noverlap=0, window="boxcar",
+                 input_label="x_v1", output_labels=["v_1"], input_unit="1",
+                 output_units=["m/s"])
+    fit = fit_rational(frf, (40.0, 140.0), 0, 2, fit_delay=False)
+    mode = dominant_mode(fit)
     lines = np.isin(np.round(frf.f_Hz, 6), np.round(freqs, 6))
     coherence = float(frf.coherence[lines].min()) if frf.coherence is not None else math.nan
-    return float(mode.f_Hz), float(rec[:, 2].mean()), coherence
+    return HydraulicFrf(frf, fit, float(mode.f_Hz), float(rec[:, 2].mean()), coherence)
+
+
+def measure_natural_frequency(
+    fmu_path: Path, parameters: dict[str, Any]
+) -> tuple[float, float, float]:
+    """The hydraulic natural frequency by FRF at the plant level (module docstring, step 3).
+
+    Returns
+    -------
+    tuple of float
+        (f_measured_Hz, mean position y_m, minimum coherence on the excited lines).
+    """
+    h = hydraulic_frf(fmu_path, parameters)
+    return h.f_Hz, h.position_m, h.min_coherence
 
 
 def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> CommissioningResult:
@@ -367,15 +438,24 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
     start = plant_value(sc, "y1_start")
     targets = bend_targets(pb, sheet, start)
     images = [f"{ENTITY}/plots/{name}" for name in PLOTS]
+    # the session's entities: ENTITY for the first axis, /pressbrake/<name> for the second
+    y2 = f"{ENTITY.rsplit('/', 1)[0]}/{sc.axes[1].name}"
+    derived = [DerivedSignal(PARALLELISM, "m", (f"{ENTITY}/following_error",
+                                                f"{y2}/following_error"),
+                             parallelism_deviation)]
     session = CommissioningSession(dsc, out_dir, entity=ENTITY, blueprint_images=images,
                                    total_sim_s=planned_simulated_time_s(sc, targets),
-                                   progress=progress)
+                                   progress=progress, derived=derived)
     with session:
         try:
             bring_up(session, sc)
             t0_ns = session.master.clock.time_ns
             cycle = BendCycle(session.cnc, targets, pb.deviation_limit_m,
                               plant=session.machine.plant)
+            # the demands the recorder takes at each latch instant: the targets answered
+            session.demand_at[0] = lambda t_s: cycle.targets_at(t_s)[0]
+            session.demand_at[1] = lambda t_s: cycle.targets_at(t_s)[1]
+            n0 = len(session.signals.t_ns)
             session.step_done("bring-up (CSP)")
             session.event("bending cycle started")
             session.run(targets.y1_m.size, cycle)
@@ -389,13 +469,14 @@ def run_pressbrake(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         rec_t_ns = t0_ns + np.arange(len(rec["y1"]), dtype=np.int64) * session.master.clock.cycle_ns
         if session.recorder is not None:
             _log_recording(session, rec, rec_t_ns, plant_value(sc, "span"))
-        f_meas, y_mean, coherence = measure_natural_frequency(session.machine.fmu_path, sc.plant)
+        hfrf = hydraulic_frf(session.machine.fmu_path, sc.plant)
+        f_meas, y_mean, coherence = hfrf.f_Hz, hfrf.position_m, hfrf.min_coherence
         params = hyd.PressBrakeParameters.defaults(**{
             k: v for k, v in sc.plant.items() if k in hyd.PressBrakeParameters.__dataclass_fields__
         })
         f_formula = hyd.natural_frequency(y_mean, params) / (2 * math.pi)
         result = _analyse(sc, session, cycle, rec, targets, (f_meas, f_formula, y_mean, coherence),
-                          out_dir)
+                          out_dir, hfrf, n0)
         session.step_done("natural frequency, analysis and plots")
         if session.recorder is not None:
             for name, file in PLOTS.items():
@@ -429,9 +510,53 @@ def _log_recording(session: CommissioningSession, rec: dict[str, np.ndarray],
              half_size_m=(0.5 * span_m + 0.2, 0.05, 0.4))
 
 
+#: Depth error accepted after the dwell on each side, m.
+DEPTH_TOLERANCE_M = 1e-5
+#: Overshoot into the sheet accepted up to the end of the dwell, m.
+OVERSHOOT_LIMIT_M = 5e-5
+#: Supply pressure band around ``plant.p_s`` (the accumulator's ±10 %).
+SUPPLY_BAND = 0.1
+#: Deviation of the measured hydraulic natural frequency from its formula accepted, %.
+NATURAL_FREQUENCY_TOLERANCE_PERCENT = 5.0
+
+
+def pressbrake_verdicts(sc: Scenario, summary: dict[str, Any]) -> list[Verdict]:
+    """The press brake's criteria from its summary: depth on both sides, overshoot, the
+    parallelism against the CNC's deviation limit, the supply band, each cap pressure
+    against its axis controller's limit ``plant.hy<i>_p_limit``, the natural frequency
+    against its formula, and the bus fit (advisory)."""
+    b, sp, h = summary["bend"], summary["supply_pressure"], summary["hydraulic"]
+    p_s = plant_value(sc, "p_s")
+    out = [at_most(f"{side} depth error after the dwell (absolute)", abs(e),
+                   DEPTH_TOLERANCE_M, "m")
+           for side, e in zip(("Y1", "Y2"), b["depth_error_m"], strict=True)]
+    out += [at_most(f"{side} peak following error within the drive's following error "
+                    "window (0x6065)", e, b["following_error_window_m"], "m")
+            for side, e in zip(("Y1", "Y2"), b["following_error_max_m"], strict=True)]
+    out += [
+        at_most("overshoot into the sheet", b["max_overshoot_m"], OVERSHOOT_LIMIT_M, "m"),
+        at_most("Y1/Y2 parallelism deviation (the CNC's watch limit)", b["parallelism_max_m"],
+                sc.pressbrake.deviation_limit_m, "m"),
+        at_least("supply pressure, minimum (−10 % of plant.p_s)", sp["min_Pa"],
+                 (1 - SUPPLY_BAND) * p_s, "Pa"),
+        at_most("supply pressure, maximum (+10 % of plant.p_s)", sp["max_Pa"],
+                (1 + SUPPLY_BAND) * p_s, "Pa"),
+    ]
+    out += [at_most(f"Y{i} cap pressure (the axis controller's limit hy{i}_p_limit)", p,
+                    limit, "Pa")
+            for i, (p, limit) in enumerate(zip(b["cap_pressure_max_Pa"],
+                                               b["cap_pressure_limit_Pa"], strict=True), 1)]
+    out.append(at_most("hydraulic natural frequency: deviation from √(β(A_A²/V_A + "
+                       "A_B²/V_B)/m) (absolute)",
+                       abs(100.0 * (h["wn_measured_Hz"] / h["wn_formula_Hz"] - 1.0)),
+                       NATURAL_FREQUENCY_TOLERANCE_PERCENT, "%"))
+    return out + bus_fit_of(summary)
+
+
 def _analyse(sc: Scenario, session: CommissioningSession, cycle: BendCycle,
              rec: dict[str, np.ndarray], tg: BendTargets,
-             wn: tuple[float, float, float, float], out_dir: Path) -> CommissioningResult:
+             wn: tuple[float, float, float, float], out_dir: Path,
+             hfrf: HydraulicFrf | None = None, n0: int = 0) -> CommissioningResult:
     pb = sc.pressbrake
     span = plant_value(sc, "span")
     d = tg.dwell_end + 1  # row d: the plant after the last dwell cycle's targets
@@ -441,8 +566,9 @@ def _analyse(sc: Scenario, session: CommissioningSession, cycle: BendCycle,
     overshoot = max(float(np.max(y1[: d + 1]) - pb.depth_Y1_m),
                     float(np.max(y2[: d + 1]) - pb.depth_Y2_m), 0.0)  # fmt: skip
     n = min(len(y1), tg.y1_m.size + 1)
-    prog_off = np.concatenate([[0.0], tg.y2_m - tg.y1_m])[:n]
-    parallelism = float(np.max(np.abs((y2[:n] - y1[:n]) - prog_off)))
+    # the recorded deviation over the cycle (from sample n0, the first of the cycle)
+    t_rec = session.signals.t_ns[n0:] * 1e-9
+    parallelism = peak_error(t_rec, session.signals.values(PARALLELISM)[n0:])
     start = plant_value(sc, "y1_start")
     after = np.flatnonzero((np.arange(n) > d) & (np.abs(y1[:n] - start) < 0.1e-3)
                            & (np.abs(y2[:n] - start) < 0.1e-3))  # fmt: skip
@@ -474,52 +600,122 @@ def _analyse(sc: Scenario, session: CommissioningSession, cycle: BendCycle,
         "realtime_factor": session.timing.realtime_factor,
         "simulated_time_s": session.master.clock.time_s,
     }
+    # the recorded following errors of Y1 and Y2 over the cycle
+    fe = [peak_error(t_rec, session.signals.values(e)[n0:])
+          for e in session.units if e.endswith("/following_error")]
+    summary["bend"]["following_error_max_m"] = fe
+    summary["bend"]["following_error_window_m"] = sc.drive.following_error_window_m
+    slave = session.machine.plant.slave
+    summary["bend"]["cap_pressure_limit_Pa"] = [float(slave.get(f"hy{i}_p_limit"))
+                                                for i in (1, 2)]
     p_s = plant_value(sc, "p_s")
-    result = CommissioningResult(summary=summary, out_dir=out_dir, checks={
-        "depth within 0.01 mm": max(abs(e) for e in depth_error) <= 1e-5,
-        "overshoot into the sheet <= 0.05 mm": overshoot <= 5e-5,
-        "supply within ±10 %": abs(summary["supply_pressure"]["min_Pa"] / p_s - 1) <= 0.1
-        and abs(summary["supply_pressure"]["max_Pa"] / p_s - 1) <= 0.1,
-    })
+    result = CommissioningResult(summary=summary, out_dir=out_dir,
+                                 verdicts=pressbrake_verdicts(sc, summary))
     result.artifacts.update(record=rec, targets=tg, deviation=np.array(cycle.deviation_m),
-                            events=session.events)  # fmt: skip
-    _plots(result, out_dir)
+                            events=session.events, hydraulic_frf=hfrf)  # fmt: skip
+    _plots(result, out_dir, pb.deviation_limit_m, p_s, session.signals.values(PARALLELISM)[n0:])
     return result
 
 
-def _plots(result: CommissioningResult, out_dir: Path) -> None:
-    from cosim.plots import time_plot
+def _plots(result: CommissioningResult, out_dir: Path, deviation_limit_m: float,
+           supply_nominal_Pa: float, parallelism_m: np.ndarray | None = None) -> None:
+    """``parallelism_m``: the recorded parallelism deviation over the cycle, one sample per
+    cycle (the summary's ``bend.parallelism_max_m`` is its peak); without it the CNC
+    watch's own deviations (artifact ``deviation``) are drawn."""
+    from cosim.plots import Level, Mark, bode_plot, time_plot
 
     rec = result.artifacts["record"]
     tg: BendTargets = result.artifacts["targets"]
+    b = result.summary["bend"]
     n = len(rec["y1"])
     t = np.arange(n) * _CYCLE_S
     prog_off = np.concatenate([[0.0], tg.y2_m - tg.y1_m])[:n]
     if prog_off.size < n:
         prog_off = np.concatenate([prog_off, np.full(n - prog_off.size, prog_off[-1])])
+    plant_um = ((rec["y2"] - rec["y1"]) - prog_off) * 1e6
+    # the deviation the CNC watches (and the table reports): sample j after cycle j, row j + 1
+    dev = np.asarray(result.artifacts["deviation"] if parallelism_m is None else parallelism_m,
+                     dtype=float)[: max(0, n - 1)]
+    par_um = np.full(n, np.nan)
+    par_um[1:1 + dev.size] = dev * 1e6
+    marks: list[Mark] = []
+    if n:
+        for i, side in ((0, "Y1"), (1, "Y2")):
+            k = int(np.argmax(rec[f"F_bend{i + 1}"]))
+            marks.append(Mark(t[k], rec[f"F_bend{i + 1}"][k] * 1e-3,
+                              f"max bending force {side} {b['bend_force_max_N'][i] * 1e-3:.1f} kN "
+                              "(table)", panel=2, color=("tab:blue", "tab:orange")[i]))
+        if np.any(np.isfinite(par_um)):
+            k = int(np.nanargmax(np.abs(par_um)))
+            marks.append(Mark(t[k], par_um[k], f"max |parallelism deviation| "
+                              f"{b['parallelism_max_m'] * 1e6:.1f} µm (table)", panel=3))
+    lim_um = deviation_limit_m * 1e6
     time_plot(
         out_dir / PLOTS["bend"], t,
-        {"Y1 [mm]": rec["y1"] * 1e3, "Y2 [mm]": rec["y2"] * 1e3,
-         "pA1 [bar]": rec["pA1"] * 1e-5, "pA2 [bar]": rec["pA2"] * 1e-5,
-         "supply [bar]": rec["p_supply"] * 1e-5,
-         "F Y1 [kN]": rec["hy1_force"] * 1e-3, "F Y2 [kN]": rec["hy2_force"] * 1e-3,
-         "parallelism error [µm]": ((rec["y2"] - rec["y1"]) - prog_off) * 1e6},
-        title="Bending cycle: positions, pressures, force, parallelism",
-        panels=[["Y1 [mm]", "Y2 [mm]"], ["pA1 [bar]", "pA2 [bar]", "supply [bar]"],
-                ["F Y1 [kN]", "F Y2 [kN]"], ["parallelism error [µm]"]],
-        ylabels=["position [mm]", "pressure [bar]", "force [kN]", "[µm]"],
-        figsize_in=(9.0, 9.0),
+        {"Y1": rec["y1"] * 1e3, "Y2": rec["y2"] * 1e3,
+         "cap pressure pA1 (Y1)": rec["pA1"] * 1e-5, "cap pressure pA2 (Y2)": rec["pA2"] * 1e-5,
+         "supply pressure": rec["p_supply"] * 1e-5,
+         "sheet bending force at Y1": rec["F_bend1"] * 1e-3,
+         "sheet bending force at Y2": rec["F_bend2"] * 1e-3,
+         "cylinder force of Y1 pA·A_A − pB·A_B (axis firmware)": rec["hy1_force"] * 1e-3,
+         "cylinder force of Y2 pA·A_A − pB·A_B (axis firmware)": rec["hy2_force"] * 1e-3,
+         "(y2 − y1) − (d2 − d1), TPDO positions, as the CNC watches it": par_um,
+         "the same from the plant positions": plant_um},
+        title="Bending cycle: positions, pressures, forces, parallelism",
+        panels=[["Y1", "Y2"], ["cap pressure pA1 (Y1)", "cap pressure pA2 (Y2)",
+                               "supply pressure"],
+                ["sheet bending force at Y1", "sheet bending force at Y2",
+                 "cylinder force of Y1 pA·A_A − pB·A_B (axis firmware)",
+                 "cylinder force of Y2 pA·A_A − pB·A_B (axis firmware)"],
+                ["(y2 − y1) − (d2 − d1), TPDO positions, as the CNC watches it",
+                 "the same from the plant positions"]],
+        ylabels=["ram position y (down) [mm]", "pressure p (gauge) [bar]", "force F [kN]",
+                 "parallelism deviation [µm]"],
+        xlabel="time t from the start of the bending cycle [s]",
+        styles={"sheet bending force at Y1": {"color": "tab:blue"},
+                "sheet bending force at Y2": {"color": "tab:orange"},
+                "cylinder force of Y1 pA·A_A − pB·A_B (axis firmware)":
+                    {"color": "tab:blue", "ls": "--", "lw": 0.9},
+                "cylinder force of Y2 pA·A_A − pB·A_B (axis firmware)":
+                    {"color": "tab:orange", "ls": "--", "lw": 0.9},
+                "the same from the plant positions": {"ls": "--", "lw": 0.9}},
+        levels=[Level(0.9 * supply_nominal_Pa * 1e-5, "supply tolerance ±10 % of p_s",
+                      panel=1, color="tab:green"),
+                Level(1.1 * supply_nominal_Pa * 1e-5, "_nolegend_", panel=1,
+                      color="tab:green"),
+                Level(lim_um, f"deviation limit ±{lim_um:g} µm (CNC quick stop)", panel=3,
+                      symmetric=True)],
+        marks=marks,
+        figsize_in=(13.0, 11.0),
     )  # fmt: skip
+    hfrf: HydraulicFrf | None = result.artifacts.get("hydraulic_frf")
+    if hfrf is not None:
+        h = result.summary["hydraulic"]
+        bode_plot(
+            out_dir / PLOTS["hydraulic_frf"], [hfrf.frf.band(40.0, 140.0)],
+            fits={"two-pole rational fit": hfrf.fit},
+            title=(f"Hydraulic natural frequency: plant FRF v1/xv1 at y = "
+                   f"{h['position_m'] * 1e3:.1f} mm (multisine 40-140 Hz)"),
+            labels=["measured H1 (plant FMU, excited lines)"], quantities=["v_1/x_v1"],
+            f_range_Hz=(30.0, 160.0),
+            freq_marks_Hz=[(h["wn_measured_Hz"], (f"ω_h measured: f = "
+                                                  f"{h['wn_measured_Hz']:.2f} Hz (table)")),
+                           (h["wn_formula_Hz"], (f"ω_h formula: f = "
+                                                 f"{h['wn_formula_Hz']:.2f} Hz (table)"))])
 
 
 __all__ = [
     "BendCycle",
     "BendTargets",
+    "HydraulicFrf",
     "bend_targets",
     "bring_up",
     "check_pressbrake",
     "drive_scenario",
+    "hydraulic_frf",
     "measure_natural_frequency",
+    "parallelism_deviation",
     "plant_value",
+    "pressbrake_verdicts",
     "run_pressbrake",
 ]

@@ -6,6 +6,7 @@ from pathlib import Path
 
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
+from cosim.commissioning.verdict import verdict_section
 from cosim.report import Section, Table, event_table, write_report
 
 
@@ -32,28 +33,29 @@ def write_pressbrake_report(result: CommissioningResult, out_dir: Path) -> Path:
         ["tilt reached / programmed [°]",
          f"{b['tilt_rad'] * 57.29577951308232:.4f} / {b['tilt_program_rad'] * 57.29577951308232:.4f}"],
         ["max overshoot into the sheet [µm]", f"{b['max_overshoot_m'] * 1e6:.2f}"],
-        ["max parallelism error [µm]", f"{b['parallelism_max_m'] * 1e6:.1f}"],
+        [("max Y1/Y2 parallelism deviation [µm] (TPDO positions against the targets they "
+          "answer, as recorded and watched by the CNC)"), f"{b['parallelism_max_m'] * 1e6:.1f}"],
         ["cycle time [s]", f"{b['cycle_time_s']:.3f}"],
         ["supply min / max [bar]", f"{sp['min_Pa'] * 1e-5:.1f} / {sp['max_Pa'] * 1e-5:.1f}"],
         ["real-time factor (lockstep, CAN)", f"{s['realtime_factor']:.1f}"],
         ["bus load [%] / frames", f"{s['bus']['load_percent']:.1f} / {s['bus']['frames']}"],
     ])
-    checks = Table(["check", "passed"], [[k, "yes" if v else "NO"] for k, v in result.checks.items()])
     load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sections = [
+        verdict_section(result.verdicts),
         Section("Hydraulic natural frequency", [
             ("Measured on the plant FMU alone: both valves at 0.2 opening plus a periodic "
              "multisine 40-140 Hz while the ram moves down through mid-stroke; H1 of the "
              "cylinder velocity over the spool position, two-pole rational fit."),
-        ], [hyd]),
+        ], [hyd], [("plant FRF v1/xv1 with the fit", out_dir / "frf_hydraulic.png")]),
         Section("Bending cycle", [
             ("Both hydraulic axes in CSP over CAN (1 kHz), the same time profile on Y1 and Y2 "
              "with the programmed offset ramped in while pressing. Position PI with flow "
              "linearisation and dynamic pressure feedback in each axis controller: the "
              "integral removes the load error a plain P loop leaves. The CNC quick-stops both "
              "axes when the Y1/Y2 deviation from the programmed offset exceeds its limit."),
-        ], [bend, cyc, checks], [("positions, pressures, force and parallelism",
+        ], [bend, cyc], [("positions, pressures, force and parallelism",
                                   out_dir / "bend_cycle.png")]),
         *([Section("Bus", load_text, load_tables)] if load_tables else []),
         Section("Commissioning log", [], [log]),

@@ -30,12 +30,14 @@ from typing import Any, Literal
 import numpy as np
 
 from cosim.analysis.deviation import deviation_fields
-from cosim.analysis.frf import Frf, h1_frf
+from cosim.analysis.frf import Frf, h1_frf, zoh_aligned
 from cosim.analysis.modal import Mode, fit_modes
+from cosim.analysis.motion_metrics import peak_error
 from cosim.busload_report import run_entry
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import CommissioningSession
 from cosim.commissioning.shaker import InstrumentedPlant, Shaker
+from cosim.commissioning.verdict import Verdict, at_most, bus_fit_of
 from cosim.fmu import FmuSlave
 from cosim.machine import OBJ_TENSION_TORQUE
 from cosim.scenario import GainsSection, Scenario
@@ -116,16 +118,13 @@ def tool_tip_frf(traces: dict[str, np.ndarray], tick_s: float, sweep_samples: in
 
     The force sample k is held over tick k and the response is sampled at its end, so the
     sequences relate as ``G·H_zoh·e^{jωT} = G·(e^{jωT} − 1)/(jωT)``; that factor (0.8° at
-    35 Hz) is divided out, giving the continuous FRF a shaker measurement gives."""
+    35 Hz) is divided out (:func:`cosim.analysis.frf.zoh_aligned`), giving the continuous
+    FRF a shaker measurement gives."""
     frf = h1_frf(traces["tr_F_tool"], traces["tr_a_tool"], 1.0 / tick_s,
                  nperseg=sweep_samples, noverlap=0, window="boxcar", detrend="constant",
                  input_label="F_tool", output_labels=["a_tool"], input_unit="N",
                  output_units=["m/s2"])
-    jwT = 2j * np.pi * frf.f_Hz * tick_s
-    with np.errstate(invalid="ignore", divide="ignore"):
-        factor = np.where(jwT == 0, 1.0, (np.exp(jwT) - 1.0) / np.where(jwT == 0, 1.0, jwT))
-    H = np.asarray(frf.H)
-    return replace(frf, H=H / (factor if H.ndim == 1 else factor[:, None]))
+    return zoh_aligned(frf, tick_s)
 
 
 def fit_tool_tip_modes(
@@ -216,6 +215,9 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
             session.step_done("bring-up (CSV) and preload")
             hold = PositionHold(session.cnc.axis.actual.scale_position_m,
                                 rp.Kv_m_min_mm * KV_UNIT_1_S, session)
+            x_hold = hold.x_hold
+            session.demand_at[0] = lambda t_s: x_hold  # recorded: the hold's error
+            n0 = len(session.signals.t_ns)
             session.run(max(1, round(sh.settle_s * 1e9 / clock.cycle_ns)), hold)
             shaker = Shaker(sh.f_start_Hz, sh.f_end_Hz, sh.duration_s, sh.repeats,
                             sh.amplitude_start_N, sh.amplitude_end_N, tick_s)
@@ -230,7 +232,8 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
             session.stop(err)
             raise
         session.stop()
-        result = _analyse(sc, session, hold, traces, shaker.sweep_samples, tick_s, out_dir)
+        result = _analyse(sc, session, hold, traces, shaker.sweep_samples, tick_s, out_dir,
+                          n0)
         session.step_done("analysis and plots")
         if session.recorder is not None:
             _log_traces(session, traces, clock.tick_ns)
@@ -261,7 +264,7 @@ def _log_traces(session: CommissioningSession, traces: dict[str, np.ndarray], ti
 
 def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
              traces: dict[str, np.ndarray], sweep_samples: int, tick_s: float,
-             out_dir: Path) -> CommissioningResult:
+             out_dir: Path, n0: int = 0) -> CommissioningResult:
     sh = sc.experiments.shaker
     rp = sc.rackpinion
     band = (float(sh.band_Hz[0]), float(sh.band_Hz[1]))
@@ -300,6 +303,14 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
             "torque_master_Nm": t_master,
             "torque_slave_Nm": t_slave,
         },
+        "hold": {
+            "position_m": hold.x_hold,
+            # the recorded following error of the hold, settling and shaker
+            "max_following_error_m": peak_error(
+                session.signals.t_ns[n0:] * 1e-9,
+                session.signals.values(f"{ENTITY}/following_error")[n0:]),
+            "following_error_window_m": sc.drive.following_error_window_m,
+        },
         "frf": {"band_Hz": list(band), "min_coherence_in_band": float(np.min(coh)),
                 "fit_rms_rel_error": fit.rms_rel_error, "sweeps": sh.repeats},
         "bus": {
@@ -317,25 +328,67 @@ def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
                               "same controller, Tustin at 8 kHz, position loop at 1 kHz)",
                      **analytic, "tool_tip_mode_deviation": deviation},
     }
-    result = CommissioningResult(summary=summary, out_dir=out_dir, checks={
-        "preload torques of opposite sign": t_master * t_slave < 0 or rp.preload_percent == 0,
-    })
+    result = CommissioningResult(summary=summary, out_dir=out_dir,
+                                 verdicts=rackpinion_verdicts(summary))
     result.artifacts.update(frf=frf, fit=fit, torques=np.array(hold.torques),
                             events=session.events, traces=traces)
-    _plots(result, out_dir)
+    _plots(result, out_dir, n_settle * 1e-3)
     return result
 
 
-def _plots(result: CommissioningResult, out_dir: Path) -> None:
-    from cosim.plots import bode_plot, time_plot
+#: Largest |deviation| of the measured tool-tip mode from the model accepted: f in %, ζ in
+#: percentage points (the paper's Table 2 is matched to ±0.3 pp).
+MODEL_TOLERANCE = {"f_Hz": 1.0, "zeta": 0.3}
+
+
+def rackpinion_verdicts(summary: dict[str, Any]) -> list[Verdict]:
+    """The axis's criteria from its summary: static preload torques of opposite sign (with
+    a tension torque M_T), the tool-tip mode's frequency and damping against the model, and
+    the bus fit (advisory)."""
+    out: list[Verdict] = []
+    p = summary["preload"]
+    if p["M_T_percent"] != 0:
+        out.append(Verdict("preload: master × slave static torque (opposite signs)",
+                           p["torque_master_Nm"] * p["torque_slave_Nm"], 0.0, "N² m²", "<"))
+    h = summary["hold"]
+    out.append(at_most("position hold under the shaker: peak following error within the "
+                       "drive's following error window (0x6065)", h["max_following_error_m"],
+                       h["following_error_window_m"], "m"))
+    m, a = summary["tool_tip_mode"], summary["analytic"]["tool_tip_mode"]
+    out.append(at_most("tool-tip mode: f deviation from the model (absolute)",
+                       abs(100.0 * (m["f_Hz"] / a["f_Hz"] - 1.0)), MODEL_TOLERANCE["f_Hz"], "%"))
+    out.append(at_most("tool-tip mode: ζ deviation from the model (absolute, percentage "
+                       "points)", abs(100.0 * (m["zeta"] - a["zeta"])), MODEL_TOLERANCE["zeta"],
+                       "pp"))
+    return out + bus_fit_of(summary)
+
+
+def _plots(result: CommissioningResult, out_dir: Path, shaker_start_s: float) -> None:
+    from cosim.plots import Level, bode_plot, time_plot
 
     frf: Frf = result.artifacts["frf"]
     fit = result.artifacts["fit"]
+    s = result.summary
+    marks = [(m["f_Hz"], (f"fitted mode {i + 1}: f = {m['f_Hz']:.3f} Hz, "
+                         f"ζ = {100 * m['zeta']:.3f} % (table)"))
+             for i, m in enumerate(s["modes"])]
     bode_plot(out_dir / PLOTS["compliance"], [frf], fits={"modal fit": fit},
               title="Tool-tip accelerance a/F (shaker 25-100 Hz), with the modal fit",
-              labels=["measured H1"], f_range_Hz=(20.0, 110.0))
+              labels=["measured H1"], quantities=["a_tool/F_tool"], f_range_Hz=(20.0, 110.0),
+              freq_marks_Hz=marks)
     tq = result.artifacts["torques"]
     t = np.arange(len(tq)) * 1e-3
+    p = s["preload"]
     time_plot(out_dir / PLOTS["preload"], t,
-              {"master torque [N m]": tq[:, 0], "slave torque [N m]": tq[:, 1]},
-              title="Motor torques (TPDO 0x6077) under preload and the shaker")
+              {"master motor torque": tq[:, 0], "slave motor torque": tq[:, 1]},
+              title="Motor torques (TPDO 0x6077) under preload and the shaker",
+              ylabels=["motor torque M [N m]"],
+              xlabel="time t from the start of the position hold [s]",
+              levels=[Level(p["torque_master_Nm"], f"master static torque "
+                            f"{p['torque_master_Nm']:+.3f} N m (table: mean before the "
+                            "shaker)", color="tab:blue", ls=":"),
+                      Level(p["torque_slave_Nm"], f"slave static torque "
+                            f"{p['torque_slave_Nm']:+.3f} N m (table: mean before the "
+                            "shaker)", color="tab:orange", ls=":"),
+                      Level(shaker_start_s, "shaker starts", vertical=True, color="0.4",
+                            ls="-.")])

@@ -7,6 +7,7 @@ from pathlib import Path
 from cosim.analysis.deviation import format_deviation_of, unmodelled_statement
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
+from cosim.commissioning.verdict import verdict_section
 from cosim.report import Section, Table, event_table, write_report
 
 
@@ -54,6 +55,7 @@ def write_rackpinion_report(result: CommissioningResult, out_dir: Path) -> Path:
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
     sentence = unmodelled_statement(s["analytic"].get("unmodelled_parameters", []))
     sections = [
+        verdict_section(result.verdicts),
         Section("Tool-tip mode", [
             (f"Kp {st['Kp_Nms_rad']} N m s/rad, Ti {1e3 * st['Ti_s']:.0f} ms, Kv "
              f"{st['Kv_m_min_mm']} (m/min)/mm, preload {st['preload_percent']} %. Simulated "

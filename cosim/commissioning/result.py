@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cosim.commissioning.verdict import Verdict, run_passes, summary_entries
+
 
 def _section_lines(s: dict[str, Any]) -> list[str]:
     """The modes, the active damping and the move of one axis's summary section."""
@@ -45,8 +47,10 @@ class CommissioningResult:
         The content of ``summary.json`` (SI units, ζ as a fraction).
     out_dir : Path
         Output folder.
-    checks : dict of str to bool
-        Named acceptance checks (e.g. the move settled); ``ok`` is their conjunction.
+    verdicts : list of Verdict
+        The run's criteria, each with its limit and measured value
+        (:mod:`cosim.commissioning.verdict`); ``ok`` is the conjunction of those that are
+        not advisory. ``summary.json`` carries them as ``verdicts`` and ``ok``.
     artifacts : dict
         In-memory results for plots, reports and tests: FRFs, fits, the move, the recorded
         signals ``(t_ns, {entity: values})`` and the session events.
@@ -54,13 +58,18 @@ class CommissioningResult:
 
     summary: dict[str, Any]
     out_dir: Path
-    checks: dict[str, bool] = field(default_factory=dict)
+    verdicts: list[Verdict] = field(default_factory=list)
     artifacts: dict[str, Any] = field(default_factory=dict)
 
     @property
     def ok(self) -> bool:
-        """True when every check passed."""
-        return all(self.checks.values())
+        """True when every criterion that is not advisory passed."""
+        return run_passes(self.verdicts)
+
+    @property
+    def checks(self) -> dict[str, bool]:
+        """Whether each criterion passed, by criterion."""
+        return {v.criterion: v.passed for v in self.verdicts}
 
     def write_summary(self) -> Path:
         """Write ``summary.json`` (strict JSON, atomically: NaN and ±inf as null) with
@@ -68,6 +77,8 @@ class CommissioningResult:
         (:func:`cosim.run_folder.write_summary`)."""
         from cosim.run_folder import write_summary
 
+        self.summary["verdicts"] = summary_entries(self.verdicts)
+        self.summary["ok"] = self.ok
         return write_summary(self.out_dir, self.summary, "complete")
 
     def text_summary(self) -> str:
@@ -87,7 +98,11 @@ class CommissioningResult:
             )
         if "realtime_factor" in s:
             lines.append(f"real-time factor: {s['realtime_factor']:.1f}")
-        failed = [k for k, v in self.checks.items() if not v]
+        failed = [v.criterion for v in self.verdicts if not v.passed and not v.advisory]
+        warned = [v.criterion for v in self.verdicts if not v.passed and v.advisory]
         if failed:
-            lines.append("FAILED checks: " + ", ".join(failed))
+            lines.append("FAILED criteria: " + ", ".join(failed))
+        if warned:
+            lines.append("advisory criteria not met (the run still passes): "
+                         + ", ".join(warned))
         return "\n".join(lines)

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -32,6 +33,7 @@ from cosim.cnc.axis_node import Program
 from cosim.cnc.bringup import BringUpReport
 from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
+from cosim.cnc.position_loop import following_error
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.machine import VirtualMachine
@@ -49,6 +51,28 @@ from drivers.measuring import Measurement, MeasurementStatus, Sweep
 #: Manufacturer objects of the drive's EDS (drivers/eds/servo_drive.eds).
 OBJ_GAINS = 0x2000  # sub 1 Kp, 2 Ki, 3 Ka, 4 Kt, 5 acceleration-feedback gain (s), 6 tau, 7 Kv_pos
 OBJ_MEASURING = 0x2100  # sub 1 control, 2 status, 3 type, 4 point, 5 amplitude, 6 f0, 7 f1, 8 T
+
+
+@dataclass(frozen=True)
+class DerivedSignal:
+    """A signal the session records each cycle, computed from the axis signals it records.
+
+    Attributes
+    ----------
+    name : str
+        Its entity, e.g. ``/pressbrake/parallelism_deviation``.
+    unit : str
+        Its unit.
+    inputs : tuple of str
+        The recorded signals (entities) it is computed from, in the order ``fn`` takes them.
+    fn : callable
+        ``fn(*inputs) -> float``.
+    """
+
+    name: str
+    unit: str
+    inputs: tuple[str, ...]
+    fn: Callable[..., float]
 
 
 @dataclass
@@ -90,6 +114,18 @@ class CommissioningSession:
         Expected simulated time, for the progress bar.
     progress : bool
         Show a progress bar.
+    derived : sequence of DerivedSignal
+        Further signals recorded each cycle, computed from the axis signals (e.g. the press
+        brake's Y1/Y2 parallelism deviation).
+
+    Attributes
+    ----------
+    demand_at : dict of int to callable
+        Per drive index, the position demand at a simulation time, ``f(t_s) -> m``: set
+        by the experiment that moves the axis. Each cycle the recorder takes the demand at
+        the instant the drive latched the actual position it sent (``actual.time_s``), so
+        ``position_demand`` and ``position`` are of one instant and ``following_error`` is
+        their difference (:func:`following_error`); without an entry both are NaN.
     """
 
     def __init__(
@@ -101,6 +137,7 @@ class CommissioningSession:
         blueprint_images: list[str],
         total_sim_s: float,
         progress: bool = True,
+        derived: Sequence[DerivedSignal] = (),
     ) -> None:
         from cosim.rerun_log import default_blueprint  # rerun stays out of the master
 
@@ -132,9 +169,8 @@ class CommissioningSession:
                 self.drive_config(OperationMode.CSV, axis=i)
                 for i in range(len(self.machine.drives))
             ])
-            self.demand_m = math.nan
-            #: Position demands of the further axes by drive index, m (NaN: none).
-            self.demands_m: dict[int, float] = {}
+            self.demand_at: dict[int, Callable[[float], float]] = {}
+            self.derived = tuple(derived)
             self.signals = self._signal_sampler()
             self.units = {name: unit for name, unit in self._signal_units().items()}
             observers: list = [self.signals, self.bus_trace]
@@ -214,6 +250,8 @@ class CommissioningSession:
                 f"{e}/plant/table_velocity": "m/s",
                 f"{e}/plant/motor_velocity": "rad/s",
             })
+        for d in self.derived:
+            units[d.name] = d.unit
         return units
 
     def _signal_sampler(self) -> SignalRecorder:
@@ -230,35 +268,45 @@ class CommissioningSession:
                                for n in (p.x_load, p.v_load, p.omega_m))))
         csv = OperationMode.CSV
         nan = math.nan
-        if len(picks) == 1:  # one axis: the tight path, no loop and no list per cycle
+        demand_at = self.demand_at
+        names = list(self._signal_units())
+        derived = [(d.fn, [names.index(n) for n in d.inputs]) for d in self.derived]
+        if len(picks) == 1 and not derived:  # one axis: the tight path, no loop per cycle
             _, i_x, i_v, i_w = picks[0]
             if min(i_x, i_v, i_w) < 0:
                 raise ScenarioError(f"axes[0] ({axes[0].name}): the recorded plant signals "
                                     "need the x_load, v_load and omega_m ports")
+            i0 = picks[0][0]
 
             def sample_one() -> tuple[float, ...]:
                 a = cnc.axes[0].actual  # the axis object is replaced at each bring-up
                 outputs = plant.outputs  # read from the FMU once per cycle
-                d = self.demand_m
+                f = demand_at.get(i0)
+                d = f(a.time_s) if f is not None else nan
                 x = a.scale_position_m
                 v_cmd = cnc.target if cnc.axes[0].config.mode is csv else 0.0
-                return (d, x, a.position_m, d - x, v_cmd, a.velocity_m_s, a.torque_Nm,
-                        float(a.statusword or 0), outputs[i_x], outputs[i_v], outputs[i_w])
+                return (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
+                        a.torque_Nm, float(a.statusword or 0), outputs[i_x], outputs[i_v],
+                        outputs[i_w])
 
-            return SignalRecorder(list(self._signal_units()), sample_one)
+            return SignalRecorder(names, sample_one)
 
         def sample() -> tuple[float, ...]:
             outputs = plant.outputs  # read from the FMU once per cycle
             out: list[float] = []
-            for k, (i, i_x, i_v, i_w) in enumerate(picks):
+            for i, i_x, i_v, i_w in picks:
                 ax = cnc.axes[i]  # the axis objects are replaced at each bring-up
                 a = ax.actual
-                d = self.demand_m if k == 0 else self.demands_m.get(i, nan)
+                f = demand_at.get(i)
+                d = f(a.time_s) if f is not None else nan
                 x = a.scale_position_m
                 v_cmd = cnc.targets[i] if ax.config.mode is csv else 0.0
-                out += (d, x, a.position_m, d - x, v_cmd, a.velocity_m_s, a.torque_Nm,
-                        float(a.statusword or 0), outputs[i_x] if i_x >= 0 else nan,
+                out += (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
+                        a.torque_Nm, float(a.statusword or 0),
+                        outputs[i_x] if i_x >= 0 else nan,
                         outputs[i_v] if i_v >= 0 else nan, outputs[i_w] if i_w >= 0 else nan)
+            for fn, idx in derived:
+                out.append(fn(*(out[j] for j in idx)))
             return tuple(out)
 
         return SignalRecorder(list(self._signal_units()), sample)

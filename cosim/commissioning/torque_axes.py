@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from cosim.analysis.frf import Frf, h1_frf
+from cosim.analysis.frf import Frf, h1_frf, zoh_aligned
 from cosim.analysis.modal import (
     Mode,
     RationalFit,
@@ -45,7 +45,7 @@ from cosim.analysis.modal import (
     peak_attenuation_dB,
     two_inertia_modes,
 )
-from cosim.analysis.motion_metrics import max_following_error, overshoot, settling_time
+from cosim.analysis.motion_metrics import overshoot, peak_error, settling_time
 from cosim.busload_report import run_entry
 from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.position_loop import PositionLoop
@@ -53,6 +53,7 @@ from cosim.cnc.profile import JerkLimitedProfile
 from cosim.commissioning.result import CommissioningResult
 from cosim.commissioning.session import OBJ_GAINS, CommissioningSession
 from cosim.commissioning.torque_axes_report import write_torque_axes_report
+from cosim.commissioning.verdict import Verdict, at_most, bus_fit_of
 from cosim.errors import ScenarioError
 from cosim.scenario import ChirpSection, Scenario
 from drivers.busload import PeriodicFrame, bus_load_percent
@@ -111,6 +112,8 @@ class AxisRun:
 #: -> the ``analytic`` section of the summary (with deviations), or None without a model.
 AnalyticModel = Callable[[Scenario, CommissioningSession, list[AxisRun],
                           dict[str, dict[str, Any]]], "dict[str, Any] | None"]
+#: A machine type's own criteria: summary -> verdicts.
+Criteria = Callable[[dict[str, Any]], list[Verdict]]
 
 
 def mode_dict(mode: Mode) -> dict[str, float]:
@@ -125,14 +128,19 @@ def _frf_segment(m: Measurement, sweep_s: float) -> int:
 
 
 def mechanics_frfs(m: Measurement, r_g: float, sweep_s: float) -> tuple[Frf, Frf]:
-    """G_m = ω_m/T_m ((rad/s)/(N m)) and G_t = ω_L/ω_m (1) from a torque-chirp trace."""
+    """G_m = ω_m/T_m ((rad/s)/(N m)) and G_t = ω_L/ω_m (1) from a torque-chirp trace.
+
+    The torque is held over each tick and the velocities are sampled at its end, so G_m is
+    aligned by the hold (:func:`~cosim.analysis.frf.zoh_aligned`; without it a fit needs
+    a pure delay of −T/2); G_t relates two signals sampled at the same instant."""
     fs = 1.0 / m.tick_s
     nper = _frf_segment(m, sweep_s)
     torque = m.signals["torque_Nm"]
     omega_m = m.signals["omega_m_rad_s"]
     omega_L = m.signals["v_load_m_s"] / r_g
-    g_m = h1_frf(torque, omega_m, fs, nperseg=nper, detrend="linear", input_label="T_m",
-                 output_labels=["omega_m"], input_unit="N m", output_units=["rad/s"])
+    g_m = zoh_aligned(h1_frf(torque, omega_m, fs, nperseg=nper, detrend="linear",
+                             input_label="T_m", output_labels=["omega_m"], input_unit="N m",
+                             output_units=["rad/s"]), m.tick_s)
     g_t = h1_frf(omega_m, omega_L, fs, nperseg=nper, detrend="linear", input_label="omega_m",
                  output_labels=["omega_L"], input_unit="rad/s", output_units=["rad/s"])
     return g_m, g_t
@@ -209,6 +217,7 @@ def run_torque_axes(
     progress: bool = True,
     model: AnalyticModel | None = None,
     report: Callable[[CommissioningResult, Path], Path] | None = None,
+    criteria: Criteria | None = None,
 ) -> CommissioningResult:
     """Commission every axis of a torque-in machine and write the results into ``out_dir``.
 
@@ -226,6 +235,9 @@ def run_torque_axes(
     report : callable, optional
         The machine type's report writer ``report(result, out_dir)`` (default: the report
         of measured figures, :func:`~cosim.commissioning.torque_axes_report.write_torque_axes_report`).
+    criteria : callable, optional
+        The machine type's own criteria from the summary (e.g. the deviation from its
+        model), after those of every axis (:func:`move_verdicts`) and the bus fit.
 
     Returns
     -------
@@ -257,7 +269,7 @@ def run_torque_axes(
             session.stop(err)
             raise
         session.stop()
-        result = _analyse(scenario, session, runs, out_dir, model)
+        result = _analyse(scenario, session, runs, out_dir, model, criteria)
         session.step_done("analysis and plots")
         if session.recorder is not None:
             files = plot_files(runs)
@@ -359,44 +371,36 @@ def _run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
     cycle_s = clock.cycle_ns * 1e-9
     loop = PositionLoop(profile, t0, mv.Kv_1_s, mv.feedforward, lead_s=1.5 * cycle_s,
                         feedback=mv.position_feedback)
-    first = r.index == runs[0].index
     if len(runs) == 1:
-        def program(t_ns: int, actual: Any) -> float:
-            v = loop(t_ns, actual)
-            session.demand_m = loop.demand_m
-            return v
+        program: Callable[[int, Any], float | tuple[float, ...]] = loop
     else:
-        hold = _HoldOthers(session, r.index, loop, mv.Kv_1_s, mv.position_feedback)
+        program = _HoldOthers(session, r.index, loop, mv.Kv_1_s, mv.position_feedback)
+    t0_s = t0 * 1e-9
+    at = profile.at
 
-        def program(t_ns: int, actual: Any) -> tuple[float, ...]:  # type: ignore[misc]
-            v = hold(t_ns, actual)
-            if first:
-                session.demand_m = loop.demand_m
-            else:
-                session.demands_m[r.index] = loop.demand_m
-            return v
+    def demand_at(t_s: float) -> float:  # as the loop forms its demand (PositionLoop)
+        return at(t_s - t0_s)[0] if math.isfinite(t_s) else math.nan
 
     n0 = len(session.signals.t_ns)
-    if first:
-        session.demand_m = start
-    else:
-        session.demands_m[r.index] = start
+    session.demand_at[r.index] = demand_at
     n_cycles = math.ceil((profile.duration_s + mv.dwell_s) / cycle_s)
     on = "" if len(runs) == 1 else f"{r.name}: "
     session.event(f"{on}move {mv.distance_m} m from {start:.6f} m, {n_cycles} cycles")
-    session.run(n_cycles, program)
-    if first:
-        session.demand_m = math.nan
-    else:
-        session.demands_m.pop(r.index, None)
-    t = session.signals.t_ns[n0:] * 1e-9
+    try:
+        session.run(n_cycles, program)
+    finally:
+        session.demand_at.pop(r.index, None)
     # Each recorded sample is taken after the cycle; the position it shows was latched at the
-    # start of that cycle, i.e. one cycle earlier.
-    t_meas = t - cycle_s - t0 * 1e-9
-    x = session.signals.values(f"{r.entity if not first else session.entity}/position")[n0:]
-    demand, _, _, _ = profile.sample(t_meas)
-    return {"t_s": t_meas, "x_m": x.copy(), "demand_m": demand, "profile": profile,
-            "start_m": start, "t0_ns": t0}
+    # start of that cycle, i.e. one cycle earlier, and the recorded demand is the profile at
+    # that latch instant (CommissioningSession.demand_at): the recording's following error is
+    # the move's.
+    t_meas = session.signals.t_ns[n0:] * 1e-9 - cycle_s - t0_s
+    e = r.entity if r.index != runs[0].index else session.entity
+    signal = session.signals.values
+    return {"t_s": t_meas, "x_m": signal(f"{e}/position")[n0:].copy(),
+            "demand_m": signal(f"{e}/position_demand")[n0:].copy(),
+            "following_error_m": signal(f"{e}/following_error")[n0:].copy(),
+            "profile": profile, "start_m": start, "t0_ns": t0}
 
 
 def _closest(modes: list[Mode], wn_guess: float) -> Mode:
@@ -410,7 +414,8 @@ def _analyse_axis(sc: Scenario, r: AxisRun) -> tuple[dict[str, Any], dict[str, A
     band_v = (ex.velocity_loop.band_Hz[0], ex.velocity_loop.band_Hz[1])
     assert r.mechanics is not None and r.velocity_loop is not None
     g_m, g_t = mechanics_frfs(r.mechanics, r.r_g, ex.mechanics.duration_s)
-    fit_m: RationalFit = fit_rational(g_m, band_m, 2, 2, integrator=True)
+    # a causal delay: what remains of the loop's sampling once G_m is aligned (>= 0)
+    fit_m: RationalFit = fit_rational(g_m, band_m, 2, 2, integrator=True, min_delay_s=0.0)
     motor_mode, anti_zero = two_inertia_modes(fit_m)
     fit_t: RationalFit = fit_rational(g_t, band_m, 1, 2, fit_delay=False)
     table_mode = _closest(modes_from_roots(fit_t.poles), anti_zero.wn_rad_s)
@@ -441,13 +446,16 @@ def _analyse_axis(sc: Scenario, r: AxisRun) -> tuple[dict[str, Any], dict[str, A
         rms["active_damping"] = fit_ad.rms_log_error
 
     mv = r.move
-    t, x, demand = mv["t_s"], mv["x_m"], mv["demand_m"]
+    t, x = mv["t_s"], mv["x_m"]
     prof: JerkLimitedProfile = mv["profile"]
     target = mv["start_m"] + ex.move.distance_m
     measured["move"] = {
-        "max_following_error_m": max_following_error(t, demand, x),
+        # the recorded following error (the recording's /{machine}/{axis}/following_error)
+        "max_following_error_m": peak_error(t, mv["following_error_m"]),
         "settling_time_s": settling_time(t, x, target, ex.move.settle_tolerance_m,
                                          prof.duration_s),
+        "settle_tolerance_m": ex.move.settle_tolerance_m,
+        "dwell_s": ex.move.dwell_s,
         "overshoot_m": overshoot(x, mv["start_m"], target),
         "distance_m": ex.move.distance_m,
         "Kv_1_s": ex.move.Kv_1_s,
@@ -489,12 +497,39 @@ def _bus_section(sc: Scenario, session: CommissioningSession) -> tuple[dict[str,
     return bus, load_table, budget
 
 
+def move_verdicts(sc: Scenario, runs: list[AxisRun],
+                  per_axis: dict[str, dict[str, Any]]) -> list[Verdict]:
+    """The criteria of every axis: the peak following error of its move within the drive's
+    following error window, the move settles into the settling band within the dwell, and, on an axis with an acceleration signal, active damping lowers the
+    resonance peak (the axis name leads each criterion on a machine of several axes)."""
+    out: list[Verdict] = []
+    tol_um = 1e6 * sc.experiments.move.settle_tolerance_m
+    for r in runs:
+        on = "" if len(runs) == 1 else f"{r.name}: "
+        s = per_axis[r.name]
+        mv = s["move"]
+        out.append(at_most(
+            f"{on}move: peak following error within the drive's following error window "
+            "(0x6065, drive.following_error_window_m)", mv["max_following_error_m"],
+            sc.drive.following_error_window_m, "m"))
+        out.append(at_most(
+            f"{on}move settles within ±{tol_um:g} µm of the target within the dwell (time "
+            "after the profile end until the position stays in the band)",
+            mv["settling_time_s"], mv["dwell_s"], "s"))
+        if "velocity_loop_active_damping" in s:
+            out.append(Verdict(
+                f"{on}active damping lowers the velocity-loop resonance peak",
+                s["velocity_loop_active_damping"]["peak_attenuation_dB"], 0.0, "dB", ">"))
+    return out
+
+
 def _analyse(
     sc: Scenario,
     session: CommissioningSession,
     runs: list[AxisRun],
     out_dir: Path,
     model: AnalyticModel | None,
+    criteria: Criteria | None = None,
 ) -> CommissioningResult:
     per_axis: dict[str, dict[str, Any]] = {}
     artifacts: dict[str, dict[str, Any]] = {}
@@ -521,16 +556,10 @@ def _analyse(
         "note": f"no analytic model for machine type {sc.machine.type!r}: the figures are "
                 "measured from the simulated plant alone",
     }
-    checks: dict[str, bool] = {}
-    for r in runs:
-        s = per_axis[r.name]
-        checks[f"{r.name}: move settled"] = math.isfinite(s["move"]["settling_time_s"])
-        if "velocity_loop_active_damping" in s:
-            checks[f"{r.name}: active damping attenuates"] = (
-                s["velocity_loop_active_damping"]["peak_attenuation_dB"] > 0)
-    if len(runs) == 1:  # the single-axis names a report and the tests read
-        checks = {k.split(": ", 1)[1]: v for k, v in checks.items()}
-    result = CommissioningResult(summary=summary, out_dir=out_dir, checks=checks)
+    verdicts = move_verdicts(sc, runs, per_axis) + bus_fit_of(summary)
+    if criteria is not None:
+        verdicts += criteria(summary)
+    result = CommissioningResult(summary=summary, out_dir=out_dir, verdicts=verdicts)
     a0 = artifacts[runs[0].name]
     result.artifacts.update(
         frfs=a0["frfs"], fits=a0["fits"], move=a0["move"], axes=artifacts,
@@ -539,41 +568,76 @@ def _analyse(
         signals=(session.signals.t_ns.copy(),
                  {k: v.copy() for k, v in session.signals.as_dict().items()}),
     )
-    _plots(result, runs, out_dir)
+    _plots(result, runs, out_dir, sc.experiments.move.settle_tolerance_m)
     return result
 
 
-def _plots(result: CommissioningResult, runs: list[AxisRun], out_dir: Path) -> None:
-    from cosim.plots import bar_plot, bode_plot, time_plot
+def _plots(result: CommissioningResult, runs: list[AxisRun], out_dir: Path,
+           settle_tolerance_m: float) -> None:
+    from cosim.plots import Level, Mark, bar_plot, bode_plot, time_plot
 
     files = plot_files(runs)
     for r in runs:
         art = result.artifacts["axes"][r.name]
         frfs, fits = art["frfs"], art["fits"]
+        s = result.summary["axes"][r.name]
         on = "" if len(runs) == 1 else f" of axis {r.name}"
+
+        def mark(text: str, m: dict[str, Any]) -> tuple[float, str]:
+            return m["f_Hz"], f"{text} ω_n = {m['wn_rad_s']:.1f} rad/s (table)"
+
+        ol = s["open_loop"]
         bode_plot(out_dir / files[r.name]["mechanics"], [frfs["G_m"], frfs["G_t"]],
                   fits={"G_m fit": fits["G_m"], "G_t fit": fits["G_t"]},
                   title=f"Mechanics{on} (CST, torque chirp): G_m = ω_m/T_m and G_t = ω_L/ω_m",
-                  labels=["G_m measured", "G_t measured"], f_range_Hz=(20.0, 1000.0))
+                  labels=["G_m measured (H1)", "G_t measured (H1)"], quantities=["G_m", "G_t"],
+                  f_range_Hz=(20.0, 1000.0), freq_unit="rad/s",
+                  freq_marks_Hz=[mark("motor mode", ol["motor_mode"]),
+                                 mark("anti-resonance of G_m", ol["motor_frf_antiresonance"]),
+                                 mark("load-side mode (table anti-resonance)",
+                                      ol["table_antiresonance"])])
         vl = [frfs["velocity_loop"]]
-        vl_fits = {"fit": fits["velocity_loop"]}
-        labels = ["velocity loop"]
+        vl_fits = {"velocity loop fit": fits["velocity_loop"]}
+        labels = ["velocity loop measured (H1)"]
+        marks = [mark("velocity loop", s["velocity_loop"])]
         if "active_damping" in frfs:
             vl.append(frfs["active_damping"])
-            vl_fits["fit, active damping"] = fits["active_damping"]
-            labels.append("with active damping s/ω0")
+            vl_fits["with active damping, fit"] = fits["active_damping"]
+            labels.append("with active damping s/ω0, measured (H1)")
+            marks.append(mark("with active damping", s["velocity_loop_active_damping"]))
         bode_plot(out_dir / files[r.name]["velocity_loop"], vl, fits=vl_fits,
                   title=f"Closed velocity loop{on} v_load/v_set"
                         + (", without and with acceleration feedback" if len(vl) > 1 else ""),
-                  labels=labels, f_range_Hz=(20.0, 1000.0))
-        mv = art["move"]
+                  labels=labels, quantities=["v_load/v_set"] * len(vl),
+                  f_range_Hz=(20.0, 1000.0), freq_unit="rad/s", freq_marks_Hz=marks)
+        mv, sm = art["move"], s["move"]
+        # the recorded following error, as the table's maximum (demand − actual)
+        fe_um = 1e6 * mv.get("following_error_m", mv["demand_m"] - mv["x_m"])
+        k_max = int(np.argmax(np.abs(fe_um))) if np.all(np.isfinite(fe_um)) else 0
+        t_end, t_settle = sm["profile_duration_s"], sm["settling_time_s"]
+        tol_um = 1e6 * settle_tolerance_m
+        levels = [Level(tol_um, f"settling tolerance ±{tol_um:g} µm on |x − target| "
+                                "(after the profile end)", panel=1, symmetric=True,
+                        color="tab:green"),
+                  Level(t_end, "profile end", panel=1, vertical=True, color="0.4", ls=":")]
+        if math.isfinite(t_settle):
+            levels.append(Level(t_end + t_settle, f"settled, {1e3 * t_settle:.1f} ms after "
+                                "the profile end (table)", panel=1, vertical=True,
+                                color="tab:green", ls=":"))
         time_plot(out_dir / files[r.name]["move"], mv["t_s"],
-                  {"demand [mm]": 1e3 * (mv["demand_m"] - mv["start_m"]),
-                   "actual [mm]": 1e3 * (mv["x_m"] - mv["start_m"]),
-                   "following error [µm]": 1e6 * (mv["demand_m"] - mv["x_m"])},
+                  {"demand": 1e3 * (mv["demand_m"] - mv["start_m"]),
+                   "actual (position feedback)": 1e3 * (mv["x_m"] - mv["start_m"]),
+                   "following error demand − actual": fe_um},
                   title=f"Point-to-point move{on} (CSV, CNC position loop with feed-forward)",
-                  panels=[["demand [mm]", "actual [mm]"], ["following error [µm]"]],
-                  ylabels=["position [mm]", "error [µm]"])
+                  panels=[["demand", "actual (position feedback)"],
+                          ["following error demand − actual"]],
+                  ylabels=["position x from the start [mm]", "following error e [µm]"],
+                  xlabel="time t from the move start [s]",
+                  styles={"demand": {"ls": "--", "color": "0.3"}},
+                  levels=levels,
+                  marks=[Mark(float(mv["t_s"][k_max]), float(fe_um[k_max]),
+                              f"max |e| = {1e6 * sm['max_following_error_m']:.1f} µm (table)",
+                              panel=1)])
     frames = result.artifacts["bus_frames"]
     bitrate = result.summary["bus"]["bitrate"]
     labels = [f.name for f in frames] + ["total"]
@@ -581,4 +645,4 @@ def _plots(result: CommissioningResult, runs: list[AxisRun], out_dir: Path) -> N
     values.append(float(np.sum(values)))
     bar_plot(out_dir / BUS_PLOT, labels, values,
              title=f"Cyclic bus load per frame at {bitrate / 1e3:.0f} kbit/s (worst-case stuffing)",
-             limit=100.0, warn=80.0)
+             ylabel="bus load [%]", xlabel="cyclic frame", limit=100.0, warn=80.0)

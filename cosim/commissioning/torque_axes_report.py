@@ -7,6 +7,7 @@ from typing import Any
 
 from cosim.busload_report import report_section
 from cosim.commissioning.result import CommissioningResult
+from cosim.commissioning.verdict import verdict_section
 from cosim.report import Section, Table, event_table, write_report
 
 _ROWS = (
@@ -39,8 +40,11 @@ def move_table(mv: dict[str, Any]) -> Table:
         ["profile duration [s]", mv["profile_duration_s"]],
         ["position gain Kv [1/s]", mv["Kv_1_s"]],
         ["position feedback", mv["position_feedback"]],
-        ["max following error [µm]", 1e6 * mv["max_following_error_m"]],
-        ["settling time after the profile end [ms]", 1e3 * mv["settling_time_s"]],
+        [("max following error [µm] (demand and position at the drive's latch instant, "
+          "as recorded)"), 1e6 * mv["max_following_error_m"]],
+        ["settling band: ±[µm] around the target", 1e6 * mv["settle_tolerance_m"]],
+        [("settling time after the profile end [ms] (0: within the band at the end)"),
+         1e3 * mv["settling_time_s"]],
         ["overshoot [µm]", 1e6 * mv["overshoot_m"]],
     ])
 
@@ -110,15 +114,12 @@ def write_torque_axes_report(result: CommissioningResult, out_dir: Path) -> Path
         b["drive_counters"]["unknown_cob_id"] + b["drive_counters"]["rpdo_too_short"]])
     load_text, load_tables = report_section(s)
     log = event_table(result.artifacts["events"].t_ns, result.artifacts["events"].text)
-    sections = [Section("Summary", intro, [])]
+    sections = [verdict_section(result.verdicts), Section("Summary", intro, [])]
     for name, axis in axes.items():
         sections += _axis_sections(name, axis, out_dir, single)
     sections += [
         Section("Bus", load_text, [bus, *load_tables], [("bus load", out_dir / "bus_load.png")]),
         Section("Commissioning log", [], [log]),
     ]
-    failed = [k for k, v in result.checks.items() if not v]
-    if failed:
-        sections[0].text.append("**Failed checks:** " + ", ".join(failed))
     return write_report(out_dir / "report.md", f"Commissioning report: {s['machine']}",
                         sections)
