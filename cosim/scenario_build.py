@@ -194,6 +194,9 @@ def _validate(sc: Scenario) -> None:
     _validate_bus(sc)
     parse_pdo_mappings(sc.drive.rpdo, "drive.rpdo")
     parse_pdo_mappings(sc.drive.tpdo, "drive.tpdo")
+    for i, ax in enumerate(sc.axes):
+        parse_pdo_mappings(ax.rpdo, f"axes[{i}].rpdo")
+        parse_pdo_mappings(ax.tpdo, f"axes[{i}].tpdo")
     _validate_machine(sc)
     if sc.drive.heartbeat_consumer_ms and not sc.cnc.heartbeat_ms:
         raise ScenarioError(

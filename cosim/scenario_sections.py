@@ -637,6 +637,10 @@ class AxisSection:
         Motor encoder increments per revolution (0x608F); 0: ``drive.encoder_counts``.
     eds : str
         The drive's EDS or DCF; empty: ``drive.eds``.
+    rpdo, tpdo : list of list of str
+        This drive's PDO mappings (as ``drive.rpdo`` / ``drive.tpdo``); empty: those of
+        ``[drive]``. E.g. a slave drive whose velocity and scale the CNC does not read keeps
+        only TPDO1, which saves a frame per cycle on the bus.
     ports : PortsSection
         The FMU variables of this drive.
     """
@@ -650,6 +654,8 @@ class AxisSection:
     gear_ratio: float = field(default=1.0, metadata=_positive())
     encoder_counts: int = field(default=0, metadata=_positive(0, MAX_ENCODER_COUNTS, True))
     eds: str = ""
+    rpdo: list[list[str]] = field(default_factory=list)
+    tpdo: list[list[str]] = field(default_factory=list)
     ports: PortsSection = field(default_factory=PortsSection)
 
 

@@ -176,14 +176,25 @@ def test_command_cst_counts_the_4_byte_rpdo(capsys: pytest.CaptureFixture[str]) 
     assert lines[5].startswith("| classic 1 Mbit/s | per PDO | 6 | 42.20 | 550.0 |")
 
 
-def test_command_rackpinion_does_not_fit_its_1_Mbit(capsys: pytest.CaptureFixture[str]) -> None:
+def test_command_pressbrake_does_not_fit_its_1_Mbit(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.warns(BusCycleWarning, match="classic 1 Mbit/s"):
-        assert run_busload(_args("rackpinion")) == EXIT_DOES_NOT_FIT
+        assert run_busload(_args("pressbrake")) == EXIT_DOES_NOT_FIT
     out = capsys.readouterr().out
     assert "drive node(s) 1, 2 in CSV" in out
-    # with the CNC heartbeat the worst case no longer fits either: 955 + 65 µs
+    # two drives with TPDO1 and TPDO2 each: with the CNC heartbeat the worst case no longer
+    # fits either: 955 + 65 µs
     assert out.strip().endswith("configured classic 1 Mbit/s: no: worst case 1020.0 µs > "
                                 "1000 µs cycle, load 82.76 % > 80 %")
+
+
+def test_command_rackpinion_fits_its_1_Mbit(capsys: pytest.CaptureFixture[str]) -> None:
+    """The slave drive maps TPDO1 only (``axes[1].tpdo``): 9 frames in the worst cycle."""
+    assert run_busload(_args("rackpinion")) == 0
+    out = capsys.readouterr().out
+    assert "drive node(s) 1, 2 in CSV, 1000 µs cycle, 5 PDOs" in out
+    assert "| classic 1 Mbit/s (configured) | per PDO | 9 | 69.26 | 885.0 | 1000 | yes |" \
+        in out.splitlines()
+    assert out.strip().endswith("configured classic 1 Mbit/s: fits")
 
 
 def test_command_refuses_an_unknown_scenario() -> None:

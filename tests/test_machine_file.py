@@ -137,3 +137,20 @@ def test_the_command_line_starts_without_the_analysis_stack() -> None:
     out = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
                          timeout=120, check=True)
     assert out.stdout.strip() == "[]", out.stdout + out.stderr
+
+
+def test_a_drive_can_have_its_own_pdo_mapping() -> None:
+    """``[[axes]] tpdo`` overrides ``drive.tpdo`` for that drive: the shipped rack and
+    pinion's slave sends TPDO1 only, the master keeps TPDO2 (velocity and the scale its
+    position loop closes on); a bad item is named by its axis."""
+    from cosim.cnc.scenario_drives import drive_config_of, feed_constants_of
+    from drivers.cia402 import OperationMode
+
+    sc = load_machine("rackpinion", [], check_fmu=False)
+    feeds = feed_constants_of(sc)
+    master, slave = (drive_config_of(sc, OperationMode.CSV, i, feed_m_per_rev=feeds[i])
+                     for i in (0, 1))
+    assert slave.tpdos == (((0x6041, 0, 16), (0x6064, 0, 32), (0x6077, 0, 16)),)
+    assert len(master.tpdos) == 2 and (0x60E4, 1) in {e[:2] for e in master.tpdos[1]}
+    with pytest.raises(ScenarioError, match=r"axes\[1\]\.tpdo\[0\]\[1\] = 'junk'"):
+        load_scenario("rackpinion", ['axes.1.tpdo=[["0x6041.0:16", "junk"]]'])

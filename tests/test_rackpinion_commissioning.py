@@ -63,9 +63,11 @@ def test_preload_gives_static_torques_of_opposite_sign(kp_sweep: SweepResult) ->
     assert pre["M_T_Nm"] == pytest.approx(7.0)
     assert pre["torque_master_Nm"] == pytest.approx(7.0, rel=0.02)
     assert pre["torque_slave_Nm"] == pytest.approx(-7.0, rel=0.02)
-    # Two axes at 1 ms on 1 Mbit/s: the bus load is reported (and is above 80 %).
+    # Two drives at 1 ms on 1 Mbit/s: the bus load is reported. The slave sends TPDO1 only
+    # (its velocity and scale are not read), so the cycle fits: the PDOs and SYNC take
+    # 69.0 % (69.26 % with the heartbeats, as `cosim busload` counts), below the 80 % limit.
     assert summary["bus"]["axes"] == 2
-    assert summary["bus"]["load_percent_cyclic_budget"] > 80.0
+    assert summary["bus"]["load_percent_cyclic_budget"] == pytest.approx(69.0, abs=0.01)
 
 
 def test_ti_and_kv_change_the_mode_much_less_than_kp(kp_sweep: SweepResult,

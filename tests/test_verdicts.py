@@ -88,17 +88,18 @@ def test_result_ok_and_summary_follow_the_verdicts(tmp_path: Path) -> None:
 
 
 def test_two_drives_do_not_fit_classic_can_and_that_is_advisory() -> None:
-    # the shipped rack and pinion at 1 Mbit/s: 82.76 % load, 1020 µs worst case (> 1 ms)
-    budget, rows = scenario_load_table(load_scenario("rackpinion"), warn=False)
+    # the shipped press brake at 1 Mbit/s: 82.76 % load, 1020 µs worst case (> 1 ms)
+    budget, rows = scenario_load_table(load_scenario("pressbrake"), warn=False)
     verdicts = bus_fit_of({"bus_load_table": summary_entry(budget, rows)})
     assert [v.passed for v in verdicts] == [False, False]
     assert all(v.advisory for v in verdicts)
     assert verdicts[0].value == pytest.approx(82.76, abs=0.01) and verdicts[0].limit == 80.0
     assert verdicts[1].value == pytest.approx(1.020e-3) and verdicts[1].limit == 1e-3
     assert run_passes(verdicts)
-    # one drive fits
-    budget, rows = scenario_load_table(load_scenario("ballscrew"), warn=False)
-    assert all(v.passed for v in bus_fit_of({"bus_load_table": summary_entry(budget, rows)}))
+    # one drive fits, and so do the rack and pinion's two (the slave without TPDO2)
+    for machine in ("ballscrew", "rackpinion"):
+        budget, rows = scenario_load_table(load_scenario(machine), warn=False)
+        assert all(v.passed for v in bus_fit_of({"bus_load_table": summary_entry(budget, rows)}))
 
 
 def test_rackpinion_and_pressbrake_criteria_from_their_summaries() -> None:

@@ -104,8 +104,10 @@ def drive_config_of(
         feedback_scale=feed_m_per_rev / (2.0 * math.pi),
         encoder_counts=counts,
     )
-    rpdo = parse_pdo_mappings(d.rpdo, "drive.rpdo") or None
-    tpdo = parse_pdo_mappings(d.tpdo, "drive.tpdo") or None
+    rpdo = (parse_pdo_mappings(ax.rpdo, f"axes[{axis}].rpdo") if ax.rpdo
+            else parse_pdo_mappings(d.rpdo, "drive.rpdo")) or None
+    tpdo = (parse_pdo_mappings(ax.tpdo, f"axes[{axis}].tpdo") if ax.tpdo
+            else parse_pdo_mappings(d.tpdo, "drive.tpdo")) or None
     config = DriveConfig(
         node_id=ax.node_id,
         mode=mode,
