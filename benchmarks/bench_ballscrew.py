@@ -10,7 +10,8 @@ Printed, measured in one run:
   (``bench_plant.bench_stepper``), the floor of the fast path;
 * the real-time factor (simulated s per wall s) of the bare lockstep loop (no observers and
   nothing listening on the bus: the trace's sniffer is taken off the channel,
-  :func:`bench_common.nothing_listening`), with the per-cycle signal recorder, and with every
+  :func:`bench_common.nothing_listening`), with the per-cycle signal recorder alone (nothing
+  on the bus either), and with every
   observer of ``cosim run`` (recorder, bus trace to bus.log, bus load meter, Rerun
   recording);
 * a bare fmpy loop that makes the same FMU calls per cycle (set the firmware inputs, one
@@ -67,7 +68,8 @@ def bench_stack(path: str, seconds: float, observers: str, out: Path) -> float:
         s.master.observers = [o for o in s.master.observers if o in keep]
         n = round(seconds * 1000)
         s.cnc.program = program
-        listening = (nothing_listening(s.bus_trace.sniffer) if observers == "none"
+        # Without the trace among the observers its sniffer would still fill its queue.
+        listening = (nothing_listening(s.bus_trace.sniffer) if observers != "all"
                      else contextlib.nullcontext())
         with listening:
             t0 = time.perf_counter()
