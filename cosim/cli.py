@@ -210,12 +210,12 @@ def _with_trace(scenario: Scenario, trace: str) -> Scenario:
 
 def _cmd_dbc(args: argparse.Namespace) -> int:
     from cosim.cnc.dbc import scenario_drive_configs, write_dbc
-    from cosim.drive_check import MODES
     from cosim.machines import load_machine
+    from drivers.cia402 import MODE_NAMES
 
     scenario = load_machine(args.scenario, args.set, check_fmu=False)
     out = Path(args.out) if args.out else Path(f"{scenario.machine.name}.dbc")
-    configs = scenario_drive_configs(scenario, MODES[args.mode])
+    configs = scenario_drive_configs(scenario, MODE_NAMES[args.mode])
     write_dbc(out, configs)
     nodes = ", ".join(str(c.node_id) for c in configs)
     print(f"DBC of node(s) {nodes} ({args.mode}) written to {out}")

@@ -38,7 +38,7 @@ from cosim.cnc.scenario_drives import drive_config_of
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_OK, EXIT_RUNTIME, EXIT_USAGE
 from cosim.scenario_sections import AxisSection, DriveSection, Scenario
-from drivers.cia402 import OperationMode, decode_statusword, modes_from_bits
+from drivers.cia402 import MODE_NAMES, OperationMode, decode_statusword, modes_from_bits
 from drivers.errors import DriversError, ProtocolError
 from drivers.od import DataType, EdsError, ObjectDictionary, Value
 from drivers.pdo import COB_ID_INVALID, COB_ID_MASK_11
@@ -62,15 +62,6 @@ def check_config(eds: Path, node_id: int, mode: OperationMode) -> DriveConfig:
                         drive=DriveSection(eds=str(eds), manufacturer_objects=False))
     return drive_config_of(scenario, mode, 0, feed_m_per_rev=CHECK_FEED_M_PER_REV,
                            check_plan=False)
-
-
-#: ``--mode`` choices and their modes.
-MODES: dict[str, OperationMode] = {
-    "CSV": OperationMode.CSV,
-    "CSP": OperationMode.CSP,
-    "CST": OperationMode.CST,
-    "IP": OperationMode.INTERPOLATED_POSITION,
-}
 
 
 def machine_config(machine: str, overrides: list[str], axis: int, mode: OperationMode, *,
@@ -342,7 +333,7 @@ def run(args: argparse.Namespace) -> int:
     from cosim.scenario_build import refuse_network_bus
 
     eds = Path(args.eds) if args.eds else None
-    mode = MODES[args.mode]
+    mode = MODE_NAMES[args.mode]
     try:
         if args.bus is not None:  # before anything is printed or opened
             refuse_network_bus(args.bus, "--bus", allowed=args.allow_network_bus,
@@ -426,7 +417,7 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
                         help="with --machine: override a machine-file value (repeatable)")
     parser.add_argument("--node", type=int, default=None,
                         help="the drive's node-ID (default 1, or the machine file's)")
-    parser.add_argument("--mode", choices=list(MODES), default="CSV",
+    parser.add_argument("--mode", choices=list(MODE_NAMES), default="CSV",
                         help="the mode the CNC would run: CSV, CSP, CST or IP (interpolated "
                         "position) (default CSV)")
     parser.add_argument("--bus", metavar="SPEC", help="also read the live drive on this bus, "
@@ -440,5 +431,5 @@ def register(subparsers: Any) -> argparse.ArgumentParser:
     return parser
 
 
-__all__ = ["CHECK_FEED_M_PER_REV", "MODES", "check_config", "live_check", "machine_config",
+__all__ = ["CHECK_FEED_M_PER_REV", "check_config", "live_check", "machine_config",
            "plan_text", "register", "run", "units_text"]

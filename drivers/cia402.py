@@ -180,6 +180,25 @@ class OperationMode(enum.IntEnum):
     CST = 10
 
 
+#: The target object of each mode a controller drives cyclically (CiA 402-2): the target
+#: position, velocity or torque, and in interpolated position the data record 0x60C1.1.
+MODE_TARGET: dict[OperationMode, tuple[int, int]] = {
+    OperationMode.CSP: (0x607A, 0),  # target position, position units
+    OperationMode.CSV: (0x60FF, 0),  # target velocity, position units/s
+    OperationMode.CST: (0x6071, 0),  # target torque, ‰ of 0x6076
+    OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),  # interpolation data record, position
+}
+#: The modes of :data:`MODE_TARGET` whose target is a position.
+POSITION_MODES = frozenset({OperationMode.CSP, OperationMode.INTERPOLATED_POSITION})
+#: Short names of the modes of :data:`MODE_TARGET` (``[cnc] mode``, ``--mode``).
+MODE_NAMES: dict[str, OperationMode] = {
+    "CSV": OperationMode.CSV,
+    "CSP": OperationMode.CSP,
+    "CST": OperationMode.CST,
+    "IP": OperationMode.INTERPOLATED_POSITION,
+}
+
+
 def supported_modes_bits(modes: list[OperationMode] | tuple[OperationMode, ...]) -> int:
     """0x6502 value: bit (mode − 1) set for each supported mode (CSP bit 7, CSV 8, CST 9)."""
     bits = 0

@@ -136,6 +136,7 @@ from drivers.cia402 import (
     CW_ENABLE_IP_BIT,
     CW_HALT_BIT,
     CW_QUICK_STOP,
+    MODE_TARGET,
     SW_DRIVE_FOLLOWS_COMMAND,
     SW_FOLLOWING_ERROR,
     SW_INTERNAL_LIMIT_ACTIVE,
@@ -186,13 +187,6 @@ OWN_OBJECTS: tuple[int, ...] = (0x2000, 0x2001, 0x2100, 0x2200, 0x2300)
 #: The modes the firmware runs (:class:`drivers.firmware_api.FirmwareMode`).
 CYCLIC_MODES: tuple[OperationMode, ...] = (OperationMode.CSP, OperationMode.CSV,
                                            OperationMode.CST)
-#: The target object of each mode the firmware runs (interpolated position: the data record).
-MODE_TARGET_OBJECT: dict[int, tuple[int, int]] = {
-    OperationMode.CSP: (0x607A, 0),
-    OperationMode.CSV: (0x60FF, 0),
-    OperationMode.CST: (0x6071, 0),
-    OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),
-}
 #: Objects without which a node is no CiA 402 drive.
 _REQUIRED = ((0x6040, 0, "controlword"), (0x6041, 0, "statusword"))
 #: Scaling objects written while the power stage is on are refused.
@@ -1281,7 +1275,7 @@ class VirtualServoDrive:
         """While the power stage is on, the new mode's target must come by RPDO."""
         if not self.state_machine.power_enabled or value == int(self._e_mode.value):
             return
-        target = MODE_TARGET_OBJECT.get(int(value))
+        target = MODE_TARGET.get(OperationMode(int(value)))  # a supported mode: checked first
         if target is None or self.pdos.rx_mapped(*target):
             return
         raise DeviceStateError(

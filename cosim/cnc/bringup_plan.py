@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.cnc.drive_config import (
-    MODE_TARGET,
     DriveConfig,
     EdsPdo,
     Mapping,
@@ -50,7 +49,7 @@ from cosim.cnc.drive_config import (
     pdo_can_id,
 )
 from cosim.errors import CommissioningError, ScenarioError
-from drivers.cia402 import OperationMode, modes_from_bits
+from drivers.cia402 import MODE_TARGET, OperationMode, modes_from_bits
 from drivers.errors import DriversError
 from drivers.nmt import consumer_entry
 from drivers.od import DataType, ObjectDictionary, OdAccessError, Value

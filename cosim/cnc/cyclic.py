@@ -35,16 +35,13 @@ from dataclasses import dataclass
 
 import can
 
-from cosim.cnc.drive_config import (
-    MODE_TARGET,
-    POSITION_MODES,
-    DriveConfig,
-    initial_rpdo_value,
-)
+from cosim.cnc.drive_config import DriveConfig, initial_rpdo_value
 from cosim.errors import CommissioningError
 from drivers.cia402 import (
     CW_ENABLE_IP_BIT,
     CW_QUICK_STOP,
+    MODE_TARGET,
+    POSITION_MODES,
     OperationMode,
     State,
     controlword_towards,

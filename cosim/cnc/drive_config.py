@@ -26,7 +26,7 @@ from typing import Literal
 
 from cosim.errors import ScenarioError
 from drivers.busload import PeriodicFrame
-from drivers.cia402 import OperationMode
+from drivers.cia402 import MODE_TARGET, OperationMode
 from drivers.firmware_api import FirmwareGains
 from drivers.od import (
     SERVO_DRIVE_EDS,
@@ -55,15 +55,6 @@ MappingTuple = tuple[int, int, int]
 #: One PDO mapping.
 Mapping = tuple[MappingTuple, ...]
 
-#: Target object of each cyclic synchronous mode (CiA 402-2).
-MODE_TARGET: dict[OperationMode, tuple[int, int]] = {
-    OperationMode.CSP: (0x607A, 0),  # target position, position units
-    OperationMode.CSV: (0x60FF, 0),  # target velocity, position units/s
-    OperationMode.CST: (0x6071, 0),  # target torque, ‰ of 0x6076
-    OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),  # interpolation data record, position
-}
-#: Modes whose target is a position (the CNC sends its interpolated demand).
-POSITION_MODES = frozenset({OperationMode.CSP, OperationMode.INTERPOLATED_POSITION})
 CONTROLWORD = (0x6040, 0, 16)
 STATUSWORD = (0x6041, 0, 16)
 POSITION_ACTUAL = (0x6064, 0, 32)

@@ -33,7 +33,7 @@ from cosim.cnc.position_loop import PositionLoop
 from cosim.cnc.profile import JerkLimitedProfile
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.scenario import Scenario
-from drivers.cia402 import OperationMode, modes_from_bits
+from drivers.cia402 import MODE_NAMES, POSITION_MODES, OperationMode, modes_from_bits
 
 if TYPE_CHECKING:
     from cosim.cnc.axis_node import CncAxisNode
@@ -105,7 +105,7 @@ class ReversingMoves:
                  mode: OperationMode = OperationMode.CSV) -> None:
         mv = scenario.experiments.move
         self._mv = mv
-        self._position_mode = mode in (OperationMode.CSP, OperationMode.INTERPOLATED_POSITION)
+        self._position_mode = mode in POSITION_MODES
         self.cycle_ns = cycle_ns
         self.demand_m = start_m
         self.moves_done = 0
@@ -207,7 +207,7 @@ class CncPlan:
         runs = ", ".join(_MODE_KEYS[m] for m in self.modes)
         requested = scenario.cnc.mode
         if requested != "auto":
-            mode = next((m for m, key in _MODE_KEYS.items() if key == requested), None)
+            mode = MODE_NAMES.get(requested)
             if mode is None:
                 keys = ", ".join(repr(k) for k in _MODE_KEYS.values())
                 raise ScenarioError(f"cnc.mode = {requested!r}: must be 'auto' or one of {keys}")
@@ -265,12 +265,7 @@ class CncPlan:
 
 
 #: ``[cnc] mode`` values of the modes.
-_MODE_KEYS: dict[OperationMode, str] = {
-    OperationMode.CSV: "CSV",
-    OperationMode.CSP: "CSP",
-    OperationMode.CST: "CST",
-    OperationMode.INTERPOLATED_POSITION: "IP",
-}
+_MODE_KEYS: dict[OperationMode, str] = {mode: key for key, mode in MODE_NAMES.items()}
 
 
 def _names(modes: tuple[OperationMode, ...]) -> str:

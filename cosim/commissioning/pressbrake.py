@@ -4,8 +4,8 @@ Over the bus, as on the machine:
 
 1. **bring-up** of the two hydraulic axis drives Y1 and Y2 (their ``[[axes]]``
    ``node_id``) by SDO in CSP (the CiA 402-like mapping of :mod:`cosim.hydraulic_plant`:
-   one 5 µm encoder count per increment), then 0x6080 (max speed) and 0x6085 (quick-stop
-   deceleration) by SDO, and Operation enabled through the CiA 402 state machine;
+   one 5 µm encoder count per increment; 0x6085 quick-stop deceleration among the writes),
+   then 0x6080 (max speed) by SDO, and Operation enabled through the CiA 402 state machine;
 2. the **CNC bending cycle** at 1 kHz in CSP, one target per cylinder from the same time
    profile (:func:`bend_targets`): rapid approach, speed-change point above the sheet,
    pressing with the Y1/Y2 offset ramped in with the heave (the tilt), dwell, decompression,
@@ -329,18 +329,17 @@ class BendCycle:
 
 
 def bring_up(session: CommissioningSession, sc: Scenario) -> None:
-    """Configure both drives in CSP, write max speed and quick-stop deceleration, enable."""
+    """Configure both drives in CSP (the bring-up writes the quick-stop deceleration 0x6085
+    from ``drive.quick_stop_decel_m_s2``), write the max speed, enable."""
     pb = sc.pressbrake
     res = plant_value(sc, "encoder_resolution")
     session.configure(OperationMode.CSP)
     v_max = _max_speed_m_s(pb)
     rpm = math.ceil(v_max / res * 60.0)  # 0x6080 in rpm of 1 inc/"rev"
-    decel = round(sc.drive.quick_stop_decel_m_s2 / res)  # 0x6085 in inc/s²
     for node in range(len(session.cnc.axes)):
-        session.sdo_write((0x6080, 0, rpm), (0x6085, 0, decel), node=node)
-    session.event(f"0x6080 max motor speed = {rpm} rpm of 1 inc/rev ({v_max:.4g} m/s), "
-                  f"0x6085 quick-stop deceleration = {decel} inc/s² "
-                  f"({sc.drive.quick_stop_decel_m_s2:.4g} m/s²) on both drives by SDO")
+        session.sdo_write((0x6080, 0, rpm), node=node)
+    session.event(f"0x6080 max motor speed = {rpm} rpm of 1 inc/rev ({v_max:.4g} m/s) on both "
+                  "drives by SDO")
     session.cnc.per_drive_hold = True
     session.enable()
 
