@@ -11,12 +11,15 @@ Printed, measured in one run:
 * the real-time factor (simulated s per wall s) of the bare lockstep loop (no observers and
   nothing listening on the bus: the trace's sniffer is taken off the channel,
   :func:`bench_common.nothing_listening`), with the per-cycle signal recorder alone (nothing
-  on the bus either), and with every
-  observer of ``cosim run`` (recorder, bus trace to bus.log, bus load meter, Rerun
-  recording);
+  on the bus either), with every observer but the Rerun recording (recorder, bus trace to
+  bus.log, bus load meter), and with every observer of ``cosim run``;
 * a bare fmpy loop that makes the same FMU calls per cycle (set the firmware inputs, one
   doStep of 1 ms, get the outputs and the traces) with fmpy's wrappers, and the overhead
   ratio of the full stack over it.
+
+The hot path runs compiled when ``cosim build-compiled`` built it (:mod:`drivers.compiled`);
+``FEEDDRIVE_COMPILED=0`` measures the Python source. ``benchmarks/bench_all.py`` runs every
+benchmark both ways.
 
 Run from the repository root::
 
@@ -43,6 +46,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from cosim.commissioning.session import CommissioningSession
 from cosim.scenario import load_scenario
+from drivers import compiled
 from drivers.cia402 import OperationMode
 from fmus.build import ensure_fmu
 
@@ -63,13 +67,15 @@ def bench_stack(path: str, seconds: float, observers: str, out: Path) -> float:
         keep = {
             "none": (),
             "recorder": (s.signals,),
+            "no-rerun": tuple(o for o in s.master.observers
+                              if type(o).__name__ != "RerunObserver"),
             "all": tuple(s.master.observers),
         }[observers]
         s.master.observers = [o for o in s.master.observers if o in keep]
         n = round(seconds * 1000)
         s.cnc.program = program
         # Without the trace among the observers its sniffer would still fill its queue.
-        listening = (nothing_listening(s.bus_trace.sniffer) if observers != "all"
+        listening = (nothing_listening(s.bus_trace.sniffer) if s.bus_trace not in keep
                      else contextlib.nullcontext())
         with listening:
             t0 = time.perf_counter()
@@ -134,14 +140,16 @@ def main() -> None:
         rows = [("plant alone: FMU + C firmware, PlantStepper (fast path)",
                  bench_stepper(ensure_fmu("ballscrew"), sim, python_path=False)),
                 ("bare fmpy loop, same FMU calls (no bus, no controller)", bare)]
-        for obs in ("none", "recorder", "all"):
+        for obs, what in (("none", "none, nothing on the bus"),
+                          ("recorder", "recorder alone, nothing on the bus"),
+                          ("no-rerun", "recorder, trace, bus load (all but Rerun)"),
+                          ("all", "every one of cosim run (with Rerun)")):
             wall = bench_stack(args.path, sim, obs, out / obs)
-            what = "none, nothing on the bus" if obs == "none" else obs
-            rows.append((f"full stack ({args.path} path), observers: {what}", wall))
+            rows.append((f"stack, observers: {what}", wall))
     finally:
         shutil.rmtree(out, ignore_errors=True)
     print(f"ballscrew closed loop, {sim:g} s simulated, 8 kHz drive tick, 1 kHz SYNC lockstep, "
-          "one axis, virtual bus")
+          f"one axis, virtual bus, firmware {args.path} path, hot path: {compiled.active()[0]}")
     plant = rows[0][1]
     print(f"{'case':<64} {'µs/cycle':>9} {'RTF':>7} {'× bare':>7} {'× plant':>8}")
     for name, wall in rows:

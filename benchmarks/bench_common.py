@@ -11,8 +11,11 @@ benchmark does not keep).
 
 from __future__ import annotations
 
+import contextlib
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import Any
 
 import can
 
@@ -35,3 +38,57 @@ def nothing_listening(sniffer: can.BusABC) -> Iterator[None]:
         yield
     finally:
         channel.append(queue)
+
+
+#: The stack rows every machine's benchmark prints: (key, label).
+STACK_ROWS = (
+    ("none", "stack, observers: none, nothing on the bus"),
+    ("no-rerun", "stack, observers: recorder, trace, bus load (all but Rerun)"),
+    ("all", "stack, observers: every one of cosim run (with Rerun)"),
+)
+
+
+def plant_alone_s(session: Any, cycles: int) -> float:
+    """Wall seconds of ``cycles`` bus cycles of the session's plant alone: the same FMU and
+    firmware as the stack, stepped one cycle at a time with the drives' last commands held
+    (no CNC, no drive logic, no bus): the floor the stack is measured against."""
+    plant = session.machine.plant
+    t0 = time.perf_counter()
+    for _ in range(cycles):
+        plant.step_cycle()
+    return time.perf_counter() - t0
+
+
+def stack_s(session: Any, cycles: int, observers: str) -> float:
+    """Wall seconds of ``cycles`` lockstep cycles of a running session with the observers of
+    ``observers`` (a key of :data:`STACK_ROWS`); nothing listens on the bus unless the trace
+    is one of them."""
+    master = session.master
+    kept = list(master.observers)
+    keep = {
+        "none": [],
+        "no-rerun": [o for o in kept if type(o).__name__ != "RerunObserver"],
+        "all": kept,
+    }[observers]
+    master.observers = keep
+    listening = (contextlib.nullcontext() if session.bus_trace in keep
+                 else nothing_listening(session.bus_trace.sniffer))
+    try:
+        with listening:
+            t0 = time.perf_counter()
+            master.run_cycles(cycles)
+            return time.perf_counter() - t0
+    finally:
+        master.observers = kept
+
+
+def print_rows(title: str, sim_s: float, rows: list[tuple[str, float]]) -> None:
+    """One table: µs per 1 ms cycle, real-time factor, and the ratio to the first row."""
+    from drivers import compiled
+
+    print(f"{title}, {sim_s:g} s simulated per row, hot path: {compiled.active()[0]}")
+    floor = rows[0][1]
+    print(f"  {'case':<62} {'µs/cycle':>9} {'RTF':>7} {'× plant':>8}")
+    for name, wall in rows:
+        print(f"  {name:<62} {1e6 * wall / (sim_s * 1000):9.1f} {sim_s / wall:7.1f} "
+              f"{wall / floor:8.2f}")

@@ -2,10 +2,11 @@
 
 Printed, measured in one run:
 
-* the real-time factor of the two-drive axis in lockstep (two CiA 402 drives on the virtual
-  bus, 1 kHz SYNC, both firmwares and the torque equalisation at 8 kHz in C inside the
-  plant FMU, the CNC's position loop on the scale), without observers and with every observer
-  of ``cosim run`` but Rerun;
+* the two-drive axis in lockstep (two CiA 402 drives on the virtual bus, 1 kHz SYNC, both
+  firmwares and the torque equalisation at 8 kHz in C inside the plant FMU, the CNC's
+  position loop on the scale): the plant alone (the same FMU stepped with the commands held),
+  then the stack without observers (nothing on the bus), with every observer but Rerun, and
+  with every observer of ``cosim run``;
 * the wall time of the paper's four-point Kp sweep (``cosim sweep rackpinion --param
   Kp=0.5,1,2.5,5``), serial and on the local cores.
 
@@ -17,7 +18,6 @@ Run from the repository root::
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
 import shutil
 import sys
@@ -27,7 +27,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_common import nothing_listening
+from bench_common import STACK_ROWS, plant_alone_s, print_rows, stack_s
 
 from cosim.commissioning.rackpinion import KV_UNIT_1_S, PositionHold, drive_scenario
 from cosim.commissioning.session import CommissioningSession
@@ -36,29 +36,22 @@ from cosim.sweep import parse_param, run_sweep
 from drivers.cia402 import OperationMode
 
 
-def bench_axis(seconds: float, observers: bool, out: Path) -> float:
-    """Wall seconds for ``seconds`` of the held axis with preload."""
-    sc = drive_scenario(load_scenario("rackpinion", ["output.rerun=false"]))
+def bench_axis(seconds: float, out: Path) -> list[tuple[str, float]]:
+    """The rows of the held axis with preload: plant alone, then the stack rows."""
+    sc = drive_scenario(load_scenario("rackpinion"))
     s = CommissioningSession(sc, out, entity="/rackpinion/x", blueprint_images=[],
-                             total_sim_s=seconds, progress=False)
+                             total_sim_s=4 * seconds, progress=False)
     with s:
         s.configure(OperationMode.CSV)
         s.enable()
         s.sdo_write((0x2300, 1, 10.0))
-        hold = PositionHold(s.cnc.axis.actual.scale_position_m, KV_UNIT_1_S, s)
-        kept = list(s.master.observers)
-        if not observers:
-            s.master.observers = []
-        s.cnc.program = hold
-        listening = (contextlib.nullcontext() if observers
-                     else nothing_listening(s.bus_trace.sniffer))  # "no observers": none on the bus
-        with listening:
-            t0 = time.perf_counter()
-            s.master.run_cycles(round(seconds * 1000))
-            wall = time.perf_counter() - t0
-        s.master.observers = kept
+        s.cnc.program = PositionHold(s.cnc.axis.actual.scale_position_m, KV_UNIT_1_S, s)
+        n = round(seconds * 1000)
+        rows = [("plant alone: FMU with both firmwares and the equalisation",
+                 plant_alone_s(s, n))]
+        rows += [(label, stack_s(s, n, key)) for key, label in STACK_ROWS]
         s.stop()
-    return wall
+    return rows
 
 
 def main() -> None:
@@ -68,13 +61,8 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(tempfile.mkdtemp(prefix="bench-rackpinion-"))
     try:
-        print(f"rack-and-pinion axis, two drives, {args.seconds:g} s simulated, lockstep, "
-              "virtual bus")
-        for observers in (False, True):
-            wall = bench_axis(args.seconds, observers, out / f"obs{observers}")
-            label = "recorder + bus trace + bus load" if observers else "no observers"
-            print(f"  {label:<34} {1e6 * wall / (args.seconds * 1000):7.1f} µs/cycle  "
-                  f"RTF {args.seconds / wall:6.1f}")
+        print_rows("rack-and-pinion axis, two drives, held with preload, lockstep, virtual bus",
+                   args.seconds, bench_axis(args.seconds, out / "axis"))
         if not args.no_sweep:
             params = [parse_param("Kp=0.5,1,2.5,5")]
             for jobs in (1, os.cpu_count() or 1):

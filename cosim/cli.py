@@ -40,6 +40,7 @@ from cosim.exit_codes import EXIT_CODES_HELP as _EPILOG
 if TYPE_CHECKING:
     from cosim.run_folder import RunFolder
     from cosim.scenario import Scenario
+    from drivers.cycle_budget import BusLoadRow
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
@@ -234,7 +235,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
         result = run_sweep(args.scenario, params, out, overrides=args.set, jobs=args.jobs,
                            dask_address=args.dask, lft=not args.no_lft,
                            plant_uff=Path(args.plant_uff) if args.plant_uff else None,
-                           chatter=chatter)
+                           chatter=chatter, record=args.record)
         folder.write_summary(result.summary(), "complete")
     print((out / "table.md").read_text(encoding="utf-8"))
     return _finished(folder, EXIT_OK if result.rows else EXIT_CHECK_FAILED)
@@ -391,6 +392,21 @@ def _cmd_build(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_build_compiled(args: argparse.Namespace) -> int:
+    """Compile the hot-path modules with mypyc (drivers.compiled) and say what runs."""
+    from drivers.compiled import MODULES
+    from drivers.compiled_build import CompiledBuildError, build
+
+    try:
+        folder = build(force=args.force, verbose=args.verbose)
+    except CompiledBuildError as err:
+        print(f"cosim: compiled build failed: {err}", file=sys.stderr)
+        return EXIT_BUILD
+    print(f"{len(MODULES)} modules compiled in {folder}; runs load them while the sources "
+          "stay as they are (FEEDDRIVE_COMPILED=0 runs the Python source)")
+    return EXIT_OK
+
+
 def _cmd_list(args: argparse.Namespace) -> int:
     """Print the registered machine types and the shipped machine files."""
     from cosim.machines import machine_types
@@ -425,12 +441,31 @@ def _cmd_validate(args: argparse.Namespace) -> int:
             print(f"  {p}")
     for name in args.scenario or shipped_scenarios():
         try:
-            load_machine(name)
-            print(f"machine file {name}: ok")
+            row = _bus_fit_row(load_machine(name))
         except Exception as err:  # noqa: BLE001 - report every scenario, then fail
             problems += 1
             print(f"machine file {name}: {err}")
+            continue
+        fit = (f"bus {row.configuration}: {row.load_percent:.2f} % load "
+               f"(limit {row.load_limit_percent:.0f} %), worst-case cycle "
+               f"{row.worst_case_us:.0f} µs of {row.cycle_us:.0f} µs")
+        if row.fits:
+            print(f"machine file {name}: ok ({fit})")
+        else:
+            problems += 1
+            print(f"machine file {name}: its cyclic traffic does not fit its bus ({fit}; "
+                  f"{row.verdict}); `cosim busload {name}` shows the configurations that fit")
     return EXIT_OK if problems == 0 else EXIT_CHECK_FAILED
+
+
+def _bus_fit_row(scenario: Scenario) -> BusLoadRow:
+    """The load-table row of the machine's own bus, its drives brought up in the mode the
+    CNC runs them in."""
+    from cosim.busload_report import configured_row, scenario_load_table
+    from cosim.machines.registry import machine_type
+
+    mode = machine_type(scenario.machine.type).cnc_plan.mode_for(scenario)
+    return configured_row(scenario_load_table(scenario, mode, warn=False)[1])
 
 
 def _out_help(default: str) -> str:
@@ -510,6 +545,11 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--chatter", metavar="Ks=2e9,teeth=4[,mu=1]", nargs="?", const="",
                        help="also compute chatter stability lobes of each row's tool-tip FRF "
                        "for this cutting coefficient (N/m^2) and cutter")
+    sweep.add_argument("--record", choices=("summary", "full"), default="summary",
+                       help="what each point writes to points/<label>/: its summary.json "
+                       "(default), or its whole run as the machine file's [output] asks "
+                       "(Rerun recording, bus.log, report: about 200 MB a rack-and-pinion "
+                       "point)")
     sweep.set_defaults(func=_cmd_sweep)
 
     mach = sub.add_parser(
@@ -583,6 +623,18 @@ def build_parser() -> argparse.ArgumentParser:
                        "$COSIM_FMU_DIR, else the per-user cache)")
     build.add_argument("plant", nargs="*", help="plants to build (default: all)")
     build.set_defaults(func=_cmd_build)
+
+    comp = sub.add_parser(
+        "build-compiled", epilog=_EPILOG,
+        help="compile the lockstep cycle's hot path with mypyc (optional, about 2x faster)",
+        description="Compile the modules that run every bus cycle (the drive, the PDOs, the "
+        "CNC's cyclic exchange, the master, the bus) with mypyc from the same sources into "
+        "the per-user cache; runs load them while the sources match the build. Needs mypy "
+        "(pip install 'feeddrive-cosim[compiled]'), Python.h (python3-dev) and gcc.",
+    )
+    comp.add_argument("--force", action="store_true", help="rebuild even when a build exists")
+    comp.add_argument("--verbose", action="store_true", help="print mypyc's output")
+    comp.set_defaults(func=_cmd_build_compiled)
 
     lst = sub.add_parser("list", help="list the machine types and the shipped machine files",
                          epilog=_EPILOG)

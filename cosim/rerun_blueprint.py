@@ -2,7 +2,8 @@
 
 :func:`default_blueprint` builds the layout of one machine (axis tabs of time series, the
 bus and event logs, FRF plots, a 3D view); :func:`_generic_blueprint` is the one a
-:class:`cosim.rerun_recorder.RerunRecorder` stores when its caller gives none.
+:class:`cosim.rerun_recorder.RerunRecorder` stores when its caller gives none. The layouts
+machine types declare for their commissioning recordings are in :mod:`cosim.rerun_layouts`.
 """
 
 from __future__ import annotations

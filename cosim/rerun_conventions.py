@@ -5,8 +5,11 @@ docs/architecture.md "Rerun":
 * One timeline, ``sim_time`` (:data:`TIMELINE`), a *duration* built from integer ns
   (``tick * tick_ns``, see :mod:`cosim.clock`); floats are never used for time.
 * Entity paths follow ``/{machine}/{axis}/{signal}``, ``/{machine}/events`` and
-  ``/bus/...`` (bus traffic on :data:`BUS_FRAMES_ENTITY`); :func:`_check_entity` refuses
-  anything rerun would have to escape.
+  ``/bus/...`` (bus traffic on :data:`BUS_FRAMES_ENTITY`, EMCY telegrams on
+  :data:`EMCY_ENTITY`); :func:`_check_entity` refuses anything rerun would have to escape.
+  A series in a display unit is named by it (``following_error_um``, :data:`DISPLAY_UNITS`),
+  the decoded CiA 402 state of an axis is ``/{machine}/{axis}/cia402_state``
+  (:data:`STATE_SIGNAL`), limit lines are under ``/{machine}/limits/``.
 * Rerun's own API only logs a warning on misuse unless "strict mode" is on; every rerun
   call of the writer runs inside :func:`_strict_rerun`, so a misuse raises
   :class:`RecordingError` instead of being swallowed.
@@ -17,6 +20,7 @@ loggers share (times, colours), and the rerun 0.41 column names the reader reads
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -34,12 +38,29 @@ TIMELINE = "sim_time"
 BUS_FRAMES_ENTITY = "/bus/frames"
 #: Address an opt-in gRPC server binds to: loopback only (rerun's default is every interface).
 LOOPBACK_BIND_IP = "127.0.0.1"
+#: Entity of the decoded EMCY telegrams (CiA 301), one ERROR text entry per error.
+EMCY_ENTITY = "/bus/emcy"
 #: Rerun's text log levels (``rr.TextLogLevel``), most to least severe.
 TEXT_LOG_LEVELS = ("CRITICAL", "ERROR", "WARN", "INFO", "DEBUG", "TRACE")
+#: Display units: an entity whose last part ends in ``_{suffix}`` holds its quantity in
+#: ``unit``, i.e. the SI value times ``factor`` (``following_error_um``: µm = m × 1e6). The
+#: SI series beside it (and ``summary.json``, the signals file) stay in SI units.
+DISPLAY_UNITS: dict[str, tuple[str, float]] = {
+    "um": ("µm", 1e6),
+    "mm": ("mm", 1e3),
+    "mm_s": ("mm/s", 1e3),
+    "bar": ("bar", 1e-5),
+    "kN": ("kN", 1e-3),
+    "deg": ("°", 180.0 / math.pi),
+}
+#: Last path part of the decoded CiA 402 state beside an axis's ``statusword``.
+STATE_SIGNAL = "cia402_state"
 
 # Column names of the rerun 0.41 archetype components :mod:`cosim.rerun_read` reads back.
 _SCALARS = "Scalars:scalars"
 _TEXT = "TextLog:text"
+_STATE = "StateChange:state"
+_SERIES_NAMES = "SeriesLines:names"
 _LEVEL = "TextLog:level"
 _IMAGE_BLOB = "EncodedImage:blob"
 _BOX_HALF_SIZES = "Boxes3D:half_sizes"
@@ -121,6 +142,22 @@ def _check_times(t_ns: Any, what: str, *, strict: bool) -> np.ndarray:
                 f"{what}: t_ns must be {order}; t_ns[{i}]={t[i]} then t_ns[{i + 1}]={t[i + 1]}"
             )
     return t
+
+
+def display_entity(entity: str, suffix: str) -> str:
+    """The display series of ``entity`` in the unit of ``suffix`` (a key of
+    :data:`DISPLAY_UNITS`): ``/m/x/following_error`` and ``"um"`` give
+    ``/m/x/following_error_um``.
+
+    Raises
+    ------
+    RecordingInputError
+        For an unknown suffix or a bad entity path.
+    """
+    if suffix not in DISPLAY_UNITS:
+        raise RecordingInputError(f"display unit suffix {suffix!r} is not one of "
+                                  f"{', '.join(DISPLAY_UNITS)}")
+    return _check_entity(f"{entity}_{suffix}")
 
 
 def _check_color(color: Any, what: str) -> list[int]:

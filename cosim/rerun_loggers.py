@@ -1,4 +1,5 @@
-"""The typed loggers of a Rerun recording: scalar series, text logs, PNG images, a 3D box.
+"""The typed loggers of a Rerun recording: scalar series, text logs, state changes, PNG
+images, a 3D box.
 
 Each logger checks its input (entity path, integer ns times that continue the entity's
 time axis, shapes, styling) and sends it to rerun in bulk as columns
@@ -228,6 +229,57 @@ class TypedLoggers:
             )
         if state is None:
             self._entities[entity] = _EntityState("text_log", int(t[-1]))
+        else:
+            state.last_t_ns = int(t[-1])
+
+    def states(self, entity: str, t_ns: np.ndarray, states: Sequence[str]) -> None:
+        """Append state changes (``rr.StateChange``), drawn as lanes in a state timeline view.
+
+        Each entry starts a state at its time that lasts until the next one; an empty string
+        ends the state (a gap, e.g. before the drive's first statusword).
+
+        Parameters
+        ----------
+        entity : str
+            Entity path, e.g. ``/{machine}/{axis}/cia402_state``.
+        t_ns : numpy.ndarray
+            ``sim_time`` of each change, integer ns, shape ``(n,)``, strictly increasing and
+            after the last change already logged for ``entity``.
+        states : sequence of str
+            ``n`` state names.
+
+        Raises
+        ------
+        RecordingInputError
+            On a bad entity, time order, length mismatch or a state that is not a str.
+        RecordingError
+            If the recorder is closed or rerun refuses the data.
+        """
+        self._check_open()
+        _check_entity(entity)
+        t = _check_times(t_ns, f"states {entity}", strict=True)
+        names = [states] if isinstance(states, str) else list(states)
+        if len(names) != t.size:
+            raise RecordingInputError(f"states {entity}: {len(names)} states for {t.size} "
+                                      "time stamps")
+        for i, s in enumerate(names):
+            if not isinstance(s, (str, np.str_)):
+                raise RecordingInputError(f"states {entity}: states[{i}]={s!r} is not a str")
+        state = self._state(entity, "states")
+        if state is not None and t.size and t[0] <= state.last_t_ns:
+            raise RecordingInputError(
+                f"states {entity}: t_ns[0]={t[0]} does not follow the last logged change "
+                f"at {state.last_t_ns} ns"
+            )
+        if t.size == 0:
+            return
+        with _strict_rerun(f"states {entity}"):
+            self._rec.send_columns(
+                entity, indexes=_time_column(t),
+                columns=rr.StateChange.columns(state=[str(s) for s in names]),
+            )
+        if state is None:
+            self._entities[entity] = _EntityState("states", int(t[-1]))
         else:
             state.last_t_ns = int(t[-1])
 

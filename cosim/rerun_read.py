@@ -1,5 +1,5 @@
-"""Reading Rerun recordings back (rerun-sdk 0.41): scalar series, text logs, images, 3D
-poses, the stored blueprint.
+"""Reading Rerun recordings back (rerun-sdk 0.41): scalar series and their legend names,
+text logs, state changes, images, 3D poses, the stored blueprint.
 
 Written for tests and for users who post-process a run: ``read_recording`` gives
 ``{entity: (t_ns, values)}`` on the ``sim_time`` timeline, exactly as logged by
@@ -26,6 +26,8 @@ from cosim.rerun_conventions import (
     _QUATERNION,
     _ROW_ID,
     _SCALARS,
+    _SERIES_NAMES,
+    _STATE,
     _TEXT,
     _TRANSLATION,
     _VIEW_CLASS,
@@ -107,6 +109,24 @@ class BlueprintView:
     origin: str
     name: str | None
     contents: tuple[str, ...] = ()
+
+    def shows(self, entity: str) -> bool:
+        """Whether the view's query takes in ``entity``: ``$origin`` resolved, a trailing
+        ``/**`` matching the path and everything below it, ``-`` rules excluding (the last
+        matching rule wins, as in rerun)."""
+        shown = False
+        for rule in self.contents:
+            rule = rule.strip()
+            include = not rule.startswith("-")
+            rule = rule.lstrip("+-").strip().replace("$origin", self.origin.rstrip("/"))
+            if rule.endswith("/**"):
+                base = rule[:-3]
+                hit = entity == base or entity.startswith(base + "/") or base == ""
+            else:
+                hit = entity == rule
+            if hit:
+                shown = include
+        return shown
 
 
 # ----------------------------------------------------------------------------------------
@@ -266,6 +286,87 @@ def read_text_log(path: Path, entity: str) -> TextLogData:
     texts = [row[0] for row in table.column(_TEXT).to_pylist()]
     levels = [None if row is None else row[0] for row in table.column(_LEVEL).to_pylist()]
     return TextLogData(t_ns=_times_ns(table.column(TIMELINE)), texts=texts, levels=levels)
+
+
+@dataclass(frozen=True)
+class StateData:
+    """The state changes of one entity (``rr.StateChange``), in time order.
+
+    Attributes
+    ----------
+    t_ns : numpy.ndarray
+        ``sim_time`` of each change, int64 ns, strictly increasing.
+    states : list of str
+        The state entered at each time (an empty string: no state, a gap).
+    """
+
+    t_ns: np.ndarray
+    states: list[str]
+
+
+def read_states(path: Path, entity: str) -> StateData:
+    """Read the state changes logged by :meth:`RerunRecorder.states`.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+    entity : str
+        The state entity, e.g. ``/ballscrew/x/cia402_state``.
+
+    Returns
+    -------
+    StateData
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read or holds no state change at ``entity``.
+    """
+    _check_entity(entity)
+    store = _collect(path, f"states {entity}", content=entity, has_timeline=TIMELINE,
+                     components=_STATE)
+    batches = [c.to_record_batch() for c in store.stream()]
+    if not batches:
+        raise RecordingError(f"{str(path)!r} holds no state change at {entity}")
+    table = _rows_by_time_then_log_order(batches, [_STATE])
+    table = table.filter(pc.invert(pc.is_null(table.column(_STATE))))
+    states = [row[0] if row else "" for row in table.column(_STATE).to_pylist()]
+    return StateData(t_ns=_times_ns(table.column(TIMELINE)), states=states)
+
+
+def read_series_names(path: Path, contents: str = "/**") -> dict[str, list[str]]:
+    """The legend names (unit included, ``"position [mm]"``) of the scalar series.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+    contents : str
+        Rerun entity-path filter.
+
+    Returns
+    -------
+    dict of str to list of str
+        Entity path -> the static ``SeriesLines`` names, one per series of the entity.
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read.
+    """
+    store = _collect(path, "series names", content=contents, is_static=True,
+                     components=_SERIES_NAMES)
+    out: dict[str, list[str]] = {}
+    for chunk in store.stream():
+        cells = [c for c in chunk.to_record_batch().column(_SERIES_NAMES).to_pylist() if c]
+        if cells:
+            out[chunk.entity_path] = [str(n) for n in cells[-1]]
+    return dict(sorted(out.items()))
 
 
 def read_images(path: Path, entity: str) -> list[tuple[int | None, bytes]]:

@@ -44,6 +44,8 @@ PARAM_ALIASES = {
     "Kv": "rackpinion.Kv_m_min_mm",
     "preload": "rackpinion.preload_percent",
 }
+#: What a sweep point writes (``cosim sweep --record``): its summary, or its whole run.
+RECORD_CHOICES = ("summary", "full")
 TABLE_COLUMNS = ("f_Hz", "zeta", "modal_stiffness_N_per_m", "modal_mass_kg", "source")
 
 
@@ -137,6 +139,7 @@ class SweepResult:
     workers: int = 1
     out_dir: Path | None = None
     plant: Any = None  # the open-loop P (MimoFrf) the lft rows were predicted from
+    record: str = "summary"  # what each point wrote (RECORD_CHOICES)
 
     def summary(self) -> dict[str, Any]:
         """The sweep's ``summary.json`` content (the run folder adds status and times)."""
@@ -144,7 +147,7 @@ class SweepResult:
             "params": {p.name: {"key": p.key, "values": list(p.values)} for p in self.params},
             "points": sum(1 for r in self.rows if r.get("source") == "simulated"),
             "workers": self.workers, "wall_time_s": self.wall_time_s,
-            "lft": self.plant is not None, "rows": self.rows,
+            "lft": self.plant is not None, "record": self.record, "rows": self.rows,
         }
 
 
@@ -354,6 +357,7 @@ def run_sweep(
     lft: bool = True,
     plant_uff: Path | None = None,
     chatter: ChatterSpec | None = None,
+    record: str = "summary",
 ) -> SweepResult:
     """Run every point of the sweep and write ``table.csv``, ``table.md`` and the plot.
 
@@ -381,6 +385,13 @@ def run_sweep(
     chatter : ChatterSpec, optional
         Also compute the chatter stability lobes of every row's tool-tip compliance (zeroth-
         order method of Altintas and Budak): column ``a_lim_min_m`` and ``chatter_lobes.png``.
+    record : {"summary", "full"}
+        What each point writes into ``points/<label>/``, and the identification into the
+        sweep's folder: ``summary`` (the default) their ``summary.json`` and plots (and the
+        identification's ``P_identified.uff``), no recording, trace or report; ``full`` what
+        the machine file's
+        ``[output]`` asks for, as ``cosim run`` writes it (a rack-and-pinion point: a
+        recording.rrd of about 150 MB and a bus.log of about 60 MB).
 
     Returns
     -------
@@ -391,17 +402,20 @@ def run_sweep(
     # Fail early, before any worker starts: a bad machine file or plant (this also builds
     # a shipped plant once, before the workers need it), a machine without the experiment,
     # a bad key or value of any point, a point that would run too long, a dead scheduler.
+    if record not in RECORD_CHOICES:
+        raise ScenarioError(f"record = {record!r}: choose one of {', '.join(RECORD_CHOICES)}")
     check_sweep(scenario, params, overrides, lft=lft and plant_uff is None,
                 dask_address=dask_address)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = _points(params)
+    summary_only = (["output.rerun=false", "output.bus_log=false", "output.report=false"]
+                    if record == "summary" else [])
     tasks = []
     for point in points:
-        sets = [*_point_overrides(point, overrides),
-                "output.rerun=false", "output.bus_log=false", "output.report=false"]
+        sets = [*_point_overrides(point, overrides), *summary_only]
         tasks.append((scenario, sets, str(out_dir / "points" / _point_label(point))))
     identify = lft and plant_uff is None
-    ident_task = (scenario, list(overrides), str(out_dir))
+    ident_task = (scenario, [*overrides, *summary_only], str(out_dir))
     t0 = time.perf_counter()
     P = None
     if dask_address:
@@ -429,7 +443,7 @@ def run_sweep(
 
         P = read_uff58(plant_uff)
     result = SweepResult(params=list(params), wall_time_s=time.perf_counter() - t0,
-                         workers=workers, out_dir=out_dir)
+                         workers=workers, out_dir=out_dir, record=record)
     for point, out, task in zip(points, outputs, tasks, strict=True):
         mode = out["tool_tip_mode"]
         result.rows.append({**point, **{k: mode[k] for k in TABLE_COLUMNS[:-1]},

@@ -30,20 +30,17 @@ Virtual buses have no bit timing: the bit rate in a spec only feeds the bus-load
 from __future__ import annotations
 
 import ipaddress
-import queue
-import time
 from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qsl, urlsplit
 
 import can
 from can.interfaces import BACKENDS, VALID_INTERFACES
-from can.interfaces.virtual import VirtualBus, channels, channels_lock
+from can.interfaces.virtual import VirtualBus
 
 from drivers.errors import BusConfigError
+from drivers.virtual_bus import DEFAULT_VIRTUAL_CHANNEL, FastVirtualBus
 
-#: Channel of the embedded default bus ("virtual" without a channel name).
-DEFAULT_VIRTUAL_CHANNEL = "cosim"
 #: Default nominal bit rate, bit/s (classic CAN at 1 Mbit/s).
 DEFAULT_BITRATE = 1_000_000
 #: Interfaces that run in this process and have no bit timing.
@@ -53,127 +50,6 @@ VIRTUAL_INTERFACES = frozenset({"virtual"})
 _MIN_BITRATE = 5_000
 _MAX_BITRATE = 8_000_000
 _OPTIONS = frozenset({"bitrate", "data_bitrate", "fd", "config", "copy"})
-
-# Message uses __slots__; creating it without __init__ skips its argument checks (the
-# fields are copied from a Message that already passed them).
-_new_message = can.Message.__new__
-
-
-#: The :class:`can.Message` attributes a frame copy carries.
-_FRAME_SLOTS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame",
-                "is_error_frame", "channel", "dlc", "data", "is_fd", "is_rx", "bitrate_switch",
-                "error_state_indicator")
-
-
-class FastVirtualBus(VirtualBus):
-    """In-process virtual CAN bus without the per-receiver deep copy.
-
-    Interoperates with python-can's :class:`~can.interfaces.virtual.VirtualBus`: both register
-    their receive queues in the same module-level channel registry, so frames flow both ways.
-
-    Parameters
-    ----------
-    channel : Hashable
-        Channel identifier; buses on the same channel see each other's frames.
-    receive_own_messages : bool
-        Also deliver sent frames to this bus's own queue.
-    rx_queue_size : int
-        0 for an unbounded queue (a :class:`queue.SimpleQueue`); otherwise a bounded
-        :class:`queue.Queue` (python-can semantics: a full queue raises on send).
-    preserve_timestamps : bool
-        Keep the sender's :attr:`can.Message.timestamp` (simulation time in lockstep)
-        instead of stamping the wall clock.
-    **kwargs
-        Passed to :class:`can.BusABC` (e.g. ``can_filters``).
-    """
-
-    def __init__(
-        self,
-        channel: Any = DEFAULT_VIRTUAL_CHANNEL,
-        receive_own_messages: bool = False,
-        rx_queue_size: int = 0,
-        preserve_timestamps: bool = False,
-        protocol: can.CanProtocol = can.CanProtocol.CAN_20,
-        **kwargs: Any,
-    ) -> None:
-        # VirtualBus.__init__ is not called: it would register a queue.Queue, and swapping it
-        # afterwards could lose a frame a peer sends in between. The attributes set here are
-        # exactly those of VirtualBus (python-can 4.6.1), so its shutdown() works unchanged.
-        can.BusABC.__init__(
-            self, channel=channel, receive_own_messages=receive_own_messages, **kwargs
-        )
-        self.channel_id = channel
-        self._can_protocol = protocol
-        self.channel_info = f"Fast virtual bus channel {self.channel_id}"
-        self.receive_own_messages = receive_own_messages
-        self.preserve_timestamps = preserve_timestamps
-        self._open = True
-        rx: queue.SimpleQueue[can.Message] | queue.Queue[can.Message]
-        rx = queue.SimpleQueue() if rx_queue_size == 0 else queue.Queue(rx_queue_size)
-        with channels_lock:
-            self.channel = channels.setdefault(self.channel_id, [])
-            self.queue = rx  # type: ignore[assignment]
-            self.channel.append(self.queue)
-
-    def recv(self, timeout: float | None = None) -> can.Message | None:
-        """Receive a frame; ``timeout=0`` is the lockstep poll.
-
-        Same contract as :meth:`can.BusABC.recv`. The non-blocking poll of an unfiltered bus
-        (every cycle of the lockstep loop ends with one) takes the queue directly instead of
-        BusABC's timing loop, filter check and debug log: about 1 µs less per call.
-        """
-        if timeout == 0 and self._filters is None and self._open:
-            try:
-                return self.queue.get_nowait()
-            except queue.Empty:
-                return None
-        return super().recv(timeout)
-
-    def send(self, msg: can.Message, timeout: float | None = None) -> None:
-        """Deliver ``msg`` to every other bus on the channel (and to this one when
-        ``receive_own_messages``).
-
-        Raises
-        ------
-        can.CanOperationError
-            If the bus is closed or a bounded receive queue is full.
-        """
-        self._check_if_open()
-        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
-        own = self.queue
-        all_sent = True
-        # One slot-wise copy per frame, shared by every receiver (received frames are
-        # read-only, as a controller's receive buffer is): the sender may reuse its Message.
-        copy = _new_message(can.Message)
-        copy.timestamp = timestamp
-        copy.arbitration_id = msg.arbitration_id
-        copy.is_extended_id = msg.is_extended_id
-        copy.is_remote_frame = msg.is_remote_frame
-        copy.is_error_frame = msg.is_error_frame
-        copy.channel = self.channel_id
-        copy.dlc = msg.dlc
-        copy.data = bytes(msg.data)  # type: ignore[assignment]  # read-only: shared by every receiver
-        copy.is_fd = msg.is_fd
-        copy.is_rx = True
-        copy.bitrate_switch = msg.bitrate_switch
-        copy.error_state_indicator = msg.error_state_indicator
-        for bus_queue in self.channel:
-            if bus_queue is own:
-                if not self.receive_own_messages:
-                    continue
-                target = _new_message(can.Message)
-                for slot in _FRAME_SLOTS:
-                    setattr(target, slot, getattr(copy, slot))
-                target.is_rx = False
-            else:
-                target = copy
-            try:
-                bus_queue.put(target, True, timeout)
-            except queue.Full:
-                all_sent = False
-        if not all_sent:
-            raise can.CanOperationError("Could not send message to one or more recipients")
-
 
 @dataclass(frozen=True)
 class BusSpec:

@@ -119,17 +119,20 @@ def check_command(
         If the mode is not a :class:`~drivers.firmware_api.FirmwareMode` or a target is not
         finite (the message names it; a finite overflow of their sum is accepted).
     """
-    if mode not in _VALID_MODES:  # IntEnum members hash and compare as their ints
+    # int() of an IntEnum member is its value (cheaper than hashing the member itself)
+    value = int(mode) if isinstance(mode, int) and not isinstance(mode, bool) else None
+    if value not in _VALID_MODES:
         raise FirmwareError(f"mode = {mode!r} is not a FirmwareMode (0, 8, 9, 10)")
     values = (position_target, velocity_target, torque_target_Nm, velocity_offset,
               torque_offset_Nm)  # fmt: skip
     # one isfinite on the sum catches any NaN/inf (a NaN or inf term makes the sum
     # non-finite); only then look for the culprit
     if not math.isfinite(sum(values)):
-        for name, value in zip(_TARGET_NAMES, values):
-            if not math.isfinite(value):
-                raise FirmwareError(f"{name} = {value!r} must be finite")
-    return int(mode)
+        for name, target in zip(_TARGET_NAMES, values):
+            if not math.isfinite(target):
+                raise FirmwareError(f"{name} = {target!r} must be finite")
+    assert value is not None
+    return value
 
 
 _TARGET_NAMES = ("position_target", "velocity_target", "torque_target_Nm", "velocity_offset",

@@ -26,128 +26,33 @@ import struct
 import warnings
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from importlib import resources
 from pathlib import Path
 
-from drivers.errors import DriversError, EdsWarning
+from drivers.errors import EdsWarning
+
+# The errors live in drivers.od_errors (mypyc compiles this module, not them); re-exported.
+from drivers.od_errors import AbortCode as AbortCode  # noqa: PLC0414 - re-exported
+from drivers.od_errors import DeviceStateError as DeviceStateError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import EdsEncodingWarning as EdsEncodingWarning  # noqa: PLC0414 - re-exported
+from drivers.od_errors import EdsError as EdsError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import EdsObjectWarning as EdsObjectWarning  # noqa: PLC0414 - re-exported
+from drivers.od_errors import EdsUnsetWarning as EdsUnsetWarning  # noqa: PLC0414 - re-exported
+from drivers.od_errors import EdsValueWarning as EdsValueWarning  # noqa: PLC0414 - re-exported
+from drivers.od_errors import LengthMismatchError as LengthMismatchError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import ObjectNotFoundError as ObjectNotFoundError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import OdAccessError as OdAccessError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import PdoMappingError as PdoMappingError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import ReadOnlyError as ReadOnlyError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import SubindexNotFoundError as SubindexNotFoundError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import ValueRangeError as ValueRangeError  # noqa: PLC0414 - re-exported
+from drivers.od_errors import WriteOnlyError as WriteOnlyError  # noqa: PLC0414 - re-exported
 
 #: The drive's EDS shipped with the package.
-SERVO_DRIVE_EDS = Path(__file__).with_name("eds") / "servo_drive.eds"
+# (found through the package, not this module's file: compiled, it lives in a cache folder)
+SERVO_DRIVE_EDS = Path(str(resources.files("drivers") / "eds" / "servo_drive.eds"))
 
 Value = int | float | str | bytes
-
-
-class AbortCode(enum.IntEnum):
-    """SDO abort codes, CiA 301 table 22 (the subset this stack uses)."""
-
-    TOGGLE_BIT_NOT_ALTERNATED = 0x0503_0000
-    SDO_TIMEOUT = 0x0504_0000
-    UNKNOWN_COMMAND = 0x0504_0001
-    OUT_OF_MEMORY = 0x0504_0005
-    UNSUPPORTED_ACCESS = 0x0601_0000
-    READ_WRITE_ONLY = 0x0601_0001
-    WRITE_READ_ONLY = 0x0601_0002
-    OBJECT_DOES_NOT_EXIST = 0x0602_0000
-    CANNOT_MAP_TO_PDO = 0x0604_0041
-    PDO_LENGTH_EXCEEDED = 0x0604_0042
-    PARAMETER_INCOMPATIBLE = 0x0604_0043
-    LENGTH_MISMATCH = 0x0607_0010
-    LENGTH_TOO_HIGH = 0x0607_0012
-    LENGTH_TOO_LOW = 0x0607_0013
-    SUBINDEX_DOES_NOT_EXIST = 0x0609_0011
-    VALUE_RANGE_EXCEEDED = 0x0609_0030
-    VALUE_TOO_HIGH = 0x0609_0031
-    VALUE_TOO_LOW = 0x0609_0032
-    GENERAL_ERROR = 0x0800_0000
-    DEVICE_STATE = 0x0800_0022
-
-
-class OdAccessError(DriversError):
-    """An object dictionary access was refused; :attr:`abort_code` is the SDO abort code."""
-
-    ABORT_CODE: AbortCode = AbortCode.GENERAL_ERROR
-
-    def __init__(self, message: str, abort_code: AbortCode | None = None) -> None:
-        super().__init__(message)
-        self.message = message
-        self.abort_code = AbortCode(abort_code if abort_code is not None else self.ABORT_CODE)
-
-    def __str__(self) -> str:  # KeyError would quote the message otherwise
-        return f"{self.message} (SDO abort 0x{self.abort_code:08X})"
-
-
-class ObjectNotFoundError(OdAccessError, KeyError):
-    """The index does not exist (abort 0x06020000)."""
-
-    ABORT_CODE = AbortCode.OBJECT_DOES_NOT_EXIST
-
-
-class SubindexNotFoundError(OdAccessError, KeyError):
-    """The sub-index does not exist (abort 0x06090011)."""
-
-    ABORT_CODE = AbortCode.SUBINDEX_DOES_NOT_EXIST
-
-
-class ReadOnlyError(OdAccessError, PermissionError):
-    """Write to a read-only or constant object (abort 0x06010002)."""
-
-    ABORT_CODE = AbortCode.WRITE_READ_ONLY
-
-
-class WriteOnlyError(OdAccessError, PermissionError):
-    """Read of a write-only object (abort 0x06010001)."""
-
-    ABORT_CODE = AbortCode.READ_WRITE_ONLY
-
-
-class LengthMismatchError(OdAccessError, ValueError):
-    """Data length does not match the object's type (abort 0x06070010)."""
-
-    ABORT_CODE = AbortCode.LENGTH_MISMATCH
-
-
-class ValueRangeError(OdAccessError, ValueError):
-    """Value outside the object's range (abort 0x06090030, or ...31 high / ...32 low)."""
-
-    ABORT_CODE = AbortCode.VALUE_RANGE_EXCEEDED
-
-
-class DeviceStateError(OdAccessError, RuntimeError):
-    """The object cannot be written in the present device state (abort 0x08000022)."""
-
-    ABORT_CODE = AbortCode.DEVICE_STATE
-
-
-class PdoMappingError(OdAccessError, ValueError):
-    """A PDO mapping is refused (abort 0x06040041 / 0x06040042 / 0x06040043)."""
-
-    ABORT_CODE = AbortCode.CANNOT_MAP_TO_PDO
-
-
-class EdsError(DriversError, ValueError):
-    """The EDS file is malformed; the message names the file, section and key."""
-
-
-class EdsUnsetWarning(EdsWarning):
-    """An object has no DefaultValue (CiA 306 allows it): it is taken as unset.
-
-    Vendor files leave out the default of most actual values; filter this category to
-    silence them.
-    """
-
-
-class EdsValueWarning(EdsWarning):
-    """A DefaultValue, LowLimit, HighLimit or PDOMapping was read with an assumption, or
-    dropped because it is invalid or contradicts the object's other values."""
-
-
-class EdsObjectWarning(EdsWarning):
-    """An object or sub-object is left out (its definition is unusable) or has no name, or a
-    listed object has no section."""
-
-
-class EdsEncodingWarning(EdsWarning):
-    """The file is not UTF-8 and is read as Windows-1252 (Latin-1 when a byte is not
-    Windows-1252)."""
 
 
 class DataType(enum.IntEnum):
@@ -527,35 +432,36 @@ class _EdsReader:
             )
         # The messages name lines, never their text: a file that is no EDS (a wrong path)
         # may hold anything, and its contents are not echoed.
+        problem = self._parse_problem(text)
+        if problem is not None:  # raised here, outside the handler: no chained parser error
+            raise EdsError(problem)
+
+    def _parse_problem(self, text: str) -> str | None:
+        """Parse ``text`` into :attr:`eds`; what is wrong with it, or None."""
         try:
             self.eds.read_string(text, source=self.name)
         except configparser.DuplicateSectionError as err:
             if not _eds_like_section(err.section):
-                raise EdsError(f"{self.name}: not an EDS file: a section appears twice "
-                               f"(line {err.lineno})") from None
-            raise EdsError(
-                f"{self.name}: section [{err.section}] appears twice (line {err.lineno})"
-            ) from None
+                return f"{self.name}: not an EDS file: a section appears twice (line {err.lineno})"
+            return f"{self.name}: section [{err.section}] appears twice (line {err.lineno})"
         except configparser.DuplicateOptionError as err:
             if not _eds_like_section(err.section):
-                raise EdsError(f"{self.name}: not an EDS file: a key appears twice in one "
-                               f"section (line {err.lineno})") from None
-            raise EdsError(
-                f"{self.name} [{err.section}]: key {err.option} appears twice (line {err.lineno})"
-            ) from None
+                return (f"{self.name}: not an EDS file: a key appears twice in one section "
+                        f"(line {err.lineno})")
+            return (f"{self.name} [{err.section}]: key {err.option} appears twice "
+                    f"(line {err.lineno})")
         except configparser.MissingSectionHeaderError as err:
-            raise EdsError(
-                f"{self.name}: not an EDS file: line {err.lineno} comes before any [section] "
-                "header (an EDS begins with [FileInfo], [DeviceInfo] or [MandatoryObjects])"
-            ) from None
+            return (f"{self.name}: not an EDS file: line {err.lineno} comes before any "
+                    "[section] header (an EDS begins with [FileInfo], [DeviceInfo] or "
+                    "[MandatoryObjects])")
         except configparser.ParsingError as err:
             lines = [n for n, _ in err.errors]
             more = f" (and {len(lines) - 1} more)" if len(lines) > 1 else ""
-            raise EdsError(f"{self.name}: not an EDS file: line {lines[0]} is neither a "
-                           f"[section] header nor a key=value line{more}") from None
+            return (f"{self.name}: not an EDS file: line {lines[0]} is neither a [section] "
+                    f"header nor a key=value line{more}")
         except configparser.Error as err:
-            raise EdsError(
-                f"{self.name}: not an EDS file ({type(err).__name__})") from None
+            return f"{self.name}: not an EDS file ({type(err).__name__})"
+        return None
 
     def read(self) -> dict[int, OdObject]:
         self.load()

@@ -756,7 +756,7 @@ class VirtualServoDrive:
         # send(), so refilling it saves building a Message (validation included) per TPDO.
         msg = self._tx
         msg.arbitration_id = can_id
-        msg.data = data  # type: ignore[assignment]  # python-can keeps any bytes-like
+        msg.data = bytearray(data)  # as can.Message declares it (compiled code checks it)
         msg.dlc = len(data)
         msg.timestamp = self._now_ns * 1e-9
         self.bus.send(msg)

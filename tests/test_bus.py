@@ -242,12 +242,12 @@ def test_fast_virtual_receivers_own_their_frames() -> None:
         sender.send(msg)
         m1, m2 = r1.recv(1.0), r2.recv(1.0)
         assert m1 is not None and m2 is not None and m1 is not msg
-        # Receivers share one read-only copy: scribbling on it fails loudly instead of
-        # corrupting another node's frame, and the sender may reuse its buffer.
-        with pytest.raises(TypeError):
-            m1.data[0] = 0xFF  # type: ignore[index]
+        # Each receiver owns its copy: scribbling on one corrupts no other node's frame, and
+        # the sender may reuse its buffer.
+        assert m1 is not m2 and m1.data is not m2.data
+        m1.data[0] = 0xFF
         msg.data[1] = 0xEE
-        assert bytes(m2.data) == b"\x01\x02" and bytes(m1.data) == b"\x01\x02"
+        assert bytes(m2.data) == b"\x01\x02" and bytes(m1.data) == b"\xff\x02"
         assert m1.timestamp > 0  # wall clock without preserve_timestamps
     finally:
         for bus in (sender, r1, r2):

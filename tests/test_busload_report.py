@@ -176,15 +176,21 @@ def test_command_cst_counts_the_4_byte_rpdo(capsys: pytest.CaptureFixture[str]) 
     assert lines[5].startswith("| classic 1 Mbit/s | per PDO | 6 | 42.20 | 550.0 |")
 
 
-def test_command_pressbrake_does_not_fit_its_1_Mbit(capsys: pytest.CaptureFixture[str]) -> None:
-    with pytest.warns(BusCycleWarning, match="classic 1 Mbit/s"):
-        assert run_busload(_args("pressbrake")) == EXIT_DOES_NOT_FIT
+def test_command_pressbrake_fits_its_1_Mbit_not_500_k(capsys: pytest.CaptureFixture[str]) -> None:
+    """Both cylinders map TPDO1 only (``axes[i].tpdo``): SYNC 55 + 2 · (RPDO1 115 + TPDO1
+    135) bits = 555 µs, plus three heartbeats of 65 µs in the worst cycle = 750 µs."""
+    assert run_busload(_args("pressbrake")) == 0
     out = capsys.readouterr().out
-    assert "drive node(s) 1, 2 in CSV" in out
-    # two drives with TPDO1 and TPDO2 each: with the CNC heartbeat the worst case no longer
-    # fits either: 955 + 65 µs
-    assert out.strip().endswith("configured classic 1 Mbit/s: no: worst case 1020.0 µs > "
-                                "1000 µs cycle, load 82.76 % > 80 %")
+    assert "drive node(s) 1, 2 in CSV, 1000 µs cycle, 4 PDOs" in out
+    assert "| classic 1 Mbit/s (configured) | per PDO | 8 | 55.76 | 750.0 | 1000 | yes |" \
+        in out.splitlines()
+    assert out.strip().endswith("configured classic 1 Mbit/s: fits")
+    with pytest.warns(BusCycleWarning, match="classic 500 kbit/s"):
+        assert run_busload(_args("pressbrake", "--set", "bus.bitrate=500000")) \
+            == EXIT_DOES_NOT_FIT
+    assert capsys.readouterr().out.strip().endswith(
+        "configured classic 500 kbit/s: no: worst case 1500.0 µs > 1000 µs cycle, "
+        "load 111.52 % > 80 %")
 
 
 def test_command_rackpinion_fits_its_1_Mbit(capsys: pytest.CaptureFixture[str]) -> None:
@@ -236,23 +242,44 @@ def test_pressbrake_run_writes_the_table_into_summary_and_report(tmp_path: Path)
     from cosim.machines import run_commissioning
 
     sc = load_scenario("pressbrake", ["output.rerun=false", "output.bus_log=false"])
-    with pytest.warns(BusCycleWarning, match=r"classic 1 Mbit/s \(per PDO\)"):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BusCycleWarning)  # its own bus fits: no warning
         result = run_commissioning(sc, tmp_path, progress=False)
     data = json.loads((tmp_path / "summary.json").read_text())
     # the existing bus keys are unchanged beside the new entry
     assert set(data["bus"]) == {"bitrate", "load_percent", "frames", "axes"}
     rows = rows_from_entry(data["bus_load_table"])
-    # two CSP axes at 1 ms: SYNC 55 + 2·(115 + 270) bits, 2 drive heartbeats and the CNC's
+    # two CSP axes at 1 ms, TPDO1 only: SYNC 55 + 2·(115 + 135) bits, 2 drive heartbeats
+    # and the CNC's
     mine = configured_row(rows)
     assert (mine.load_percent, mine.worst_case_us, mine.fits) == (
-        pytest.approx(82.76), pytest.approx(1020.0), False)
-    assert rows == load_table(cycle_budget([DriveConfig(node_id=1, mode=OperationMode.CSP),
-                                            DriveConfig(node_id=2, mode=OperationMode.CSP)],
-                                           cnc_heartbeat_ms=50),
-                              BusConfiguration(1_000_000), warn=False)
+        pytest.approx(55.76), pytest.approx(750.0), True)
+    assert rows == scenario_load_table(sc, OperationMode.CSP, warn=False)[1]
     report = (tmp_path / "report.md").read_text()
     bus = report[report.index("## Bus"):report.index("## Commissioning log")]
-    assert ("| classic 1 Mbit/s (configured) | per PDO | 10 | 82.76 | 1020.0 | 1000 | "
-            "no: worst case 1020.0 µs > 1000 µs cycle, load 82.76 % > 80 % |") in bus
-    assert "| FD 1 Mbit/s / 5 Mbit/s | TPDOs packed | 8 | 30.80 | 500.4 | 1000 | yes |" in bus
+    assert ("| classic 1 Mbit/s (configured) | per PDO | 8 | 55.76 | 750.0 | 1000 | yes |"
+            in bus)
+    assert "| FD 1 Mbit/s / 5 Mbit/s | per PDO | 8 | 27.60 | 468.4 | 1000 | yes |" in bus
     assert result.summary["bus_load_table"]["cycle_us"] == 1000.0
+
+
+def test_validate_refuses_a_machine_whose_traffic_does_not_fit_its_bus(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from cosim.cli import main
+    from cosim.exit_codes import EXIT_CHECK_FAILED, EXIT_OK
+    from cosim.scenario import scenario_path
+
+    text = scenario_path("pressbrake").read_text()
+    slow = tmp_path / "slow_bus.toml"
+    slow.write_text(text.replace("bitrate = 1000000", "bitrate = 500000"))
+    assert main(["validate", str(slow)]) == EXIT_CHECK_FAILED
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("machine"))
+    assert line == (
+        f"machine file {slow}: its cyclic traffic does not fit its bus (bus classic 500 kbit/s:"
+        " 111.52 % load (limit 80 %), worst-case cycle 1500 µs of 1000 µs; no: worst case "
+        "1500.0 µs > 1000 µs cycle, load 111.52 % > 80 %); `cosim busload "
+        f"{slow}` shows the configurations that fit")
+    assert main(["validate", "pressbrake"]) == EXIT_OK
+    assert ("machine file pressbrake: ok (bus classic 1 Mbit/s: 55.76 % load (limit 80 %), "
+            "worst-case cycle 750 µs of 1000 µs)") in capsys.readouterr().out

@@ -96,10 +96,13 @@ def test_a_machine_that_stops_answering_stops_the_lockstep_cnc(tmp_path: Path) -
 
     import threading
 
+    served: list[int] = []
+
     def stop_later() -> None:
         while server.cycles < 300:
             time.sleep(0.002)
         server.stop()
+        served.append(server.cycles)  # the machine's last cycle: 300 and a few more
 
     stopper = threading.Thread(target=stop_later)
     stopper.start()
@@ -111,7 +114,8 @@ def test_a_machine_that_stops_answering_stops_the_lockstep_cnc(tmp_path: Path) -
     assert not result.ok and result.stopped_by_error
     assert result.summary["error_kind"] == "DriveSilentError"
     assert "TPDO" in result.summary["error"] and "node(s) 1" in result.summary["error"]
-    assert 250 <= result.t_ns.size <= 320  # everything up to the loss is recorded
+    # everything up to the loss is recorded, and nothing after it
+    assert served and served[0] - 5 <= result.t_ns.size <= served[0] + 1, (result.t_ns.size, served)
     assert (tmp_path / "lost" / "summary.json").exists()
 
 

@@ -149,9 +149,10 @@ def test_parallelism_is_one_signal_in_recording_summary_report_and_watch(
     assert f"{peak * 1e6:.1f}" in (out / "report.md").read_text()
     verdict = next(v for v in summary["verdicts"] if "parallelism" in v["criterion"])
     assert verdict["limit"] == 1e-3 and verdict["passed"]
-    # the bus fit fails on classic CAN at 1 Mbit/s, as a warning: the run passes
+    # both cylinders send TPDO1 only: the cycle fits classic CAN at 1 Mbit/s
     bus = [v for v in summary["verdicts"] if v["criterion"].startswith("bus fit")]
-    assert bus and all(v["advisory"] and not v["passed"] for v in bus)
+    assert [(v["passed"], v["advisory"]) for v in bus] == [(True, False), (True, False)]
+    assert bus[0]["value"] == pytest.approx(55.76, abs=0.01)
     assert summary["ok"] is True
 
 
@@ -204,6 +205,7 @@ def test_y1_y2_deviation_quick_stops_both_axes_and_the_ram_is_held(tmp_path: Pat
         bring_up(s, sc)
         cycle = BendCycle(s.cnc, targets, sc.pressbrake.deviation_limit_m,
                           plant=s.machine.plant)
+        t0_ns = s.master.clock.time_ns
         with pytest.raises(CommissioningError, match=r"Y1/Y2 deviation -1\.0\d+ mm beyond"):
             s.run(targets.y1_m.size, cycle)
         assert cycle.tripped is not None
@@ -213,15 +215,26 @@ def test_y1_y2_deviation_quick_stops_both_axes_and_the_ram_is_held(tmp_path: Pat
             steps = [n for _, n in drive.transitions]
             assert 11 in steps  # CiA 402 transition 11: quick stop
             assert drive.state is not State.OPERATION_ENABLED
-        # both cylinders stopped (the quick-stop ramp at 0x6085 = 0.5 m/s²), valves closed
-        assert abs(plant.output("v1")) < 2e-4 and abs(plant.output("v2")) < 2e-4
+        # Both cylinders stopped (the quick-stop ramp at 0x6085 = 0.5 m/s² from 60 mm/s takes
+        # 120 ms), valves closed. The drives send no velocity (TPDO1 only): the CNC saw the
+        # standstill in their positions (within one 5 um count for 20 cycles), and ended the
+        # stop there, long before its bound of STOP_CYCLES = 2000 cycles.
+        assert math.isnan(s.cnc.axes[0].actual.velocity_m_s) and s.cnc.stopped
+        stop_ms = (s.master.clock.time_ns - t0_ns) * 1e-6 - cycle.k
+        assert 120 < stop_ms < 400
+        assert plant.output("hy1_valve") == 0.0 and plant.output("hy2_valve") == 0.0
+        # what moves is the leakage creep below (0.1 mm/s) and the ring-down of the ramp
+        assert abs(plant.output("v1")) < 5e-4 and abs(plant.output("v2")) < 5e-4
         y1, y2 = plant.output("y1"), plant.output("y2")
         assert y1 < 0.02 and y2 < 0.02
-        s.master.run_cycles(300)
-        # held with the valves closed (controllers OFF after the stop): only cross-piston
-        # leakage lets the ram creep, C_i·Δp/A_B ≈ 0.1 mm/s (measured 29 / 37 µm in 0.3 s)
-        assert 0.0 <= plant.output("y1") - y1 < 60e-6
-        assert 0.0 <= plant.output("y2") - y2 < 60e-6
+        # Held with the valves closed (controllers OFF after the stop): only cross-piston
+        # leakage lets the ram creep down, C_i·Δp/A_B, a few 0.1 mm/s while the chambers'
+        # pressures even out (measured 63 / 82 µm in the first 0.3 s after the stop, 62 / 81 µm in the next).
+        for _ in range(2):
+            s.master.run_cycles(300)
+            assert 0.0 <= plant.output("y1") - y1 < 100e-6
+            assert 0.0 <= plant.output("y2") - y2 < 100e-6
+            y1, y2 = plant.output("y1"), plant.output("y2")
         assert plant.output("hy1_valve") == 0.0 and plant.output("hy2_valve") == 0.0
 
 

@@ -54,6 +54,28 @@ def test_table_csv_has_the_documented_columns(kp_sweep: SweepResult) -> None:
     assert [r["source"] for r in rows] == ["simulated", "lft"] * 4
     assert float(rows[0]["zeta"]) == pytest.approx(kp_sweep.rows[0]["zeta"])
     assert (kp_sweep.out_dir / "frf_overlay.png").stat().st_size > 0
+    # by default a point writes its summary and two plots (170 KB), no 150 MB recording, no
+    # 60 MB bus.log, no report; nor does the identification
+    assert kp_sweep.summary()["record"] == "summary"
+    for point in ("Kp0.5", "Kp1", "Kp2.5", "Kp5"):
+        files = sorted(f.name for f in (kp_sweep.out_dir / "points" / point).iterdir())
+        assert files == ["frf_tool_tip.png", "preload_torques.png", "summary.json"], files
+    assert not list(kp_sweep.out_dir.rglob("*.rrd")) and not list(kp_sweep.out_dir.rglob("*.log"))
+
+
+def test_record_full_keeps_each_points_whole_run(tmp_path: Path) -> None:
+    short = ["experiments.shaker.repeats=1", "experiments.shaker.duration_s=4",
+             "experiments.shaker.settle_s=0.2"]
+    full = run_sweep("rackpinion", [parse_param("Kp=1")], tmp_path, overrides=short, jobs=1,
+                     lft=False, record="full")
+    assert full.summary()["record"] == "full"
+    point = tmp_path / "points" / "Kp1"
+    for name in ("summary.json", "report.md", "recording.rrd", "bus.log"):
+        assert (point / name).stat().st_size > 0, name
+    from cosim.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match="record = 'all'"):
+        run_sweep("rackpinion", [parse_param("Kp=1")], tmp_path / "x", record="all")
 
 
 def test_preload_gives_static_torques_of_opposite_sign(kp_sweep: SweepResult) -> None:

@@ -234,7 +234,9 @@ def test_a_quick_stopped_run_still_replays_bit_identically(tmp_path: Path, balls
                for f in frames)
     result = replay_to_machine(ballscrew, trace)
     assert result.identical, result.text_summary()
-    assert result.cycles > 100
+    # the program ends at the refused target (60 cycles after enable); the stop ramp from
+    # 30 mm/s and 20 cycles at standstill follow, all replayed
+    assert result.cycles > 80
 
 
 def test_unattributed_frames_are_reported_not_played(

@@ -43,6 +43,7 @@ AXIS_TOML = """
 name = "{name}"
 node_id = {node}
 feed_parameter = "{p}lead"
+{tpdo}
 [axes.ports]
 torque_in = "{p}motor.tau"
 theta_m = "{p}motor.phi"
@@ -54,8 +55,9 @@ a_load = "{p}table.a"
 
 
 def machine_file(folder: Path, fmu: str, axes: list[tuple[str, int, str]], *,
-                 extra: str = "", name: str = "my_machine") -> Path:
-    """A machine file for a user FMU in ``folder`` (the FMU named relative to it)."""
+                 extra: str = "", name: str = "my_machine", tpdo: str = "") -> Path:
+    """A machine file for a user FMU in ``folder`` (the FMU named relative to it), each
+    axis with the ``tpdo = ...`` line ``tpdo`` (default: none, the EDS's TPDOs)."""
     text = f"""# my own machine
 [machine]
 name = "{name}"
@@ -66,7 +68,7 @@ firmware_path = "python"
 [experiments.move]
 position_feedback = "motor"   # the plant has no linear scale
 """
-    text += "".join(AXIS_TOML.format(name=n, node=k, p=p) for n, k, p in axes) + extra
+    text += "".join(AXIS_TOML.format(name=n, node=k, p=p, tpdo=tpdo) for n, k, p in axes) + extra
     path = folder / f"{name}.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -148,11 +150,18 @@ def test_single_axis_user_fmu_is_commissioned(plants: Path, tmp_path: Path,
 
 
 def test_two_axis_user_machine_is_commissioned(plants: Path, tmp_path: Path) -> None:
+    # The plant has no linear scale: each drive sends its velocity alone in TPDO2 (not
+    # beside the scale 0x60E4, as the EDS maps it), so two drives fit 1 Mbit/s at 1 ms.
     path = machine_file(plants, "TwoInertiaXYTable.fmu", [("x", 1, "x."), ("y", 2, "y.")],
-                        name="xy_table")
+                        name="xy_table", tpdo='tpdo = [["0x6041.0:16", "0x6064.0:32", '
+                        '"0x6077.0:16"], ["0x606C.0:32"]]')
     out = tmp_path / "out"
     assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 0
     summary = json.loads((out / "summary.json").read_text())
+    bus = [v for v in summary["verdicts"] if v["criterion"].startswith("bus fit")]
+    assert [v["passed"] for v in bus] == [True, True]
+    assert bus[0]["value"] == pytest.approx(74.76, abs=0.01)  # % (82.76 with the EDS's TPDO2)
+    assert bus[1]["value"] == pytest.approx(940e-6)  # s, worst-case cycle of the 1 ms
     assert set(summary["axes"]) == {"x", "y"}
     check_axis(summary["axes"]["x"], X_AXIS_PARAMETERS)
     check_axis(summary["axes"]["y"], Y_AXIS_PARAMETERS)

@@ -87,19 +87,23 @@ def test_result_ok_and_summary_follow_the_verdicts(tmp_path: Path) -> None:
     assert [v["criterion"] for v in data["verdicts"]] == ["depth", "bus"]
 
 
-def test_two_drives_do_not_fit_classic_can_and_that_is_advisory() -> None:
-    # the shipped press brake at 1 Mbit/s: 82.76 % load, 1020 µs worst case (> 1 ms)
-    budget, rows = scenario_load_table(load_scenario("pressbrake"), warn=False)
+def test_a_bus_that_does_not_fit_fails_the_run() -> None:
+    # the shipped press brake at 500 kbit/s: 111.52 % load, 1500 µs worst case (> 1 ms)
+    sc = load_scenario("pressbrake", ["bus.bitrate=500000"])
+    budget, rows = scenario_load_table(sc, warn=False)
     verdicts = bus_fit_of({"bus_load_table": summary_entry(budget, rows)})
     assert [v.passed for v in verdicts] == [False, False]
-    assert all(v.advisory for v in verdicts)
-    assert verdicts[0].value == pytest.approx(82.76, abs=0.01) and verdicts[0].limit == 80.0
-    assert verdicts[1].value == pytest.approx(1.020e-3) and verdicts[1].limit == 1e-3
-    assert run_passes(verdicts)
-    # one drive fits, and so do the rack and pinion's two (the slave without TPDO2)
-    for machine in ("ballscrew", "rackpinion"):
+    assert not any(v.advisory for v in verdicts)
+    assert verdicts[0].value == pytest.approx(111.52, abs=0.01) and verdicts[0].limit == 80.0
+    assert verdicts[1].value == pytest.approx(1.5e-3) and verdicts[1].limit == 1e-3
+    assert not run_passes(verdicts)
+    # every shipped machine fits its own 1 Mbit/s: one drive, and the two-drive machines
+    # whose drives map TPDO1 only where the CNC reads no more
+    for machine, load in (("ballscrew", 44.20), ("rackpinion", 69.26), ("pressbrake", 55.76)):
         budget, rows = scenario_load_table(load_scenario(machine), warn=False)
-        assert all(v.passed for v in bus_fit_of({"bus_load_table": summary_entry(budget, rows)}))
+        verdicts = bus_fit_of({"bus_load_table": summary_entry(budget, rows)})
+        assert all(v.passed for v in verdicts), machine
+        assert verdicts[0].value == pytest.approx(load, abs=0.01), machine
 
 
 def test_rackpinion_and_pressbrake_criteria_from_their_summaries() -> None:

@@ -13,8 +13,12 @@ from the modules that hold them:
   compares two FRF peaks.
 * :func:`fit_modes` (:mod:`cosim.analysis.modal_fit`) fits ``n`` modes in pole-residue
   form to a compliance FRF (or a mobility/accelerance FRF converted to compliance), with
-  residual terms for the modes outside the band, and returns modal stiffness and modal
-  mass at the measurement point.
+  residual terms for the modes outside the band, and further pole pairs for what else
+  shapes the FRF (servo modes), their number chosen from a stabilisation diagram; it
+  returns modal stiffness and modal mass at the measurement point.
+* :func:`stabilisation_diagram` (:mod:`cosim.analysis.stabilisation`) gives the poles of
+  vector fits of rising order, each marked stable in f and ζ against the previous order
+  (drawn by :mod:`cosim.modal_plots`).
 
 Both weight the points of the band alike (:mod:`cosim.analysis.fit_points`). Modes are
 reported as ω_n (rad/s) and ζ (:class:`Mode`, :mod:`cosim.analysis.modes`): a root
@@ -34,12 +38,14 @@ from cosim.analysis.mode_extraction import (
 )
 from cosim.analysis.modes import Mode, modes_from_roots
 from cosim.analysis.rational_fit import RationalFit, fit_rational
+from cosim.analysis.stabilisation import StabilisationDiagram, stabilisation_diagram
 
 __all__ = [
     "FrfKind",
     "ModalFit",
     "Mode",
     "RationalFit",
+    "StabilisationDiagram",
     "Weights",
     "dominant_mode",
     "fit_dominant_mode",
@@ -48,5 +54,6 @@ __all__ = [
     "fit_two_inertia",
     "modes_from_roots",
     "peak_attenuation_dB",
+    "stabilisation_diagram",
     "two_inertia_modes",
 ]

@@ -11,6 +11,11 @@ Koerner, IEEE TAC 8(1), 1963), then by nonlinear least squares on the log-comple
 phase error in rad). The delay absorbs the zero-order hold and the sampling delay of a
 125 µs drive tick, so the phase they add does not bias ζ. The modes of the result are in
 :mod:`cosim.analysis.mode_extraction`.
+
+:func:`vector_fit_poles` gives the poles of a rational model in partial-fraction form by
+vector fitting (pole relocation), well conditioned at high orders: the stabilisation
+diagram and the multi-mode fit (:mod:`cosim.analysis.stabilisation`,
+:mod:`cosim.analysis.modal_fit`) use it.
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy import optimize
+from scipy import linalg, optimize
 
 from cosim.analysis.fit_points import Weights, band_points
 from cosim.analysis.frf import Frf
@@ -432,3 +437,141 @@ def _log_residual(
     d = d.real + 1j * np.angle(np.exp(1j * d.imag))
     d = d * sw
     return np.concatenate([d.real, d.imag])
+
+
+# ----------------------------------------------------------------------------- vector fitting
+
+
+def _is_real_root(p: complex, tol: float = 1e-9) -> bool:
+    return abs(p.imag) <= tol * abs(p)
+
+
+def _stable_roots(roots: NDArray[np.complex128]) -> list[complex]:
+    """One root of each conjugate pair (the one with Im > 0) and every real root, each
+    reflected into the left half-plane."""
+    out = []
+    for p in np.asarray(roots, dtype=complex):
+        if _is_real_root(p):
+            out.append(complex(-abs(p.real), 0.0))
+        elif p.imag > 0:
+            out.append(complex(-abs(p.real), p.imag))
+    return sorted(out, key=abs)
+
+
+def partial_fraction_basis(
+    s: NDArray[np.complex128], poles: Sequence[complex]
+) -> NDArray[np.complex128]:
+    """Real-coefficient partial-fraction basis: ``1/(s − p)`` for a real pole; for a pair
+    ``p, p*`` the two columns ``1/(s − p) + 1/(s − p*)`` and ``j/(s − p) − j/(s − p*)``."""
+    cols: list[NDArray[np.complex128]] = []
+    for p in poles:
+        if _is_real_root(p):
+            cols.append(1.0 / (s - p.real))
+        else:
+            a, b = 1.0 / (s - p), 1.0 / (s - np.conj(p))
+            cols += [a + b, 1j * a - 1j * b]
+    return np.stack(cols, axis=1)
+
+
+def _pole_realisation(
+    poles: Sequence[complex],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """(A, b) with ``(sI − A)⁻¹·b`` equal to the columns of :func:`partial_fraction_basis`."""
+    n = sum(1 if _is_real_root(p) else 2 for p in poles)
+    A = np.zeros((n, n))
+    b = np.zeros(n)
+    i = 0
+    for p in poles:
+        if _is_real_root(p):
+            A[i, i], b[i] = p.real, 1.0
+            i += 1
+        else:
+            A[i, i] = A[i + 1, i + 1] = p.real
+            A[i, i + 1], A[i + 1, i] = p.imag, -p.imag
+            b[i] = 2.0
+            i += 2
+    return A, b
+
+
+def vector_fit_poles(
+    s: NDArray[np.complex128],
+    H: NDArray[np.complex128],
+    weight: NDArray[np.float64],
+    n_poles: int,
+    *,
+    extra_basis: NDArray[np.complex128] | None = None,
+    n_iter: int = 40,
+) -> NDArray[np.complex128]:
+    """Poles of a rational model of ``H(s)`` by vector fitting (pole relocation).
+
+    The model is ``Σ_k c_k·φ_k(s) + Σ_j d_j·e_j(s)`` with the partial fractions ``φ_k`` of
+    ``n_poles`` poles (real, or in conjugate pairs) and the fixed extra terms ``e_j`` (the
+    columns of ``extra_basis``: a constant, ``1/s²``...). Each iteration solves the linear
+    problem ``Σ c_k φ_k + Σ d_j e_j − H·Σ c̃_k φ_k ≈ H`` (weighted by ``weight``) and moves
+    the poles to the zeros of ``σ(s) = 1 + Σ c̃_k φ_k(s)``, i.e. the eigenvalues of
+    ``A − b·c̃ᵀ`` (Gustavsen & Semlyen, IEEE Trans. Power Delivery 14(3), 1999); unstable
+    poles are reflected into the left half-plane. Starting poles are lightly damped pairs
+    spread over the band (and one real pole at the band's geometric centre when
+    ``n_poles`` is odd). With a relative-error weight ``1/|H|`` the fixed point is the
+    Sanathanan–Koerner fit; the partial-fraction basis keeps high orders well conditioned.
+
+    Parameters
+    ----------
+    s : ndarray of complex
+        ``j·ω`` of the points, rad/s.
+    H : ndarray of complex
+        FRF at the points.
+    weight : ndarray of float
+        Weight of each point's complex error (e.g. ``√w/|H|`` for relative error).
+    n_poles : int
+        Model order (>= 1).
+    extra_basis : ndarray of complex, shape (n_points, n_extra), optional
+        Fixed terms of the model besides the partial fractions.
+    n_iter : int
+        Maximum number of relocations (they stop early once the poles settle).
+
+    Returns
+    -------
+    ndarray of complex
+        The poles (Re < 0), one of each conjugate pair (Im > 0) and every real pole,
+        ascending |p|, rad/s.
+
+    Raises
+    ------
+    AnalysisError
+        If ``n_poles`` < 1 or the points are too few for the unknowns.
+    """
+    if n_poles < 1:
+        raise AnalysisError(f"n_poles = {n_poles} must be >= 1")
+    n_extra = 0 if extra_basis is None else extra_basis.shape[1]
+    if 2 * s.size < 2 * n_poles + n_extra:
+        raise AnalysisError(f"{s.size} points are too few for a vector fit of order {n_poles}")
+    w = np.abs(s)
+    w_lo, w_hi = float(np.min(w)), float(np.max(w))
+    n_pairs = n_poles // 2
+    beta = np.linspace(w_lo, w_hi, n_pairs) if n_pairs > 1 else np.array([np.sqrt(w_lo * w_hi)])
+    poles: list[complex] = [complex(-b / 100.0, b) for b in beta[:n_pairs]]
+    if n_poles % 2:
+        poles.append(complex(-np.sqrt(w_lo * w_hi), 0.0))
+    E = np.zeros((s.size, 0), dtype=complex) if extra_basis is None else extra_basis
+    for _ in range(n_iter):
+        Phi = partial_fraction_basis(s, poles)
+        M = np.concatenate([Phi, E, -H[:, None] * Phi], axis=1) * weight[:, None]
+        y = H * weight
+        Ar = np.concatenate([M.real, M.imag], axis=0)
+        yr = np.concatenate([y.real, y.imag])
+        scale = np.linalg.norm(Ar, axis=0)
+        scale[scale == 0] = 1.0
+        sol = linalg.lstsq(Ar / scale, yr, lapack_driver="gelsy")[0]
+        c_sigma = (sol / scale)[Phi.shape[1] + E.shape[1] :]
+        A, b = _pole_realisation(poles)
+        new = _stable_roots(np.asarray(np.linalg.eigvals(A - np.outer(b, c_sigma)), dtype=complex))
+        if not all(np.isfinite(p) and p != 0 for p in new):
+            break
+        settled = len(new) == len(poles) and np.allclose(
+            np.sort_complex(np.array(new)), np.sort_complex(np.array(poles)), rtol=1e-10, atol=0.0
+        )
+        poles = new
+        if settled:
+            break
+    return np.array(poles, dtype=np.complex128)

@@ -35,6 +35,9 @@ from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
 #: A setpoint program: (time_ns, actual values received last cycle) -> target in SI units,
 #: one float for every drive of the axis, or a sequence with one target per drive (a press
 #: brake's Y1 and Y2, master first).
+#: Below this speed an axis is at standstill (the stop after a fault or quick stop), m/s.
+STANDSTILL_M_S = 1e-4
+
 Program = Callable[[int, AxisActuals], float | Sequence[float]]
 
 
@@ -82,6 +85,7 @@ class CncAxisNode:
         self._queued: list[can.Message] = []
         self._sync = sync_frame()
         self._still_cycles = 0
+        self._still_anchor_m: dict[int, float] = {}  # drive -> position, m
         self.fault_latched = False
         self._was_faulted = False
         self._quick_stop_all = False
@@ -202,8 +206,8 @@ class CncAxisNode:
         on_frame = self.on_frame
         while (msg := recv(0.0)) is not None:
             on_frame(msg)
-        v = self.axes[0].actual.velocity_m_s
-        self._still_cycles = self._still_cycles + 1 if math.isfinite(v) and abs(v) < 1e-4 else 0
+        still = all(self._still(i, ax.actual) for i, ax in enumerate(self.axes))
+        self._still_cycles = self._still_cycles + 1 if still else 0
         if self.heartbeat_timeout_ms:
             self._watch_heartbeats(time_ns)
 
@@ -228,9 +232,29 @@ class CncAxisNode:
         if len(self.targets) != len(self.axes):
             self.targets = [0.0] * len(self.axes)
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
+        self._still_anchor_m.clear()
+
+    def _still(self, i: int, actual: AxisActuals) -> bool:
+        """Whether drive ``i`` is at standstill: its reported velocity (0x606C) below
+        :data:`STANDSTILL_M_S`, or, when it sends none, its position (0x6064) within one
+        position unit of where the still stretch began (over the 20 cycles of
+        :attr:`stopped`, 5 um of the press brake's encoder in 20 ms: 0.25 mm/s, the finest a
+        position-derived speed resolves there)."""
+        v = actual.velocity_m_s
+        if math.isfinite(v):
+            return abs(v) < STANDSTILL_M_S
+        x = actual.position_m
+        if not math.isfinite(x):
+            return False
+        anchor = self._still_anchor_m.get(i)
+        if anchor is not None and abs(x - anchor) <= self.axes[i].position_unit_m * (1 + 1e-9):
+            return True
+        self._still_anchor_m[i] = x  # moved: a new stretch begins here
+        return False
 
     @property
     def stopped(self) -> bool:
-        """True when the axis is faulted or quick-stopped and its reported speed has stayed
-        below 0.1 mm/s for 20 cycles (the structure rings down after the stop ramp)."""
+        """True when the axis is faulted or quick-stopped and every drive's speed has stayed
+        below :data:`STANDSTILL_M_S` for 20 cycles (the structure rings down after the stop
+        ramp)."""
         return (self.faulted or self.error is not None) and self._still_cycles >= 20

@@ -218,14 +218,20 @@ class CncController:
         ------
         CommissioningError
             If the program produced a refused target, a drive's heartbeat was lost, or a
-            drive faulted; the axis was brought to a stop first (and recorded).
+            drive faulted; the program ends in the cycle it happened, and the axis is
+            brought to a stop first (and recorded).
         """
         cnc = self.cnc
         cnc.program = program
+
+        def ended() -> bool:
+            return (cnc.error is not None or cnc.fault_latched
+                    or (until is not None and until()))
+
         t0 = time.perf_counter()
         sim0 = self.master.clock.time_ns
         try:
-            n = self.master.run_cycles(n_cycles, until)
+            n = self.master.run_cycles(n_cycles, ended)
         finally:
             cnc.program = None
             self.wall_s += time.perf_counter() - t0

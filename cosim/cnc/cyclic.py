@@ -49,6 +49,7 @@ from drivers.cia402 import (
 )
 from drivers.emcy import EMCY_BASE, EmcyMessage, parse_emcy
 from drivers.errors import ProtocolError
+from drivers.frames import data_frame
 from drivers.nmt import HEARTBEAT_BASE, NmtState
 from drivers.od import DataType, ObjectDictionary, OdAccessError, Value
 from drivers.pdo import PdoCodec, build_codec
@@ -95,6 +96,14 @@ class AxisActuals:
     error_code: int | None = None
     mode_display: int | None = None
     tpdos_received: int = 0
+
+    @property
+    def feedback_position_m(self) -> float:
+        """The axis position the CNC records and checks: the linear scale (0x60E4.1) when
+        the drive sends it, else 0x6064 (on a linear axis such as a hydraulic cylinder, its
+        linear encoder), m."""
+        x = self.scale_position_m
+        return self.position_m if math.isnan(x) else x
 
 
 @dataclass
@@ -304,12 +313,7 @@ class CyclicAxis:
         values = self._rpdo_values
         values[self._cw_slot] = controlword
         values[self._target_slot] = value
-        return can.Message(
-            arbitration_id=self._rpdo_cob_id,
-            is_extended_id=False,
-            data=self._rpdo_codec.pack(*values),
-            timestamp=timestamp_s,
-        )
+        return data_frame(self._rpdo_cob_id, self._rpdo_codec.pack(*values), timestamp_s)
 
     def set_rpdo_object(self, index: int, subindex: int, value: int) -> None:
         """Set another object mapped in the RPDO (e.g. 0x60B1 velocity offset), in drive
@@ -342,12 +346,7 @@ class CyclicAxis:
         values[self._cw_slot] = CW_QUICK_STOP
         values[self._target_slot] = self.target_units(self._last_target)
         self.last_controlword = CW_QUICK_STOP
-        return can.Message(
-            arbitration_id=self._rpdo_cob_id,
-            is_extended_id=False,
-            data=self._rpdo_codec.pack(*values),
-            timestamp=timestamp_s,
-        )
+        return data_frame(self._rpdo_cob_id, self._rpdo_codec.pack(*values), timestamp_s)
 
     def next_controlword(self, goal: State = State.OPERATION_ENABLED) -> int:
         """Controlword that walks the drive towards ``goal`` from its last reported state
@@ -463,6 +462,11 @@ class CyclicAxis:
         if actual.scale_inc is not None:
             actual.scale_position_m = actual.scale_inc * self._scale_m
         return True
+
+    @property
+    def position_unit_m(self) -> float:
+        """One position unit of the drive (0x6064's increment) as travel, m."""
+        return self._m_per_pu
 
     @property
     def enabled(self) -> bool:

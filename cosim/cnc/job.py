@@ -51,6 +51,7 @@ from cosim.realtime import RealtimePacer
 from cosim.run_folder import write_summary
 from cosim.scenario import Scenario
 from cosim.signals import SIGNALS_FILE, SignalData, SignalWriter, read_signals
+from drivers import compiled
 from drivers.bus import BusSpec, open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode
@@ -309,7 +310,7 @@ class CncJob:
         # difference is the following error of that instant (the loop's own error lags a cycle).
         demand = prog.demand_at(a.time_s) if prog is not None and cnc.program is prog \
             else math.nan
-        x = a.scale_position_m if self._scale_feedback else a.position_m
+        x = a.feedback_position_m if self._scale_feedback else a.position_m
         v_cmd = cnc.target if self.mode is OperationMode.CSV else math.nan
         others = [v for ax in cnc.axes[1:] for v in (ax.actual.position_m, ax.actual.torque_Nm)]
         return (demand, x, a.position_m, following_error(demand, x), v_cmd, a.velocity_m_s,
@@ -454,6 +455,7 @@ class CncJob:
             "seed": sc.seed, "drives": [c.node_id for c in self.configs],
             "cycles": int(self.master.clock.cycles), "simulated_time_s": sim_s,
             "wall_time_s": wall, "realtime_factor": sim_s / wall if wall > 0 else None,
+            "hot_path": dict(zip(("implementation", "detail"), compiled.active(), strict=True)),
             "moves_done": prog.moves_done if prog is not None else 0,
             "completed": ([] if self.stage in ("set-up", "bring-up") else ["bring-up"]) + (
                 [f"{prog.moves_done} move(s)"] if prog is not None and prog.moves_done else []),

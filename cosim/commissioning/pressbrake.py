@@ -497,10 +497,19 @@ def _log_recording(session: CommissioningSession, rec: dict[str, np.ndarray],
     assert r is not None
     if t_ns.size == 0:
         return
+    from cosim.rerun_conventions import DISPLAY_UNITS, display_entity
+    from cosim.rerun_layouts import PRESSBRAKE_PLANT_DISPLAY
+
     for name in RECORD:
         unit = "Pa" if name.startswith("p") else "N" if name.startswith(("F", "hy")) else (
             "rad" if name == "tilt" else "m")
         r.series(f"/pressbrake/plant/{name}", t_ns, rec[name], unit=unit)
+        # beside the SI series, the one the views show: bar, kN, mm, degrees
+        suffix = PRESSBRAKE_PLANT_DISPLAY.get(name)
+        if suffix is not None:
+            shown, factor = DISPLAY_UNITS[suffix]
+            r.series(display_entity(f"/pressbrake/plant/{name}", suffix), t_ns,
+                     np.asarray(rec[name]) * factor, name=name, unit=shown)
     # the ram as a 3D box: x along the span, z up; heave moves it down, tilt about y
     half = 0.5 * rec["tilt"]
     quat = np.column_stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)])
@@ -523,7 +532,7 @@ def pressbrake_verdicts(sc: Scenario, summary: dict[str, Any]) -> list[Verdict]:
     """The press brake's criteria from its summary: depth on both sides, overshoot, the
     parallelism against the CNC's deviation limit, the supply band, each cap pressure
     against its axis controller's limit ``plant.hy<i>_p_limit``, the natural frequency
-    against its formula, and the bus fit (advisory)."""
+    against its formula, and the bus fit."""
     b, sp, h = summary["bend"], summary["supply_pressure"], summary["hydraulic"]
     p_s = plant_value(sc, "p_s")
     out = [at_most(f"{side} depth error after the dwell (absolute)", abs(e),

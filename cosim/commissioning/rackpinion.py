@@ -237,6 +237,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         session.step_done("analysis and plots")
         if session.recorder is not None:
             _log_traces(session, traces, clock.tick_ns)
+            _log_slave_torque(session, hold, n0)
             for name, file in PLOTS.items():
                 if (out_dir / file).exists():
                     session.recorder.image(f"{ENTITY}/plots/{name}", out_dir / file)
@@ -256,10 +257,24 @@ def _log_traces(session: CommissioningSession, traces: dict[str, np.ndarray], ti
         return
     t_end = session.master.clock.time_ns
     t = t_end - tick_ns * np.arange(n - 1, -1, -1, dtype=np.int64)
-    units = {"tr_F_tool": "N", "tr_a_tool": "m/s2", "tr_x_tool": "m", "tr_x_scale": "m",
+    units = {"tr_F_tool": "N", "tr_a_tool": "m/s²", "tr_x_tool": "m", "tr_x_scale": "m",
              "tr_theta_m1": "rad", "tr_theta_m2": "rad"}
     for name, values in traces.items():
         session.recorder.series(f"{ENTITY}/daq/{name[3:]}", t, values, unit=units[name])
+    for name in ("tr_x_scale", "tr_x_tool"):  # the views show these in µm
+        session.recorder.series(f"{ENTITY}/daq/{name[3:]}_um", t, traces[name] * 1e6,
+                                name=name[3:], unit="µm")
+
+
+def _log_slave_torque(session: CommissioningSession, hold: PositionHold, n0: int) -> None:
+    """The slave motor's torque (TPDO 0x6077, N m) beside the master's ``torque``, at the
+    cycles of the position hold (one sample each, from the recorder's sample ``n0`` on)."""
+    torques = np.asarray(hold.torques, dtype=np.float64).reshape(-1, 2)
+    t = np.asarray(session.signals.t_ns[n0:n0 + len(torques)], dtype=np.int64)
+    if session.recorder is None or t.size == 0:
+        return
+    session.recorder.series(f"{ENTITY}/torque_slave", t, torques[: t.size, 1],
+                            name="torque (slave)", unit="N m")
 
 
 def _analyse(sc: Scenario, session: CommissioningSession, hold: PositionHold,
@@ -344,7 +359,7 @@ MODEL_TOLERANCE = {"f_Hz": 1.0, "zeta": 0.3}
 def rackpinion_verdicts(summary: dict[str, Any]) -> list[Verdict]:
     """The axis's criteria from its summary: static preload torques of opposite sign (with
     a tension torque M_T), the tool-tip mode's frequency and damping against the model, and
-    the bus fit (advisory)."""
+    the bus fit."""
     out: list[Verdict] = []
     p = summary["preload"]
     if p["M_T_percent"] != 0:

@@ -76,9 +76,12 @@ class CommissioningResult:
         ``"status": "complete"``, through the run folder when the CLI claimed one
         (:func:`cosim.run_folder.write_summary`)."""
         from cosim.run_folder import write_summary
+        from drivers.compiled import active
 
         self.summary["verdicts"] = summary_entries(self.verdicts)
         self.summary["ok"] = self.ok
+        implementation, where = active()
+        self.summary["hot_path"] = {"implementation": implementation, "detail": where}
         return write_summary(self.out_dir, self.summary, "complete")
 
     def text_summary(self) -> str:
@@ -97,7 +100,11 @@ class CommissioningResult:
                 f"bus: {b['frames']} frames, load {b['load_percent']:.1f} % at {b['bitrate']} bit/s"
             )
         if "realtime_factor" in s:
-            lines.append(f"real-time factor: {s['realtime_factor']:.1f}")
+            hot = s.get("hot_path", {}).get("implementation")
+            how = (" (compiled hot path)" if hot == "compiled" else
+                   " (Python source; cosim build-compiled runs about 2x faster)"
+                   if hot == "python" else "")
+            lines.append(f"real-time factor: {s['realtime_factor']:.1f}{how}")
         failed = [v.criterion for v in self.verdicts if not v.passed and not v.advisory]
         warned = [v.criterion for v in self.verdicts if not v.passed and v.advisory]
         if failed:

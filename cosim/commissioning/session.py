@@ -139,7 +139,7 @@ class CommissioningSession:
         progress: bool = True,
         derived: Sequence[DerivedSignal] = (),
     ) -> None:
-        from cosim.rerun_log import default_blueprint  # rerun stays out of the master
+        from cosim.rerun_layouts import recording_layout  # rerun stays out of the master
 
         self.scenario = scenario
         self.out_dir = out_dir
@@ -177,28 +177,17 @@ class CommissioningSession:
             self.recorder: RerunRecorder | None = None
             if scenario.output.rerun:
                 machine = entity.strip("/").split("/")[0]
-                bp = default_blueprint(
-                    machine,
-                    [e.rsplit("/", 1)[-1] for e, _ in self._axis_drives()],
-                    {
-                        "position": ["position_demand", "position", "position_motor"],
-                        "following error": ["following_error"],
-                        "velocity": ["velocity_command", "velocity"],
-                        "torque": ["torque"],
-                        "drive trace 8 kHz": [
-                            "trace/torque", "trace/motor_velocity", "trace/table_velocity",
-                        ],
-                    },
-                    images=blueprint_images,
-                    has_bus=True,
+                # the machine type's layout: blueprint, display units, limits, states
+                layout = recording_layout(
+                    scenario, [e for e, _ in self._axis_drives()], blueprint_images
                 )
                 self.recorder = RerunRecorder(
-                    out_dir / "recording.rrd", app_id=f"feeddrive-{machine}", blueprint=bp
+                    out_dir / "recording.rrd", app_id=f"feeddrive-{machine}",
+                    blueprint=layout.blueprint,
                 )
                 self._closers.append(self.recorder.close)
-                observers.append(
-                    RerunObserver(self.recorder, self.signals, self.units, self.bus_trace)
-                )
+                observers.append(RerunObserver(self.recorder, self.signals, self.units,
+                                               self.bus_trace, layout=layout))
             self.progress = Progress(total_sim_s, "commissioning", enabled=progress)
             observers.append(self.progress)
             self.master = LockstepMaster(
@@ -283,7 +272,7 @@ class CommissioningSession:
                 outputs = plant.outputs  # read from the FMU once per cycle
                 f = demand_at.get(i0)
                 d = f(a.time_s) if f is not None else nan
-                x = a.scale_position_m
+                x = a.feedback_position_m
                 v_cmd = cnc.target if cnc.axes[0].config.mode is csv else 0.0
                 return (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
                         a.torque_Nm, float(a.statusword or 0), outputs[i_x], outputs[i_v],
@@ -299,7 +288,7 @@ class CommissioningSession:
                 a = ax.actual
                 f = demand_at.get(i)
                 d = f(a.time_s) if f is not None else nan
-                x = a.scale_position_m
+                x = a.feedback_position_m
                 v_cmd = cnc.targets[i] if ax.config.mode is csv else 0.0
                 out += (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
                         a.torque_Nm, float(a.statusword or 0),

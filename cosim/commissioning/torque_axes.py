@@ -26,6 +26,7 @@ as a single-axis machine's report reads them.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -492,7 +493,7 @@ def _bus_section(sc: Scenario, session: CommissioningSession) -> tuple[dict[str,
         "load_percent_peak": session.load.peak_percent,
         "load_percent_cyclic_budget": load_budget,
         "frames": session.bus_trace.count,
-        "drive_counters": dict(vars(session.machine.drive.counters)),
+        "drive_counters": dataclasses.asdict(session.machine.drive.counters),
     }
     return bus, load_table, budget
 

@@ -11,10 +11,11 @@ whether it passed. The same list
   fails, :func:`run_passes`).
 
 An **advisory** criterion is reported, and warned on when it fails, but does not fail the
-run: the bus fit is one, since the shipped master–slave machines (rack and pinion, press
-brake) run two drives at a 1 ms cycle on classic CAN at 1 Mbit/s, which does not fit
-(82.8 % load against the 80 % limit); on a real machine they need CAN FD, and the machine
-file's ``[bus]`` describes classic CAN only.
+run. The **bus fit** is a criterion like the others: the cyclic traffic of the drives as
+brought up must fit the machine file's ``[bus]`` (classic CAN at ``bus.bitrate``): at most
+80 % load and a worst-case cycle within the bus cycle (:class:`drivers.busload.BusLoadRow`).
+A machine whose traffic does not fit would lose or delay frames on a real bus; ``cosim
+validate`` refuses it before a run and ``cosim busload`` shows the configurations that fit.
 """
 
 from __future__ import annotations
@@ -94,16 +95,16 @@ def at_least(criterion: str, value: float, limit: float, unit: str, *,
 
 def bus_fit(configured_row: dict[str, Any]) -> list[Verdict]:
     """The bus-fit criteria of the configured row of a ``bus_load_table`` entry
-    (:func:`cosim.busload_report.summary_entry`), both advisory (module docstring): the
-    cyclic load against the row's load limit, and the worst-case cycle time against the
-    bus cycle (a row fits when both hold, :class:`drivers.busload.BusLoadRow`)."""
+    (:func:`cosim.busload_report.summary_entry`): the cyclic load against the row's load
+    limit, and the worst-case cycle time against the bus cycle (a row fits when both hold,
+    :class:`drivers.busload.BusLoadRow`)."""
     name = configured_row["configuration"]
     return [
         at_most(f"bus fit on {name}: cyclic load", configured_row["load_percent"],
-                configured_row["load_limit_percent"], "%", advisory=True),
+                configured_row["load_limit_percent"], "%"),
         at_most(f"bus fit on {name}: worst-case cycle time",
                 1e-6 * float(configured_row["worst_case_us"]),
-                1e-6 * float(configured_row["cycle_us"]), "s", advisory=True),
+                1e-6 * float(configured_row["cycle_us"]), "s"),
     ]
 
 
@@ -168,10 +169,7 @@ def verdict_text(verdicts: Sequence[Verdict]) -> list[str]:
                      + ".")
     if any(v.advisory for v in verdicts):
         lines.append("An advisory criterion is reported, and warned on when it fails, but "
-                     "does not decide the run. The bus fit is advisory: the machine file's "
-                     "`[bus]` is classic CAN, on which the shipped two-drive machines (rack "
-                     "and pinion, press brake) do not fit a 1 ms cycle even at 1 Mbit/s; the "
-                     "load table in the bus section shows the CAN FD configurations that do.")
+                     "does not decide the run.")
     return lines
 
 

@@ -14,6 +14,7 @@ from cosim.scenario import Scenario
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
+    from cosim.rerun_layouts import RecordingLayout
 
 
 def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> CommissioningResult:
@@ -24,6 +25,12 @@ def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> Commission
     return run_ballscrew(scenario, out_dir, progress=progress)
 
 
+def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
+    from cosim.rerun_layouts import servo_axes_layout  # rerun is loaded when a recording is made
+
+    return servo_axes_layout(scenario, axes, images)
+
+
 MACHINE_TYPE = register(MachineType(
     name="ballscrew",
     description="ballscrew feed drive (torsional-axial two-inertia plant, active damping), "
@@ -31,4 +38,5 @@ MACHINE_TYPE = register(MachineType(
     commission=_commission,
     cnc_plan=CncPlan(active_damping=True),
     planned_time_s=planned_time_s,
+    layout=_layout,
 ))

@@ -18,6 +18,7 @@ from drivers.cia402 import OperationMode
 if TYPE_CHECKING:
     from cosim.commissioning.pressbrake import BendCycle
     from cosim.commissioning.result import CommissioningResult
+    from cosim.rerun_layouts import RecordingLayout
 
 # The bending cycle, the checks and the job live in cosim.commissioning.pressbrake, loaded
 # when they are used (its analysis is heavy), so that every other command starts fast.
@@ -134,6 +135,14 @@ def _check(scenario: Scenario) -> None:
     check_pressbrake(scenario)
 
 
+def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
+    from cosim.commissioning.pressbrake import SUPPLY_BAND, plant_value
+    from cosim.rerun_layouts import pressbrake_layout  # rerun is loaded when a recording is made
+
+    return pressbrake_layout(scenario, axes, images, supply_Pa=plant_value(scenario, "p_s"),
+                             supply_band=SUPPLY_BAND)
+
+
 MACHINE_TYPE = register(MachineType(
     name="pressbrake",
     description="electrohydraulic press brake, two servo-valve cylinders: the CNC bending "
@@ -145,6 +154,7 @@ MACHINE_TYPE = register(MachineType(
     experiments=(),
     planned_time_s=_planned_time_s,
     cnc_move_s=_planned_time_s,  # one bending cycle
+    layout=_layout,
     derived={
         "drive.gains.torque_limit_Nm": "from pressbrake.force_limit_N",
         "drive.rated_torque_Nm": "1.25 × pressbrake.force_limit_N",

@@ -16,6 +16,7 @@ from drivers.cia402 import OperationMode
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
+    from cosim.rerun_layouts import RecordingLayout
 
 # The job and its settings live in cosim.commissioning.rackpinion, loaded when they are
 # used (its analysis is heavy), so that every other command starts fast.
@@ -54,6 +55,12 @@ def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> Commission
     return run_rackpinion(scenario, out_dir, progress=progress)
 
 
+def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
+    from cosim.rerun_layouts import rackpinion_layout  # rerun is loaded when a recording is made
+
+    return rackpinion_layout(scenario, axes, images)
+
+
 MACHINE_TYPE = register(MachineType(
     name="rackpinion",
     description="rack-and-pinion axis, two motors in master-slave with electronic preload and "
@@ -63,6 +70,7 @@ MACHINE_TYPE = register(MachineType(
     cnc_plan=RackPinionPlan(),
     experiments=("shaker", "move"),
     planned_time_s=_planned_time_s,
+    layout=_layout,
     derived={
         "drive.gains.Kp": "rackpinion.Kp_Nms_rad / plant.r_pinion",
         "drive.gains.Ki": "rackpinion.Kp_Nms_rad / (rackpinion.Ti_s × plant.r_pinion)",

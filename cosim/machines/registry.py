@@ -25,12 +25,16 @@ from cosim.scenario import Scenario
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
+    from cosim.rerun_layouts import RecordingLayout
 
 #: Entry-point group of machine types from other packages.
 ENTRY_POINT_GROUP = "feeddrive_cosim.machines"
 
 #: ``cosim run``: (machine file, output folder, progress bar) -> result.
 CommissioningJob = Callable[[Scenario, Path, bool], "CommissioningResult"]
+#: The layout of a recording: (machine file, axis entities ``/{machine}/{axis}``, report
+#: image entities) -> :class:`cosim.rerun_layouts.RecordingLayout`.
+LayoutHook = Callable[[Scenario, list[str], list[str]], "RecordingLayout"]
 
 
 def _unchanged(scenario: Scenario) -> Scenario:
@@ -93,6 +97,11 @@ class MachineType:
     derived : mapping of str to str
         The keys :attr:`effective` sets from the type's own settings -> where from, for the
         messages that refuse such a value.
+    layout : callable, optional
+        ``layout(scenario, axes, images)``: the layout of its commissioning recording
+        (blueprint, display series in engineering units, limit lines,
+        :mod:`cosim.rerun_layouts`); None: the generic one
+        (:func:`cosim.rerun_layouts.generic_layout`). Import rerun inside it, when called.
     """
 
     name: str
@@ -108,6 +117,7 @@ class MachineType:
     planned_time_s: Callable[[Scenario], float] | None = None
     cnc_move_s: Callable[[Scenario], float] | None = reversing_move_s
     derived: Mapping[str, str] = field(default_factory=dict)
+    layout: LayoutHook | None = None
 
 
 _REGISTRY: dict[str, MachineType] = {}

@@ -12,6 +12,7 @@ from cosim.scenario import Scenario
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
+    from cosim.rerun_layouts import RecordingLayout
 
 
 def _check(scenario: Scenario) -> None:
@@ -34,6 +35,12 @@ def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> Commission
     return run_torque_axes(scenario, out_dir, progress=progress)
 
 
+def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
+    from cosim.rerun_layouts import servo_axes_layout  # rerun is loaded when a recording is made
+
+    return servo_axes_layout(scenario, axes, images)
+
+
 MACHINE_TYPE = register(MachineType(
     name="torque_axes",
     description="any torque-in plant FMU with independent servo axes (your own machine): "
@@ -42,4 +49,5 @@ MACHINE_TYPE = register(MachineType(
     check=_check,
     cnc_plan=CncPlan(active_damping=True),
     planned_time_s=planned_time_s,
+    layout=_layout,
 ))

@@ -1,0 +1,620 @@
+"""The recording layout of each machine type: its blueprint, display series and limit lines.
+
+A machine type declares its layout with the machine (``MachineType.layout``,
+:mod:`cosim.machines.registry`); :func:`recording_layout` picks it, or the generic one for a
+type that declares none. A layout is a :class:`RecordingLayout`:
+
+* the **blueprint** stored in the recording: an overview tab (setpoint against actual per
+  axis, the following error in µm against its window, the CiA 402 states), one tab per axis
+  (position, velocity, torque or force, each in its own view and unit; the drive's 8 kHz
+  trace split by unit), the machine's own tabs, the report images and the bus log. Side
+  panels and the time panel start collapsed, the time panel paused on ``sim_time``; the time
+  axes of all plots are linked;
+* the **display series**: recorded SI signals logged again in the unit engineers read
+  (``following_error_um``, see :data:`~cosim.rerun_conventions.DISPLAY_UNITS`); the SI
+  series stay beside them, as do ``summary.json`` and the signals file;
+* the **limit lines**: constant series (the following-error window 0x6065, the torque
+  limit, depth targets, tolerances) drawn in the views they belong to;
+* the **unit corrections** of recorded signals whose generic unit does not fit the machine
+  (a hydraulic drive's "torque" is its cylinder force, N);
+* the **state entities**: each axis's ``statusword`` decoded to its CiA 402 state name
+  (``cia402_state``, a state timeline).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Literal
+
+import rerun.blueprint as rrb
+
+from cosim.rerun_blueprint import default_blueprint
+from cosim.rerun_conventions import (
+    BUS_FRAMES_ENTITY,
+    DISPLAY_UNITS,
+    EMCY_ENTITY,
+    STATE_SIGNAL,
+    TIMELINE,
+    Color,
+    RecordingInputError,
+    _check_entity,
+    display_entity,
+)
+from cosim.scenario import Scenario
+
+#: Where a plot's legend sits.
+Corner = Literal["LeftTop", "RightTop", "LeftBottom", "RightBottom"]
+
+_LIMIT_COLOR: Color = (220, 60, 60)
+_TARGET_COLOR: Color = (150, 150, 150)
+
+
+@dataclass(frozen=True)
+class DisplaySeries:
+    """A recorded SI signal, logged again in a display unit.
+
+    Attributes
+    ----------
+    source : str
+        Entity of the recorded SI signal, e.g. ``/ballscrew/x/following_error`` (m).
+    suffix : str
+        Key of :data:`~cosim.rerun_conventions.DISPLAY_UNITS`, e.g. ``"um"``.
+    name : str or None
+        Legend name (the unit is appended); default: the entity's last part.
+    """
+
+    source: str
+    suffix: str
+    name: str | None = None
+
+    @property
+    def entity(self) -> str:
+        """The display entity, ``{source}_{suffix}``."""
+        return display_entity(self.source, self.suffix)
+
+    @property
+    def unit(self) -> str:
+        """The display unit, e.g. ``"µm"``."""
+        return DISPLAY_UNITS[self.suffix][0]
+
+    @property
+    def factor(self) -> float:
+        """Display value per SI value, e.g. 1e6 for µm."""
+        return DISPLAY_UNITS[self.suffix][1]
+
+
+@dataclass(frozen=True)
+class LimitLine:
+    """Constant lines (a window, a limit, a target) logged over the run's time span.
+
+    Attributes
+    ----------
+    entity : str
+        Entity of the lines, e.g. ``/ballscrew/limits/following_error_window_um``.
+    values : tuple of float
+        One value per line, in ``unit``.
+    names : tuple of str
+        One legend name per line.
+    unit : str
+        Unit of ``values`` (matching the entity's display suffix, if it has one).
+    color : Color or None
+        Colour of every line; None: rerun's automatic colours.
+    """
+
+    entity: str
+    values: tuple[float, ...]
+    names: tuple[str, ...]
+    unit: str
+    color: Color | None = _LIMIT_COLOR
+
+    def __post_init__(self) -> None:
+        _check_entity(self.entity)
+        if not self.values or len(self.values) != len(self.names):
+            raise RecordingInputError(f"limit {self.entity}: {len(self.values)} values for "
+                                      f"{len(self.names)} names")
+
+
+@dataclass(frozen=True)
+class RecordingLayout:
+    """What a machine type's recording shows and how (module docstring).
+
+    Attributes
+    ----------
+    blueprint : rerun.blueprint.Blueprint
+        The blueprint stored in the recording.
+    display : tuple of DisplaySeries
+        Recorded signals logged again in display units, block by block with them.
+    limits : tuple of LimitLine
+        Constant lines logged when the run stops.
+    states : mapping of str to str
+        ``statusword`` entity -> entity of its decoded CiA 402 state.
+    units : mapping of str to str
+        Corrected units of recorded signals (entity -> unit).
+    """
+
+    blueprint: rrb.Blueprint
+    display: tuple[DisplaySeries, ...] = ()
+    limits: tuple[LimitLine, ...] = ()
+    states: Mapping[str, str] = field(default_factory=dict)
+    units: Mapping[str, str] = field(default_factory=dict)
+
+
+# ------------------------------------------------------------------------------ choosing
+
+
+def recording_layout(
+    scenario: Scenario, axes: Sequence[str], images: Sequence[str]
+) -> RecordingLayout:
+    """The layout of ``scenario``'s machine type (``MachineType.layout``), or
+    :func:`generic_layout` when the type declares none.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file as the session runs it.
+    axes : sequence of str
+        Entity of each recorded axis, ``/{machine}/{axis}``.
+    images : sequence of str
+        Entities of the report images that will be logged.
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    from cosim.machines.registry import machine_type  # the types registered, not imported
+
+    hook = machine_type(scenario.machine.type).layout
+    return (hook or generic_layout)(scenario, list(axes), list(images))
+
+
+# ------------------------------------------------------------------------------ pieces
+
+
+def _machine(axes: Sequence[str]) -> str:
+    if not axes:
+        raise RecordingInputError("a recording layout needs at least one axis")
+    return "/" + axes[0].strip("/").split("/")[0]
+
+
+def _label(axis: str) -> str:
+    return axis.rsplit("/", 1)[-1].upper()
+
+
+def _plot(name: str, entities: Sequence[str], corner: Corner = "LeftTop"
+          ) -> rrb.TimeSeriesView:
+    """A time series view of ``entities`` (absolute paths), its time axis linked to every
+    other plot, its legend in ``corner``."""
+    for e in entities:
+        _check_entity(e)
+    return rrb.TimeSeriesView(
+        origin="/",
+        contents=list(entities),
+        name=name,
+        axis_x=rrb.TimeAxis(link="LinkToGlobal"),
+        plot_legend=rrb.PlotLegend(corner=corner, visible=True),
+    )
+
+
+def _states_view(axes: Sequence[str]) -> rrb.StateTimelineView:
+    return rrb.StateTimelineView(
+        origin="/",
+        contents=[f"{a}/{STATE_SIGNAL}" for a in axes],
+        name="drive states (CiA 402)",
+        time_view=rrb.TimeAxis(link="LinkToGlobal"),
+    )
+
+
+def _report_tab(images: Sequence[str]) -> rrb.Tabs | None:
+    if not images:
+        return None
+    views = []
+    for img in images:
+        _check_entity(img)
+        views.append(rrb.Spatial2DView(origin=img, name=img.rsplit("/", 1)[-1]))
+    return rrb.Tabs(contents=views, name="report")
+
+
+def _bus_tab(machine: str) -> rrb.Horizontal:
+    return rrb.Horizontal(
+        rrb.TextLogView(origin=BUS_FRAMES_ENTITY, name="bus frames"),
+        rrb.TextLogView(origin="/", contents=[f"{machine}/events", EMCY_ENTITY],
+                        name="events and EMCY"),
+        column_shares=[1, 1],
+        name="bus",
+    )
+
+
+def _blueprint(tabs: Sequence[rrb.Container | rrb.View | None]) -> rrb.Blueprint:
+    """Tabs at the root (the first active), side panels collapsed, the time panel collapsed
+    and paused on ``sim_time``."""
+    return rrb.Blueprint(
+        rrb.Tabs(contents=[t for t in tabs if t is not None], active_tab=0),
+        rrb.BlueprintPanel(state="collapsed"),
+        rrb.SelectionPanel(state="collapsed"),
+        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="paused"),
+    )
+
+
+def _states(axes: Sequence[str]) -> dict[str, str]:
+    return {f"{a}/statusword": f"{a}/{STATE_SIGNAL}" for a in axes}
+
+
+def _symmetric(entity: str, value: float, what: str, unit: str) -> LimitLine:
+    return LimitLine(entity, (value, -value), (f"+{what}", f"−{what}"), unit)
+
+
+def _window_um(machine: str, scenario: Scenario) -> LimitLine:
+    return _symmetric(f"{machine}/limits/following_error_window_um",
+                      scenario.drive.following_error_window_m * 1e6,
+                      "following error window 0x6065", "µm")
+
+
+def _um(entity: str) -> str:
+    return display_entity(entity, "um")
+
+
+def _mm(entity: str) -> str:
+    return display_entity(entity, "mm")
+
+
+# ------------------------------------------------------------------------------ servo axes
+
+
+def _servo_display(axes: Sequence[str], position: str = "mm") -> list[DisplaySeries]:
+    out: list[DisplaySeries] = []
+    for a in axes:
+        n = _label(a)
+        out += [
+            DisplaySeries(f"{a}/position_demand", position, f"{n} position demand"),
+            DisplaySeries(f"{a}/position", position, f"{n} position (scale)"),
+            DisplaySeries(f"{a}/position_motor", position, f"{n} position (motor)"),
+            DisplaySeries(f"{a}/plant/table_position", position, f"{n} load (plant)"),
+            DisplaySeries(f"{a}/following_error", "um", f"{n} following error"),
+        ]
+    return out
+
+
+def _servo_overview(machine: str, axes: Sequence[str], position: str = "mm"
+                    ) -> rrb.Vertical:
+    unit = DISPLAY_UNITS[position][0]
+    rows: list[rrb.Container | rrb.View] = []
+    for a in axes:
+        rows.append(rrb.Horizontal(
+            _plot(f"{_label(a)} setpoint and actual [{unit}]",
+                  [display_entity(f"{a}/position_demand", position),
+                   display_entity(f"{a}/position", position)]),
+            _plot(f"{_label(a)} following error [µm]",
+                  [_um(f"{a}/following_error"),
+                   f"{machine}/limits/following_error_window_um"], "RightTop"),
+        ))
+    rows.append(_states_view(axes))
+    return rrb.Vertical(contents=rows, row_shares=[3] * len(axes) + [1], name="overview")
+
+
+def _servo_axis_tab(machine: str, a: str, position: str = "mm") -> rrb.Grid:
+    unit = DISPLAY_UNITS[position][0]
+    n = _label(a)
+    # the following error on its own scale here (the overview draws it against its window)
+    return rrb.Grid(
+        _plot(f"{n} position [{unit}]",
+              [display_entity(f"{a}/{s}", position)
+               for s in ("position_demand", "position", "position_motor",
+                         "plant/table_position")]),
+        _plot(f"{n} following error, own scale [µm]", [_um(f"{a}/following_error")],
+              "RightTop"),
+        _plot(f"{n} velocity [m/s]",
+              [f"{a}/velocity_command", f"{a}/velocity", f"{a}/plant/table_velocity"]),
+        _plot(f"{n} motor speed [rad/s]", [f"{a}/plant/motor_velocity"]),
+        _plot(f"{n} torque [N m]", [f"{a}/torque", f"{machine}/limits/torque_limit"],
+              "RightTop"),
+        grid_columns=2,
+        name=n,
+    )
+
+
+def _trace_tab(machine: str, a: str) -> rrb.Grid:
+    n = _label(a)
+    return rrb.Grid(
+        _plot(f"{n} trace: torque [N m]", [f"{a}/trace/torque"]),
+        _plot(f"{n} trace: motor speed [rad/s]", [f"{a}/trace/motor_velocity"]),
+        _plot(f"{n} trace: load velocity [m/s]", [f"{a}/trace/table_velocity"]),
+        _plot(f"{n} trace: excitation (N m or m/s, by point)", [f"{a}/trace/excitation"]),
+        grid_columns=2,
+        name=f"{n} trace 8 kHz",
+    )
+
+
+def _servo_limits(machine: str, scenario: Scenario) -> list[LimitLine]:
+    return [
+        _window_um(machine, scenario),
+        _symmetric(f"{machine}/limits/torque_limit", scenario.drive.gains.torque_limit_Nm,
+                   "torque limit", "N m"),
+    ]
+
+
+def servo_axes_layout(
+    scenario: Scenario, axes: Sequence[str], images: Sequence[str]
+) -> RecordingLayout:
+    """The layout of torque-in servo axes (``ballscrew``, ``torque_axes``).
+
+    Tabs: overview (setpoint and actual in mm, following error in µm against ±0x6065, the
+    drive states), per axis (position in mm, velocity in m/s, torque in N m against the
+    torque limit, motor speed in rad/s, the following error on its own scale), per axis the
+    8 kHz drive trace (torque, motor speed, load velocity, excitation: one view each), the
+    report images, the bus.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file as the session runs it.
+    axes : sequence of str
+        Entity of each recorded axis, ``/{machine}/{axis}``.
+    images : sequence of str
+        Entities of the report images.
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    machine = _machine(axes)
+    tabs: list[rrb.Container | rrb.View | None] = [_servo_overview(machine, axes)]
+    for a in axes:
+        tabs += [_servo_axis_tab(machine, a), _trace_tab(machine, a)]
+    tabs += [_report_tab(images), _bus_tab(machine)]
+    return RecordingLayout(
+        blueprint=_blueprint(tabs),
+        display=tuple(_servo_display(axes)),
+        limits=tuple(_servo_limits(machine, scenario)),
+        states=_states(axes),
+    )
+
+
+def generic_layout(
+    scenario: Scenario, axes: Sequence[str], images: Sequence[str]
+) -> RecordingLayout:
+    """The layout of a machine type that declares none: :func:`default_blueprint`'s axis
+    tabs (the following error in µm), the bus and event logs, the images; the drive states
+    are logged (``cia402_state``) but not shown.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file as the session runs it.
+    axes : sequence of str
+        Entity of each recorded axis, ``/{machine}/{axis}``.
+    images : sequence of str
+        Entities of the report images.
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    machine = _machine(axes)
+    bp = default_blueprint(
+        machine.strip("/"),
+        [a.rsplit("/", 1)[-1] for a in axes],
+        {
+            "position": ["position_demand", "position", "position_motor"],
+            "following error [µm]": ["following_error_um"],
+            "velocity": ["velocity_command", "velocity"],
+            "torque": ["torque"],
+        },
+        images=list(images),
+        has_bus=True,
+    )
+    return RecordingLayout(
+        blueprint=bp,
+        display=tuple(DisplaySeries(f"{a}/following_error", "um") for a in axes),
+        limits=(_window_um(machine, scenario),),
+        states=_states(axes),
+    )
+
+
+# ------------------------------------------------------------------------------ rack and pinion
+
+
+def rackpinion_layout(
+    scenario: Scenario, axes: Sequence[str], images: Sequence[str]
+) -> RecordingLayout:
+    """The layout of the master–slave rack-and-pinion axis.
+
+    Tabs: overview (hold position and scale in µm, following error in µm against ±0x6065,
+    the drive states), preload (both motor torques against ±M_T; the torque limit is in the
+    axis tab), the shaker at the tool tip at 8 kHz (tool-tip acceleration, shaker force,
+    scale and tool-tip position in µm, motor angles), the axis (as a servo axis, positions
+    in µm), the report images, the bus.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file as the session runs it (the drives' gains and rated torque).
+    axes : sequence of str
+        Entity of the recorded axis (the master), ``/rackpinion/x``.
+    images : sequence of str
+        Entities of the report images.
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    machine = _machine(axes)
+    a = axes[0]
+    n = _label(a)
+    m_t = scenario.rackpinion.preload_percent / 100.0 * scenario.drive.rated_torque_Nm
+    limits = [*_servo_limits(machine, scenario),
+              _symmetric(f"{machine}/limits/preload_torque", m_t, "tension torque M_T", "N m")]
+    daq = f"{a}/daq"
+    tabs: list[rrb.Container | rrb.View | None] = [
+        _servo_overview(machine, axes, "um"),
+        rrb.Vertical(
+            _plot(f"{n} motor torques: master, slave, ±M_T [N m]",
+                  [f"{a}/torque", f"{a}/torque_slave", f"{machine}/limits/preload_torque"],
+                  "RightTop"),
+            name="preload",
+        ),
+        rrb.Grid(
+            _plot("tool-tip acceleration [m/s²]", [f"{daq}/a_tool"]),
+            _plot("shaker force [N]", [f"{daq}/F_tool"]),
+            _plot("linear scale and tool tip [µm]", [_um(f"{daq}/x_scale"),
+                                                     _um(f"{daq}/x_tool")]),
+            _plot("motor angles [rad]", [f"{daq}/theta_m1", f"{daq}/theta_m2"]),
+            grid_columns=2,
+            name="shaker 8 kHz",
+        ),
+        _servo_axis_tab(machine, a, "um"),
+        _report_tab(images),
+        _bus_tab(machine),
+    ]
+    return RecordingLayout(
+        blueprint=_blueprint(tabs),
+        display=tuple(_servo_display(axes, "um")),
+        limits=tuple(limits),
+        states=_states(axes),
+    )
+
+
+# ------------------------------------------------------------------------------ press brake
+
+#: The press brake's plant signals logged in display units beside their SI series
+#: (:mod:`cosim.commissioning.pressbrake`): name -> display suffix.
+PRESSBRAKE_PLANT_DISPLAY: dict[str, str] = {
+    "y1": "mm", "y2": "mm", "heave": "mm", "tilt": "deg",
+    "pA1": "bar", "pB1": "bar", "pA2": "bar", "pB2": "bar", "p_supply": "bar",
+    "F_bend1": "kN", "F_bend2": "kN", "hy1_force": "kN", "hy2_force": "kN",
+}
+
+
+def pressbrake_layout(
+    scenario: Scenario, axes: Sequence[str], images: Sequence[str], *, supply_Pa: float,
+    supply_band: float,
+) -> RecordingLayout:
+    """The layout of the electrohydraulic press brake (two cylinders Y1, Y2).
+
+    Tabs: overview (Y1 and Y2 stroke against their targets and depths in mm, the
+    parallelism deviation in µm against ``pressbrake.deviation_limit_m``, both following
+    errors in µm against ±0x6065, the drive states), hydraulics (pA/pB of both cylinders
+    and the supply in bar against its ±10 % band, cylinder and bending forces in kN against
+    the force limit, the ram tilt in degrees, the ram in 3D), per cylinder (stroke in mm,
+    velocity in mm/s, force in kN, following error in µm), the report images, the bus.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file as the session runs it (``[pressbrake]``, ``[drive]``).
+    axes : sequence of str
+        Entities of the two cylinders, ``/pressbrake/y1`` and ``/pressbrake/y2``.
+    images : sequence of str
+        Entities of the report images.
+    supply_Pa : float
+        The supply pressure setting (the plant's ``p_s``), Pa.
+    supply_band : float
+        The supply's tolerated deviation as a fraction of it (0.1: ±10 %).
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    machine = _machine(axes)
+    pb = scenario.pressbrake
+    plant = f"{machine}/plant"
+    lim = f"{machine}/limits"
+    p_s_bar = supply_Pa * DISPLAY_UNITS["bar"][1]
+    force_kN = pb.force_limit_N * DISPLAY_UNITS["kN"][1]
+    depths = (pb.depth_Y1_m, pb.depth_Y2_m)
+    parallelism = f"{machine}/parallelism_deviation"
+    limits = [
+        LimitLine(f"{lim}/depth_mm", tuple(d * 1e3 for d in depths[: len(axes)]),
+                  tuple(f"{_label(a)} depth" for a in axes), "mm", _TARGET_COLOR),
+        _symmetric(f"{lim}/parallelism_tolerance_um", pb.deviation_limit_m * 1e6,
+                   "parallelism tolerance", "µm"),
+        _window_um(machine, scenario),
+        LimitLine(f"{lim}/force_limit_kN", (force_kN,), ("force limit 0x6072",), "kN"),
+        LimitLine(f"{lim}/supply_band_bar", ((1 - supply_band) * p_s_bar,
+                                             (1 + supply_band) * p_s_bar),
+                  ("supply −10 %", "supply +10 %"), "bar"),
+    ]
+    display: list[DisplaySeries] = [DisplaySeries(parallelism, "um", "Y2 − Y1 − offset")]
+    units: dict[str, str] = {}
+    for a in axes:
+        n = _label(a)
+        display += [
+            DisplaySeries(f"{a}/position_demand", "mm", f"{n} target"),
+            DisplaySeries(f"{a}/position", "mm", f"{n} stroke (encoder)"),
+            DisplaySeries(f"{a}/following_error", "um", f"{n} following error"),
+            DisplaySeries(f"{a}/torque", "kN", f"{n} cylinder force (0x6077)"),
+            DisplaySeries(f"{a}/plant/table_velocity", "mm_s", f"{n} cylinder velocity"),
+        ]
+        # a hydraulic drive reports its cylinder force as "torque", its speed in m/s
+        units.update({f"{a}/torque": "N", f"{a}/plant/motor_velocity": "m/s"})
+    hydraulics = rrb.Vertical(
+        rrb.Horizontal(
+            _plot("cylinder pressures and supply [bar]",
+                  [_bar(f"{plant}/{p}") for p in ("pA1", "pB1", "pA2", "pB2", "p_supply")]
+                  + [f"{lim}/supply_band_bar"]),
+            _plot("forces [kN]",
+                  [_kn(f"{plant}/{f}") for f in ("hy1_force", "hy2_force", "F_bend1",
+                                                  "F_bend2")]
+                  + [f"{lim}/force_limit_kN"]),
+        ),
+        rrb.Horizontal(
+            _plot("ram tilt [°]", [display_entity(f"{plant}/tilt", "deg")]),
+            rrb.Spatial3DView(
+                origin=machine, contents=[f"{machine}/ram"], name="ram (3D)",
+                eye_controls=rrb.EyeControls3D(position=(0.0, -6.0, 1.0),
+                                               look_target=(0.0, 0.0, -0.1),
+                                               eye_up=(0.0, 0.0, 1.0)),
+            ),
+        ),
+        name="hydraulics",
+    )
+    tabs: list[rrb.Container | rrb.View | None] = [
+        rrb.Vertical(
+            _plot("Y1 and Y2 stroke, targets and depths [mm]",
+                  [e for a in axes for e in (_mm(f"{a}/position_demand"),
+                                             _mm(f"{a}/position"))]
+                  + [f"{lim}/depth_mm"]),
+            rrb.Horizontal(
+                _plot("parallelism deviation [µm]",
+                      [_um(parallelism), f"{lim}/parallelism_tolerance_um"], "RightTop"),
+                _plot("following error [µm]",
+                      [_um(f"{a}/following_error") for a in axes]
+                      + [f"{lim}/following_error_window_um"], "RightTop"),
+            ),
+            _states_view(axes),
+            row_shares=[3, 3, 1],
+            name="overview",
+        ),
+        hydraulics,
+    ]
+    for a in axes:
+        n = _label(a)
+        tabs.append(rrb.Grid(
+            _plot(f"{n} stroke and target [mm]",
+                  [_mm(f"{a}/position_demand"), _mm(f"{a}/position"), f"{lim}/depth_mm"]),
+            _plot(f"{n} cylinder velocity [mm/s]",
+                  [display_entity(f"{a}/plant/table_velocity", "mm_s")]),
+            _plot(f"{n} cylinder force [kN]",
+                  [_kn(f"{a}/torque"), f"{lim}/force_limit_kN"]),
+            _plot(f"{n} following error [µm]",
+                  [_um(f"{a}/following_error"), f"{lim}/following_error_window_um"],
+                  "RightTop"),
+            grid_columns=2,
+            name=n,
+        ))
+    tabs += [_report_tab(images), _bus_tab(machine)]
+    return RecordingLayout(
+        blueprint=_blueprint(tabs),
+        display=tuple(display),
+        limits=tuple(limits),
+        states=_states(axes),
+        units=units,
+    )
+
+
+def _bar(entity: str) -> str:
+    return display_entity(entity, "bar")
+
+
+def _kn(entity: str) -> str:
+    return display_entity(entity, "kN")

@@ -1,0 +1,112 @@
+"""The in-process CAN bus of lockstep runs: :class:`FastVirtualBus` (opened by
+:func:`drivers.bus.open_bus` for ``virtual`` specs; see there).
+
+It is a :class:`~can.interfaces.virtual.VirtualBus` that shares python-can's channel
+registry, with a slot-wise copy of each frame per receiver instead of ``copy.deepcopy`` and a
+:class:`queue.SimpleQueue` as receive queue. It runs every bus cycle, so it is one of the
+modules :mod:`drivers.compiled` compiles.
+"""
+
+from __future__ import annotations
+
+import queue
+import time
+from typing import Any
+
+import can
+from can.interfaces.virtual import VirtualBus, channels, channels_lock
+
+from drivers.frames import copy_frame
+
+#: Channel of the embedded default bus ("virtual" without a channel name).
+DEFAULT_VIRTUAL_CHANNEL = "cosim"
+
+class FastVirtualBus(VirtualBus):
+    """In-process virtual CAN bus with a slot-wise copy per receiver instead of a deep copy.
+
+    Interoperates with python-can's :class:`~can.interfaces.virtual.VirtualBus`: both register
+    their receive queues in the same module-level channel registry, so frames flow both ways.
+
+    Parameters
+    ----------
+    channel : Hashable
+        Channel identifier; buses on the same channel see each other's frames.
+    receive_own_messages : bool
+        Also deliver sent frames to this bus's own queue.
+    rx_queue_size : int
+        0 for an unbounded queue (a :class:`queue.SimpleQueue`); otherwise a bounded
+        :class:`queue.Queue` (python-can semantics: a full queue raises on send).
+    preserve_timestamps : bool
+        Keep the sender's :attr:`can.Message.timestamp` (simulation time in lockstep)
+        instead of stamping the wall clock.
+    **kwargs
+        Passed to :class:`can.BusABC` (e.g. ``can_filters``).
+    """
+
+    def __init__(
+        self,
+        channel: Any = DEFAULT_VIRTUAL_CHANNEL,
+        receive_own_messages: bool = False,
+        rx_queue_size: int = 0,
+        preserve_timestamps: bool = False,
+        protocol: can.CanProtocol = can.CanProtocol.CAN_20,
+        **kwargs: Any,
+    ) -> None:
+        # VirtualBus.__init__ is not called: it would register a queue.Queue, and swapping it
+        # afterwards could lose a frame a peer sends in between. The attributes set here are
+        # exactly those of VirtualBus (python-can 4.6.1), so its shutdown() works unchanged.
+        can.BusABC.__init__(
+            self, channel=channel, receive_own_messages=receive_own_messages, **kwargs
+        )
+        self.channel_id = channel
+        self._can_protocol = protocol
+        self.channel_info = f"Fast virtual bus channel {self.channel_id}"
+        self.receive_own_messages = receive_own_messages
+        self.preserve_timestamps = preserve_timestamps
+        self._open = True
+        rx: queue.SimpleQueue[can.Message] | queue.Queue[can.Message]
+        rx = queue.SimpleQueue() if rx_queue_size == 0 else queue.Queue(rx_queue_size)
+        with channels_lock:
+            self.channel = channels.setdefault(self.channel_id, [])
+            self.queue = rx  # type: ignore[assignment]
+            self.channel.append(self.queue)
+
+    def recv(self, timeout: float | None = None) -> can.Message | None:
+        """Receive a frame; ``timeout=0`` is the lockstep poll.
+
+        Same contract as :meth:`can.BusABC.recv`. The non-blocking poll of an unfiltered bus
+        (every cycle of the lockstep loop ends with one) takes the queue directly instead of
+        BusABC's timing loop, filter check and debug log: about 1 µs less per call.
+        """
+        if timeout == 0 and self._filters is None and self._open:
+            try:
+                return self.queue.get_nowait()
+            except queue.Empty:
+                return None
+        return super().recv(timeout)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        """Deliver ``msg`` to every other bus on the channel (and to this one when
+        ``receive_own_messages``).
+
+        Raises
+        ------
+        can.CanOperationError
+            If the bus is closed or a bounded receive queue is full.
+        """
+        self._check_if_open()
+        timestamp = msg.timestamp if self.preserve_timestamps else time.time()
+        own = self.queue
+        all_sent = True
+        # A slot-wise copy per receiver (python-can's VirtualBus deep-copies): each node owns
+        # the frame it received, and the sender may reuse its Message.
+        for bus_queue in self.channel:
+            if bus_queue is own and not self.receive_own_messages:
+                continue
+            target = copy_frame(msg, timestamp, self.channel_id, bus_queue is not own)
+            try:
+                bus_queue.put(target, True, timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
