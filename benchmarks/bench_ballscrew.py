@@ -132,24 +132,30 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per case")
     ap.add_argument("--path", choices=["fast", "python"], default="fast")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="runs per row; the fastest is shown (the machine's other load only "
+                    "ever slows a run down)")
     args = ap.parse_args()
     sim = args.seconds
     out = Path(tempfile.mkdtemp(prefix="bench-ballscrew-"))
     try:
-        bare = bench_bare_fmpy(sim)
+        best = args.repeat
+        bare = min(bench_bare_fmpy(sim) for _ in range(best))
         rows = [("plant alone: FMU + C firmware, PlantStepper (fast path)",
-                 bench_stepper(ensure_fmu("ballscrew"), sim, python_path=False)),
+                 min(bench_stepper(ensure_fmu("ballscrew"), sim, python_path=False)
+                     for _ in range(best))),
                 ("bare fmpy loop, same FMU calls (no bus, no controller)", bare)]
         for obs, what in (("none", "none, nothing on the bus"),
                           ("recorder", "recorder alone, nothing on the bus"),
                           ("no-rerun", "recorder, trace, bus load (all but Rerun)"),
                           ("all", "every one of cosim run (with Rerun)")):
-            wall = bench_stack(args.path, sim, obs, out / obs)
+            wall = min(bench_stack(args.path, sim, obs, out / f"{obs}{k}") for k in range(best))
             rows.append((f"stack, observers: {what}", wall))
     finally:
         shutil.rmtree(out, ignore_errors=True)
     print(f"ballscrew closed loop, {sim:g} s simulated, 8 kHz drive tick, 1 kHz SYNC lockstep, "
-          f"one axis, virtual bus, firmware {args.path} path, hot path: {compiled.active()[0]}")
+          f"one axis, virtual bus, firmware {args.path} path, hot path: {compiled.active()[0]}, "
+          f"best of {args.repeat}")
     plant = rows[0][1]
     print(f"{'case':<64} {'µs/cycle':>9} {'RTF':>7} {'× bare':>7} {'× plant':>8}")
     for name, wall in rows:

@@ -40,6 +40,8 @@ def nothing_listening(sniffer: can.BusABC) -> Iterator[None]:
         channel.append(queue)
 
 
+#: Runs of each row; the fastest is shown (other load on the machine only slows a run down).
+REPEAT = 3
 #: The stack rows every machine's benchmark prints: (key, label).
 STACK_ROWS = (
     ("none", "stack, observers: none, nothing on the bus"),
@@ -53,10 +55,13 @@ def plant_alone_s(session: Any, cycles: int) -> float:
     firmware as the stack, stepped one cycle at a time with the drives' last commands held
     (no CNC, no drive logic, no bus): the floor the stack is measured against."""
     plant = session.machine.plant
-    t0 = time.perf_counter()
-    for _ in range(cycles):
-        plant.step_cycle()
-    return time.perf_counter() - t0
+    walls = []
+    for _ in range(REPEAT):
+        t0 = time.perf_counter()
+        for _ in range(cycles):
+            plant.step_cycle()
+        walls.append(time.perf_counter() - t0)
+    return min(walls)
 
 
 def stack_s(session: Any, cycles: int, observers: str) -> float:
@@ -75,9 +80,12 @@ def stack_s(session: Any, cycles: int, observers: str) -> float:
                  else nothing_listening(session.bus_trace.sniffer))
     try:
         with listening:
-            t0 = time.perf_counter()
-            master.run_cycles(cycles)
-            return time.perf_counter() - t0
+            walls = []
+            for _ in range(REPEAT):
+                t0 = time.perf_counter()
+                master.run_cycles(cycles)
+                walls.append(time.perf_counter() - t0)
+            return min(walls)
     finally:
         master.observers = kept
 
@@ -86,7 +94,8 @@ def print_rows(title: str, sim_s: float, rows: list[tuple[str, float]]) -> None:
     """One table: µs per 1 ms cycle, real-time factor, and the ratio to the first row."""
     from drivers import compiled
 
-    print(f"{title}, {sim_s:g} s simulated per row, hot path: {compiled.active()[0]}")
+    print(f"{title}, {sim_s:g} s simulated per row, hot path: {compiled.active()[0]}, "
+          f"best of {REPEAT}")
     floor = rows[0][1]
     print(f"  {'case':<62} {'µs/cycle':>9} {'RTF':>7} {'× plant':>8}")
     for name, wall in rows:

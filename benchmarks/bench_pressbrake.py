@@ -36,7 +36,7 @@ def bench_hold(seconds: float, out: Path) -> list[tuple[str, float]]:
     """The rows of both cylinders held in CSP where they are."""
     sc = load_scenario("pressbrake")
     s = CommissioningSession(drive_scenario(sc), out, entity="/pressbrake/y",
-                             blueprint_images=[], total_sim_s=4 * seconds, progress=False)
+                             blueprint_images=[], total_sim_s=13 * seconds, progress=False)
     with s:
         bring_up(s, sc)
         hold = [ax.actual.position_m for ax in s.cnc.axes]

@@ -40,7 +40,7 @@ def bench_axis(seconds: float, out: Path) -> list[tuple[str, float]]:
     """The rows of the held axis with preload: plant alone, then the stack rows."""
     sc = drive_scenario(load_scenario("rackpinion"))
     s = CommissioningSession(sc, out, entity="/rackpinion/x", blueprint_images=[],
-                             total_sim_s=4 * seconds, progress=False)
+                             total_sim_s=13 * seconds, progress=False)
     with s:
         s.configure(OperationMode.CSV)
         s.enable()

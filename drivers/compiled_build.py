@@ -57,6 +57,10 @@ def _check_tools() -> str:
 
 
 def _copy_sources(dest: Path) -> None:
+    # mypyc type-checks as `mypy -p cosim -p drivers` does (the project's [tool.mypy]),
+    # also where the packages are installed without the project's pyproject.toml
+    (dest / "mypy.ini").write_text("[mypy]\npython_version = 3.11\nignore_missing_imports = True\n",
+                                   encoding="utf-8")
     for package in ("drivers", "cosim", "fmus"):
         src = ROOT / package
         if not src.is_dir():

@@ -283,3 +283,23 @@ def test_validate_refuses_a_machine_whose_traffic_does_not_fit_its_bus(
     assert main(["validate", "pressbrake"]) == EXIT_OK
     assert ("machine file pressbrake: ok (bus classic 1 Mbit/s: 55.76 % load (limit 80 %), "
             "worst-case cycle 750 µs of 1000 µs)") in capsys.readouterr().out
+
+
+def test_a_run_on_a_bus_that_does_not_fit_fails_its_verdict(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The press brake at 500 kbit/s runs (the bus-load meter warns) and exits 1: the bus fit
+    is one of its criteria, with every other one met."""
+    from cosim.cli import main
+    from cosim.exit_codes import EXIT_CHECK_FAILED
+
+    out = tmp_path / "slow"
+    args = ["run", "pressbrake", "--out", str(out), "--no-progress", "--set",
+            "bus.bitrate=500000", "--set", "output.rerun=false", "--set", "output.bus_log=false"]
+    assert main(args) == EXIT_CHECK_FAILED
+    summary = json.loads((out / "summary.json").read_text())
+    failed = [v["criterion"] for v in summary["verdicts"] if not v["passed"]]
+    assert failed == ["bus fit on classic 500 kbit/s: cyclic load",
+                      "bus fit on classic 500 kbit/s: worst-case cycle time"]
+    assert summary["ok"] is False
+    assert "FAILED criteria: bus fit on classic 500 kbit/s" in capsys.readouterr().out
