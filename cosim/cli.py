@@ -545,7 +545,9 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--chatter", metavar="Ks=2e9,teeth=4[,mu=1]", nargs="?", const="",
                        help="also compute chatter stability lobes of each row's tool-tip FRF "
                        "for this cutting coefficient (N/m^2) and cutter")
-    sweep.add_argument("--record", choices=("summary", "full"), default="summary",
+    from cosim.sweep import RECORD_CHOICES
+
+    sweep.add_argument("--record", choices=RECORD_CHOICES, default=RECORD_CHOICES[0],
                        help="what each point writes to points/<label>/: its summary.json "
                        "(default), or its whole run as the machine file's [output] asks "
                        "(Rerun recording, bus.log, report: about 200 MB a rack-and-pinion "

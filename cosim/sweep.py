@@ -389,9 +389,8 @@ def run_sweep(
         What each point writes into ``points/<label>/``, and the identification into the
         sweep's folder: ``summary`` (the default) their ``summary.json`` and plots (and the
         identification's ``P_identified.uff``), no recording, trace or report; ``full`` what
-        the machine file's
-        ``[output]`` asks for, as ``cosim run`` writes it (a rack-and-pinion point: a
-        recording.rrd of about 150 MB and a bus.log of about 60 MB).
+        the machine file's ``[output]`` asks for, as ``cosim run`` writes it (a
+        rack-and-pinion point: a recording.rrd of about 150 MB and a bus.log of about 60 MB).
 
     Returns
     -------

@@ -142,14 +142,15 @@ def install() -> bool:
     choice = os.environ.get(ENV, "auto").strip().lower()
     if choice not in ("auto", "0", "1"):
         raise ImportError(f"{ENV}={choice!r}: use auto, 0 (Python source) or 1 (compiled)")
-    reason = _usable_build() if choice != "0" else f"{ENV}=0"
+    folder = build_dir() if choice != "0" else None  # hashes the sources once
+    reason = _usable_build(folder) if folder is not None else f"{ENV}=0"
     if isinstance(reason, dict):
         already = [m for m in MODULES if m in sys.modules]
         if already:  # imported before install(): mixing both would split the classes
             reason = f"imported before the compiled build could load: {', '.join(already)}"
         else:
             sys.meta_path.insert(0, _CompiledFinder(reason))
-            _state.update(active="compiled", reason=str(build_dir()))
+            _state.update(active="compiled", reason=str(folder))
             return True
     if choice == "1":
         raise ImportError(f"{ENV}=1 but the compiled modules cannot load: {reason}; run "
@@ -158,9 +159,8 @@ def install() -> bool:
     return False
 
 
-def _usable_build() -> dict[str, Path] | str:
-    """The manifest's files of a build matching the sources, or why there is none."""
-    folder = build_dir()
+def _usable_build(folder: Path) -> dict[str, Path] | str:
+    """The manifest's files of the build in ``folder``, or why there is none."""
     manifest = folder / MANIFEST
     if not manifest.is_file():
         return f"no build of these sources in {folder} (cosim build-compiled)"
@@ -180,3 +180,10 @@ def active() -> tuple[str, str]:
     if _state["active"] is None:
         install()
     return str(_state["active"]), str(_state["reason"])
+
+
+def summary_entry() -> dict[str, str]:
+    """``summary.json``'s ``hot_path``: ``{"implementation": "compiled" | "python",
+    "detail": the build folder, or why the Python source runs}``."""
+    implementation, detail = active()
+    return {"implementation": implementation, "detail": detail}

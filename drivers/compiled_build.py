@@ -22,7 +22,7 @@ import sysconfig
 import tempfile
 from pathlib import Path
 
-from drivers.compiled import KEY_DIGITS, MANIFEST, MODULES, ROOT, build_dir, source_key
+from drivers.compiled import MANIFEST, MODULES, ROOT, build_dir, source_key
 from drivers.errors import DriversError
 
 #: Longest a build may take, s (about 60 s on 2 cores).
@@ -143,5 +143,3 @@ def _parent(folder: Path) -> Path:
     folder.parent.mkdir(parents=True, exist_ok=True)
     return folder.parent
 
-
-__all__ = ["KEY_DIGITS", "CompiledBuildError", "build"]

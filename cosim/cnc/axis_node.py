@@ -32,12 +32,12 @@ from cosim.errors import CommissioningError
 from drivers.cia402 import State
 from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
 
-#: A setpoint program: (time_ns, actual values received last cycle) -> target in SI units,
-#: one float for every drive of the axis, or a sequence with one target per drive (a press
-#: brake's Y1 and Y2, master first).
 #: Below this speed an axis is at standstill (the stop after a fault or quick stop), m/s.
 STANDSTILL_M_S = 1e-4
 
+#: A setpoint program: (time_ns, actual values received last cycle) -> target in SI units,
+#: one float for every drive of the axis, or a sequence with one target per drive (a press
+#: brake's Y1 and Y2, master first).
 Program = Callable[[int, AxisActuals], float | Sequence[float]]
 
 

@@ -455,7 +455,7 @@ class CncJob:
             "seed": sc.seed, "drives": [c.node_id for c in self.configs],
             "cycles": int(self.master.clock.cycles), "simulated_time_s": sim_s,
             "wall_time_s": wall, "realtime_factor": sim_s / wall if wall > 0 else None,
-            "hot_path": dict(zip(("implementation", "detail"), compiled.active(), strict=True)),
+            "hot_path": compiled.summary_entry(),
             "moves_done": prog.moves_done if prog is not None else 0,
             "completed": ([] if self.stage in ("set-up", "bring-up") else ["bring-up"]) + (
                 [f"{prog.moves_done} move(s)"] if prog is not None and prog.moves_done else []),

@@ -76,12 +76,11 @@ class CommissioningResult:
         ``"status": "complete"``, through the run folder when the CLI claimed one
         (:func:`cosim.run_folder.write_summary`)."""
         from cosim.run_folder import write_summary
-        from drivers.compiled import active
+        from drivers.compiled import summary_entry
 
         self.summary["verdicts"] = summary_entries(self.verdicts)
         self.summary["ok"] = self.ok
-        implementation, where = active()
-        self.summary["hot_path"] = {"implementation": implementation, "detail": where}
+        self.summary["hot_path"] = summary_entry()
         return write_summary(self.out_dir, self.summary, "complete")
 
     def text_summary(self) -> str:
