@@ -17,6 +17,8 @@ import can.io.generic
 import numpy as np
 
 from cosim.errors import CosimError
+from drivers.frame_log import CandumpWriter, FrameLog
+from drivers.frame_pump import FramePump
 
 if TYPE_CHECKING:
     from cosim.master import LockstepMaster
@@ -78,6 +80,26 @@ class SignalRecorder:
         self._blocks_t.append(self._bt)
         self._blocks_v.append(self._bv)
         self._k = 0  # samples in the current block
+        # The latest samples as they came, written into the block's arrays together
+        # (:meth:`_settle`): one NumPy call per hand-out instead of one per cycle.
+        self._rows_t: list[int] = []
+        self._rows: list[tuple[float, ...]] = []
+
+    def _settle(self) -> None:
+        """Write the samples held as rows into the current block's arrays."""
+        rows = self._rows
+        if rows:
+            k0 = self._k - len(rows)
+            try:
+                self._bv[k0:self._k] = rows
+            except (TypeError, ValueError) as err:
+                bad = next((r for r in rows if len(r) != len(self.names)), None)
+                what = (f"{len(bad)} values for {len(self.names)} signals" if bad is not None
+                        else str(err))
+                raise CosimError(f"a signal sample does not fit the recorder: {what}") from err
+            self._bt[k0:self._k] = self._rows_t
+            rows.clear()
+            self._rows_t.clear()
 
     def add_listener(self, listener: Callable[[np.ndarray, np.ndarray], None]) -> None:
         """Call ``listener(t_ns, values)`` with every run of new samples, in order, once.
@@ -101,10 +123,9 @@ class SignalRecorder:
         self._count += 1
         if self._count % self.decimate:
             return
-        k = self._k
-        self._bt[k] = time_ns
-        self._bv[k] = self._sample()
-        self._k = k = k + 1
+        self._rows_t.append(time_ns)
+        self._rows.append(self._sample())
+        self._k = k = self._k + 1
         self._n += 1
         if k == _CHUNK:
             try:
@@ -114,6 +135,8 @@ class SignalRecorder:
                     self._new_block()
                 else:
                     self._k = 0  # the one block is reused
+                    self._rows.clear()
+                    self._rows_t.clear()
                 self._k_out = 0
 
     def flush(self) -> None:
@@ -121,6 +144,7 @@ class SignalRecorder:
         k0, k = self._k_out, self._k
         if k <= k0:
             return
+        self._settle()
         self._k_out = k
         t, v = self._bt[k0:k], self._bv[k0:k]
         with np.errstate(invalid="ignore"):
@@ -144,6 +168,8 @@ class SignalRecorder:
         j = self.names.index(name)
         if self._n == 0:
             return math.nan
+        if self._rows:
+            return float(self._rows[-1][j])
         if self._k:
             return float(self._bv[self._k - 1, j])
         full = self._blocks_v[-2] if self.keep else self._bv  # the block just completed
@@ -153,6 +179,7 @@ class SignalRecorder:
         """The largest magnitude of one signal's finite samples so far (NaN if none)."""
         j = self.names.index(name)
         m = float(self._max_abs[j])
+        self._settle()
         pending = self._bv[self._k_out:self._k, j]
         pending = pending[np.isfinite(pending)]
         if pending.size:
@@ -169,6 +196,7 @@ class SignalRecorder:
     def _arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """All samples as one (t, values) pair (joined once per new sample count)."""
         self._check_kept()
+        self._settle()
         n = self._n
         if len(self._blocks_t) == 1:
             return self._bt[:n], self._bv[:n]
@@ -196,6 +224,7 @@ class SignalRecorder:
         """The samples recorded since the last call (``keep=True`` only; a streaming
         consumer takes the blocks with :meth:`add_listener` instead)."""
         self._check_kept()
+        self._settle()
         a, b = self.flushed, self._n
         self.flushed = b
         i0 = a // _CHUNK
@@ -207,21 +236,37 @@ class SignalRecorder:
 class BusTrace:
     """Captures every frame on the bus through a listen-only sniffer bus.
 
-    The sniffer is one more python-can bus on the same channel (a virtual bus peer, or one
-    more socket on a SocketCAN interface), so the capture sees exactly what the nodes see.
-    Frames go to python-can's own :class:`can.Logger` (``.log`` candump style, ``.asc``,
-    ``.blf``, ... by extension) and to any extra listeners (bus load, Rerun).
+    The sniffer is one more bus on the same channel (a virtual bus peer, or one more socket
+    on a SocketCAN interface), so the capture sees exactly what the nodes see. An in-process
+    sniffer records straight into the trace's :class:`~drivers.frame_log.FrameLog`
+    (:meth:`drivers.virtual_bus.FastVirtualBus.record_into`: no copy, no receive queue);
+    any other sniffer is drained with non-blocking receives into the same log. Once per
+    cycle (:meth:`drain`) the log goes, in this order:
+
+    * to the bus-load meters among ``listeners`` (:meth:`BusLoadMeter.count_log`), and to
+      the other listeners as :class:`can.Message` objects;
+    * to :attr:`kept` (``keep_frames``), for the Rerun recording, which empties it as it
+      writes the frames;
+    * to the trace file: a ``.log`` through :class:`~drivers.frame_log.CandumpWriter`
+      (the bytes python-can's :class:`~can.io.canutils.CanutilsLogWriter` writes), every
+      other format (``.asc``, ``.blf``, ``.csv``, ``.trc``, ...) through python-can's own
+      :class:`can.Logger`.
 
     Parameters
     ----------
     sniffer : can.BusABC
-        The bus to read; it is drained after each cycle with non-blocking receives.
+        The bus to read.
     log_path : Path, optional
         Trace file; None records nothing to disk.
     listeners : list of can.Listener
         Additional listeners (e.g. :class:`drivers.busload.BusLoadMeter`).
     keep_frames : bool
-        Keep (timestamp, id, data) of every frame in memory for the recording.
+        Keep every frame in :attr:`kept` until the recording takes it.
+
+    Attributes
+    ----------
+    kept : FrameLog or None
+        The frames not yet taken by the recording (``keep_frames``), else None.
     """
 
     def __init__(
@@ -233,20 +278,27 @@ class BusTrace:
     ) -> None:
         self.sniffer = sniffer
         self.log_path = log_path
-        self._logger: can.Listener | None = None
+        self._logger: CandumpWriter | can.Listener | None = None
         self.listeners = list(listeners or [])
-        self.keep_frames = keep_frames
-        self.frames: list[tuple[float, int, bytes]] = []
-        self.count = 0
+        self.kept: FrameLog | None = FrameLog() if keep_frames else None
+        self.log = FrameLog()
+        self._pump = FramePump(self.log, self.kept)
+        record_into = getattr(sniffer, "record_into", None)
+        self._recorded = record_into is not None
+        if record_into is not None:
+            record_into(self.log)
 
     def on_start(self, master: LockstepMaster | None) -> None:
         """Open the trace file."""
         if self.log_path is not None and self._logger is None:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
-            self._logger = can.Logger(str(self.log_path))
+            if self.log_path.suffix.lower() == ".log":
+                self._logger = CandumpWriter(self.log_path)
+            else:
+                self._logger = can.Logger(str(self.log_path))
 
     def drain(self) -> None:
-        """Hand every pending frame to the logger and listeners.
+        """Hand every pending frame to the listeners, the recording and the trace file.
 
         Raises
         ------
@@ -255,21 +307,27 @@ class BusTrace:
             logger is stopped, a text trace is cut back to its last whole line, and the
             frames that follow are still counted and handed to the listeners.
         """
-        recv = self.sniffer.recv
-        while True:
-            msg = recv(0.0)
-            if msg is None:
-                return
-            self.count += 1
-            if self._logger is not None:
-                try:
-                    self._logger(msg)
-                except OSError as err:
-                    self._log_failed(err)
-            for lst in self.listeners:
-                lst(msg)
-            if self.keep_frames:
-                self.frames.append((msg.timestamp, msg.arbitration_id, bytes(msg.data)))
+        if not self._recorded:
+            log = self.log
+            recv = self.sniffer.recv
+            while True:
+                msg = recv(0.0)
+                if msg is None:
+                    break
+                log.add_received(msg)
+        logger = self._logger
+        try:
+            if isinstance(logger, CandumpWriter):
+                self._pump.pump(self.listeners, logger, None)
+            else:
+                self._pump.pump(self.listeners, None, logger)
+        except OSError as err:
+            self._log_failed(err)
+
+    @property
+    def count(self) -> int:
+        """Frames seen so far."""
+        return self._pump.count
 
     def on_cycle(self, master: LockstepMaster) -> None:
         """Drain the sniffer."""
@@ -302,7 +360,8 @@ class BusTrace:
             except OSError:
                 pass  # its buffer cannot be written either; the file is closed regardless
         path = self.log_path
-        if path is not None and isinstance(logger, can.io.generic.TextIOMessageWriter):
+        if path is not None and isinstance(
+                logger, (CandumpWriter, can.io.generic.TextIOMessageWriter)):
             cut_to_last_line(path)
         reason = err.strerror or str(err)
         raise OutputWriteError(

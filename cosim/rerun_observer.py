@@ -106,7 +106,6 @@ class RerunObserver:
         self.units = units if layout is None else {**units, **layout.units}
         self.bus = bus
         self.layout = layout
-        self._frames_sent = 0
         self._last_frame_ns = 0
         # Blocks handed over and not yet logged (a copy each: the recorder reuses its
         # block), and the next job of the first one to log.
@@ -210,9 +209,10 @@ class RerunObserver:
 
     def flush(self, *, blocking: bool = True) -> None:
         """Send the bus frames collected since the last call, then flush the file."""
-        if self.bus is not None and self.bus.keep_frames:
-            new = self.bus.frames[self._frames_sent :]
-            self._frames_sent = len(self.bus.frames)
+        kept = self.bus.kept if self.bus is not None else None
+        if kept is not None and len(kept):
+            new = list(zip(kept.timestamps, kept.ids, kept.payloads(), strict=True))
+            kept.clear()  # taken: the trace keeps no frame twice, however long the run
             if new:
                 t = np.array([round(ts * 1e9) for ts, _, _ in new], dtype=np.int64)
                 # SDO frames sent by canopen between cycles carry no simulation time

@@ -24,7 +24,19 @@ from dataclasses import dataclass
 import can
 
 from drivers.can_frame_bits import message_bits
+from drivers.frame_log import (
+    FLAG_BRS,
+    FLAG_ERROR,
+    FLAG_EXTENDED,
+    FLAG_FD,
+    FLAG_REMOTE,
+    FrameLog,
+    frame_flags,
+)
 from drivers.periodic_load import LOAD_WARNING_PERCENT, BusLoadWarning
+
+#: The flags that set a frame's wire time (with its data length).
+_FORMAT_FLAGS = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR | FLAG_FD | FLAG_BRS
 
 
 @dataclass
@@ -103,7 +115,9 @@ class BusLoadMeter(can.Listener):
         self._win_index = 0
         self._win_frames = 0
         self._win_time_s = 0.0
-        self._wire_s: dict[tuple[int, bool, bool, bool, bool], float] = {}
+        # Worst-case stuffing depends on the frame format and length only: wire time, s, by
+        # the format flags and data length.
+        self._wire_s: dict[int, float] = {}
         self.windows_over_limit = 0
         self.sync_cob_id = sync_cob_id
         self.setup_frames = 0
@@ -111,31 +125,49 @@ class BusLoadMeter(can.Listener):
 
     def on_message_received(self, msg: can.Message) -> None:
         """Count one frame (called by a :class:`can.Notifier` or directly)."""
-        t = msg.timestamp
+        self._count(msg.timestamp, msg.arbitration_id, frame_flags(msg, True),
+                    len(msg.data), msg)
+
+    def count_log(self, log: FrameLog) -> None:
+        """Count every frame of ``log``, in order (the same as one
+        :meth:`on_message_received` per frame)."""
+        start = 0
+        ends = log.ends
+        ids = log.ids
+        flags = log.flags
+        timestamps = log.timestamps
+        for i in range(len(ids)):
+            end = ends[i]
+            self._count(timestamps[i], ids[i], flags[i], end - start, None, log, i)
+            start = end
+
+    def _count(self, t: float, can_id: int, flags: int, n_data: int,
+               msg: can.Message | None, log: FrameLog | None = None, i: int = 0) -> None:
+        """Count one frame: ``flags`` as :attr:`FrameLog.flags`, ``n_data`` data bytes;
+        ``msg`` (or frame ``i`` of ``log``) is only built into a message for the first
+        frame of its format."""
+        key = (flags & _FORMAT_FLAGS) | (n_data << 8)
+        wire_s = self._wire_s.get(key, -1.0)
+        if wire_s < 0.0:
+            if msg is None:
+                assert log is not None
+                msg = log.message(i)
+            wire_s = message_bits(msg).duration_s(self.bitrate, self.data_bitrate)
+            self._wire_s[key] = wire_s
         if self._first_s is None:
-            if msg.arbitration_id != self.sync_cob_id or msg.is_extended_id:
+            if can_id != self.sync_cob_id or flags & FLAG_EXTENDED:
                 self.setup_frames += 1
-                self.setup_time_s += self._wire_time(msg)
+                self.setup_time_s += wire_s
                 return
             self._first_s = t
         index = int((t - self._first_s) // self.window_s)
         while index > self._win_index:
             self._close_window()
-        wire_s = self._wire_time(msg)
         self.total_frames += 1
         self.total_time_s += wire_s
         self._win_frames += 1
         self._win_time_s += wire_s
         self._last_s = max(self._last_s, t)
-
-    def _wire_time(self, msg: can.Message) -> float:
-        # Worst-case stuffing depends on the frame format and length only: cache the wire time.
-        key = (msg.dlc, msg.is_extended_id, msg.is_fd, msg.bitrate_switch, msg.is_remote_frame)
-        wire_s = self._wire_s.get(key)
-        if wire_s is None:
-            wire_s = message_bits(msg).duration_s(self.bitrate, self.data_bitrate)
-            self._wire_s[key] = wire_s
-        return wire_s
 
     def _close_window(self) -> None:
         assert self._first_s is not None

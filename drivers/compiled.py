@@ -38,7 +38,10 @@ from types import ModuleType
 
 #: The modules that run every bus cycle, compiled by ``cosim build-compiled``.
 MODULES = (
+    "drivers.bus_load_meter",
     "drivers.cia402",
+    "drivers.frame_log",
+    "drivers.frame_pump",
     "drivers.frames",
     "drivers.measuring",
     "drivers.monitoring",

@@ -16,10 +16,50 @@ from typing import Any
 import can
 from can.interfaces.virtual import VirtualBus, channels, channels_lock
 
+from drivers.frame_log import FrameLog
 from drivers.frames import copy_frame
 
 #: Channel of the embedded default bus ("virtual" without a channel name).
 DEFAULT_VIRTUAL_CHANNEL = "cosim"
+
+class FrameTap:
+    """A receive queue on a virtual channel that records frames into a :class:`FrameLog`.
+
+    It stands in the channel's list of receive queues like any peer's queue, so every sender
+    on the channel delivers to it: :class:`FastVirtualBus` writes the frame's fields into
+    the log directly (no copy, no queue), python-can's own
+    :class:`~can.interfaces.virtual.VirtualBus` puts its copy (:meth:`put`). Nothing is ever
+    received from it: the log is read instead.
+
+    Parameters
+    ----------
+    log : FrameLog
+        Where the frames go.
+    """
+
+    def __init__(self, log: FrameLog) -> None:
+        self.log = log
+
+    def put(self, msg: can.Message, block: bool = True, timeout: float | None = None) -> None:
+        """Record a peer's copy of a frame (its timestamp and channel as the peer set them)."""
+        self.log.add(msg, msg.timestamp, msg.channel, True)
+
+    def get(self, block: bool = True, timeout: float | None = None) -> can.Message:
+        """Nothing to receive: always raises :class:`queue.Empty` (read :attr:`log`)."""
+        raise queue.Empty
+
+    def get_nowait(self) -> can.Message:
+        """Nothing to receive: always raises :class:`queue.Empty` (read :attr:`log`)."""
+        raise queue.Empty
+
+    def qsize(self) -> int:
+        """0: the frames are in :attr:`log`."""
+        return 0
+
+    def empty(self) -> bool:
+        """True: the frames are in :attr:`log`."""
+        return True
+
 
 class FastVirtualBus(VirtualBus):
     """In-process virtual CAN bus with a slot-wise copy per receiver instead of a deep copy.
@@ -71,6 +111,24 @@ class FastVirtualBus(VirtualBus):
             self.queue = rx  # type: ignore[assignment]
             self.channel.append(self.queue)
 
+    def record_into(self, log: FrameLog) -> None:
+        """Make this bus a listen-only recorder: every frame on the channel from now on goes
+        into ``log`` (through a :class:`FrameTap` in place of this bus's receive queue), and
+        the frames already queued are moved there first. :meth:`recv` then returns None."""
+        with channels_lock:
+            old = self.queue
+            tap = FrameTap(log)
+            try:
+                self.channel[self.channel.index(old)] = tap  # type: ignore[call-overload]
+            except ValueError:
+                pass  # not on the channel (taken off by a benchmark): stays off
+            self.queue = tap  # type: ignore[assignment]
+        while True:
+            try:
+                log.add_received(old.get_nowait())
+            except queue.Empty:
+                break
+
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """Receive a frame; ``timeout=0`` is the lockstep poll.
 
@@ -102,6 +160,9 @@ class FastVirtualBus(VirtualBus):
         # the frame it received, and the sender may reuse its Message.
         for bus_queue in self.channel:
             if bus_queue is own and not self.receive_own_messages:
+                continue
+            if isinstance(bus_queue, FrameTap):  # a recorder: the fields, not a copy
+                bus_queue.log.add(msg, timestamp, self.channel_id, bus_queue is not own)
                 continue
             target = copy_frame(msg, timestamp, self.channel_id, bus_queue is not own)
             try:

@@ -64,6 +64,8 @@ def test_trace_format_reads_back_equal_to_the_log(tmp_path: Path, suffix: str | 
     run = _run(tmp_path, suffix)
     assert run.trace.name == f"bus{suffix or '.log'}"  # default: bus.log
     assert run.trace.read_bytes().startswith(SIGNATURE[suffix or ".log"])
+    if suffix is None:  # the .log writer writes what python-can's does, byte for byte
+        assert run.trace.read_bytes() == run.reference.read_bytes()
     frames = list(can.LogReader(str(run.trace)))
     ref = list(can.LogReader(str(run.reference)))
     assert len(frames) == len(ref) == run.count
