@@ -265,7 +265,7 @@ def test_ballscrew_fits_both_paths(ballscrew: ModelDescription) -> None:
     check_plant(ballscrew, _ballscrew_machine("fast"))  # no raise
 
 
-@pytest.mark.parametrize("name", ["ballscrew", "rackpinion", "pressbrake"])
+@pytest.mark.parametrize("name", ["ballscrew", "rackpinion", "pressbrake", "xy_table"])
 def test_shipped_scenarios_fit_their_plants(name: str) -> None:
     scenario = load_scenario(name)
     md = read_plant_fmu(ensure_fmu(scenario.machine.fmu))

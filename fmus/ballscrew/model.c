@@ -1,6 +1,7 @@
 /* Ballscrew feed drive plant (docs/physics.md §1, textbook §6.6), with the drive firmware.
  *
- * Two-inertia torsional model, damping c between the inertias (text eqs. 6.88-6.93):
+ * Two-inertia torsional model, damping c between the inertias (text eqs. 6.88-6.93; the
+ * equations are fmus/common/two_inertia_axis.h, shared with the X-Y table):
  *   J_m th_m'' = T_m - c(w_m - w_L) - k(th_m - th_L) - B_m w_m - T_c_m tanh(w_m/w_s)
  *   J_L th_L'' = c(w_m - w_L) + k(th_m - th_L) + r_g F_load
  *                - (b_L r_g^2 w_L + F_c_L r_g tanh(w_L/w_s))
@@ -16,6 +17,7 @@
 
 #include "drive_firmware.h"
 #include "model.h"
+#include "two_inertia_axis.h"
 
 #define TWO_PI 6.283185307179586
 #define MIN_SEGMENT_M 1e-3   /* screw segments shorter than this are clamped (no k -> inf) */
@@ -118,22 +120,26 @@ bool model_check_parameters(ModelInstance *m) {
     return true;
 }
 
+/* The axis at state x: the shared two-inertia model with the stiffness at the table. */
+static TwoInertiaAxis axis(const ModelVariables *v, const double *x) {
+    TwoInertiaAxis a;
+    a.J_m = v->J_m;
+    a.J_L = v->J_L;
+    a.r_g = v->h_p / TWO_PI;
+    a.k = stiffness(v, a.r_g * x[2]);
+    a.c = v->c;
+    a.B_m = v->B_m;
+    a.T_c_m = v->T_c_m;
+    a.b_L = v->b_L;
+    a.F_c_L = v->F_c_L;
+    a.w_s = v->w_s;
+    return a;
+}
+
 void model_derivatives(const ModelInstance *m, const double *x, double *dx) {
-    const ModelVariables *v = &m->v;
     const BallscrewData *d = (const BallscrewData *)m->data;
-    const double r_g = v->h_p / TWO_PI;
-    const double k = stiffness(v, r_g * x[2]);
-    /* shaft torque from the spring-damper between the inertias */
-    const double t_shaft = v->c * (x[1] - x[3]) + k * (x[0] - x[2]);
-    /* tanh only when there is Coulomb friction: it dominates the cost of a derivative */
-    const double t_fric_m =
-        v->B_m * x[1] + (v->T_c_m != 0.0 ? v->T_c_m * tanh(x[1] / v->w_s) : 0.0);
-    const double t_fric_l = v->b_L * x[3] * r_g * r_g +
-                            (v->F_c_L != 0.0 ? v->F_c_L * r_g * tanh(x[3] / v->w_s) : 0.0);
-    dx[0] = x[1];
-    dx[1] = (d->torque_Nm - t_shaft - t_fric_m) / v->J_m;
-    dx[2] = x[3];
-    dx[3] = (t_shaft + r_g * v->F_load - t_fric_l) / v->J_L;
+    const TwoInertiaAxis a = axis(&m->v, x);
+    two_inertia_derivatives(&a, d->torque_Nm, m->v.F_load, x, dx);
 }
 
 static void update_outputs(ModelInstance *m) {
