@@ -231,11 +231,25 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
     chatter = ChatterSpec.parse(args.chatter) if args.chatter is not None else None
     machine = load_machine(args.scenario, args.set, check_fmu=False).machine.name
     out = Path(args.out) if args.out else Path("results") / f"{machine}-sweep"
+    if args.ballbar:
+        return _ballbar_sweep(args, params, out, machine)
     with _run_folder(args, out, "sweep", machine=machine) as folder:
         result = run_sweep(args.scenario, params, out, overrides=args.set, jobs=args.jobs,
                            dask_address=args.dask, lft=not args.no_lft,
                            plant_uff=Path(args.plant_uff) if args.plant_uff else None,
                            chatter=chatter, record=args.record)
+        folder.write_summary(result.summary(), "complete")
+    print((out / "table.md").read_text(encoding="utf-8"))
+    return _finished(folder, EXIT_OK if result.rows else EXIT_CHECK_FAILED)
+
+
+def _ballbar_sweep(args: argparse.Namespace, params: list, out: Path, machine: str) -> int:
+    """``cosim sweep --ballbar``: the circular test at every point."""
+    from cosim.ballbar_sweep import run_ballbar_sweep
+
+    with _run_folder(args, out, "sweep", machine=machine) as folder:
+        result = run_ballbar_sweep(args.scenario, params, out, overrides=args.set,
+                                   jobs=args.jobs)
         folder.write_summary(result.summary(), "complete")
     print((out / "table.md").read_text(encoding="utf-8"))
     return _finished(folder, EXIT_OK if result.rows else EXIT_CHECK_FAILED)
@@ -343,20 +357,23 @@ def _serve_machine(args: argparse.Namespace, scenario: Scenario, out: Path) -> i
 
 
 def _cmd_cnc(args: argparse.Namespace) -> int:
-    from cosim.machines import check_cnc_time, load_machine, run_cnc
+    from cosim.machines import check_cnc_time, cnc_plan_for, load_machine, run_cnc
 
     overrides = list(args.set)
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
     scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
-    check_cnc_time(scenario, args.moves, args.duration)  # before the run folder is claimed
+    # before the run folder is claimed: the program read and checked, the run's time
+    plan = cnc_plan_for(scenario, Path(args.program) if args.program else None)
+    if args.program is None:
+        check_cnc_time(scenario, args.moves, args.duration)
     _check_view(args, scenario)
     if args.trace is not None:
         scenario = _with_trace(scenario, args.trace)
     out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-cnc"
     with _run_folder(args, out, "cnc", scenario) as folder, _live_view(args):
-        result = run_cnc(scenario, out, in_process=args.in_process, realtime=args.realtime,
-                         moves=args.moves, duration_s=args.duration,
+        result = run_cnc(scenario, out, plan=plan, in_process=args.in_process,
+                         realtime=args.realtime, moves=args.moves, duration_s=args.duration,
                          progress=not args.no_progress)
     print(result.text_summary())
     if result.ok:
@@ -489,8 +506,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Bring the drive up over the bus, measure FRFs, run a move, "
         "write summary.json, report.md, recording.rrd and bus.log.",
     )
-    run.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake) or "
-                     "the path of a machine file (TOML)")
+    run.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake, "
+                     "xy_table) or the path of a machine file (TOML)")
     run.add_argument("--out", help=_out_help("results/<machine>"))
     run.add_argument(
         "--set", action="append", default=[], metavar="KEY=VALUE",
@@ -542,6 +559,11 @@ def build_parser() -> argparse.ArgumentParser:
                        help="skip the identification and the LFT-predicted rows")
     sweep.add_argument("--plant-uff", metavar="FILE",
                        help="UFF58 file with a measured open-loop P to predict from")
+    sweep.add_argument("--ballbar", action="store_true",
+                       help="run the circular test (cosim ballbar, counter-clockwise) at "
+                       "every point instead of the commissioning: --param radius (mm), feed "
+                       "(mm/min, default 2000), kv_x, kv_y (1/s), feedforward or a dotted "
+                       "machine-file key; table of G and F")
     sweep.add_argument("--chatter", metavar="Ks=2e9,teeth=4[,mu=1]", nargs="?", const="",
                        help="also compute chatter stability lobes of each row's tool-tip FRF "
                        "for this cutting coefficient (N/m^2) and cutter")
@@ -594,6 +616,9 @@ def build_parser() -> argparse.ArgumentParser:
                      help="moves forward and back (default 2)")
     cnc.add_argument("--duration", type=float, metavar="SECONDS",
                      help="run moves for this much simulated time instead")
+    cnc.add_argument("--program", metavar="PART.nc",
+                     help="run this part program (G0/G1/G2/G3, F, G4, G17, G20/G21, G90/G91) "
+                     "on the X and Y axes instead of the moves; checked before anything moves")
     cnc.add_argument("--out", help=_out_help("results/<machine>-cnc"))
     cnc.add_argument("--trace", metavar="FILE", help="bus trace file (.log, .asc, .blf, ...)")
     cnc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -606,6 +631,10 @@ def build_parser() -> argparse.ArgumentParser:
     from cosim.machines import load_machine
 
     register_busload(sub, load_machine)
+
+    from cosim.ballbar import register as register_ballbar
+
+    register_ballbar(sub, load_machine)
 
     from cosim.replay import register as register_replay
 

@@ -440,6 +440,61 @@ class TypedLoggers:
         else:
             state.last_t_ns = last
 
+    def path_3d(
+        self,
+        entity: str,
+        points_m: np.ndarray,
+        *,
+        colors: np.ndarray | None = None,
+        strip: bool = True,
+        radius_m: float = 2e-4,
+    ) -> None:
+        """Log a path in space, static: ``rr.LineStrips3D`` through the points (``strip``)
+        or ``rr.Points3D`` with one colour per point (a measured path coloured by its
+        error).
+
+        Parameters
+        ----------
+        entity : str
+            Entity path, e.g. ``/{machine}/ballbar/ccw/path``.
+        points_m : numpy.ndarray
+            Positions, m, shape ``(n, 3)``, finite.
+        colors : numpy.ndarray or None
+            RGB(A) per point, ``uint8``, shape ``(n, 3)`` or ``(n, 4)``.
+        strip : bool
+            One line strip through the points; False logs the points themselves.
+        radius_m : float
+            Line or point radius, m.
+
+        Raises
+        ------
+        RecordingInputError
+            On bad shapes, non-finite points or colours of the wrong shape.
+        RecordingError
+            If the recorder is closed or rerun refuses the data.
+        """
+        self._check_open()
+        _check_entity(entity)
+        pts = np.asarray(points_m, dtype=np.float64)
+        if pts.ndim != 2 or pts.shape[1] != 3 or not np.all(np.isfinite(pts)):
+            raise RecordingInputError(
+                f"path_3d {entity}: points_m shape {pts.shape} must be (n, 3), finite")
+        if colors is not None:
+            colors = np.asarray(colors)
+            if colors.dtype != np.uint8 or colors.shape not in ((pts.shape[0], 3),
+                                                                (pts.shape[0], 4)):
+                raise RecordingInputError(
+                    f"path_3d {entity}: colors {colors.dtype} {colors.shape} must be uint8 "
+                    f"({pts.shape[0]}, 3 or 4)")
+        with _strict_rerun(f"path_3d {entity}"):
+            if strip:
+                archetype: Any = rr.LineStrips3D([pts], radii=[radius_m],
+                                                 colors=None if colors is None else
+                                                 [colors[0]])
+            else:
+                archetype = rr.Points3D(pts, radii=radius_m, colors=colors)
+            self._rec.log(entity, archetype, static=True)
+
     def _state(self, entity: str, kind: str) -> _EntityState | None:
         """The entity's state, checking it was logged by the same method before."""
         state = self._entities.get(entity)

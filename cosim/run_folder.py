@@ -64,7 +64,7 @@ TOOL_FILES = frozenset({
     "table.csv", "table.md",
     "P_identified.uff", "replay.json", "points", "signals", RESERVE,
 })
-TOOL_SUFFIXES = (".png",)
+TOOL_SUFFIXES = (".png", ".nc")
 
 #: The values of ``summary.json``'s ``status``.
 STATUSES = ("running", "complete", "interrupted", "failed")

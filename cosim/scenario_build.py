@@ -197,6 +197,12 @@ def _validate(sc: Scenario) -> None:
     for i, ax in enumerate(sc.axes):
         parse_pdo_mappings(ax.rpdo, f"axes[{i}].rpdo")
         parse_pdo_mappings(ax.tpdo, f"axes[{i}].tpdo")
+        travel = ax.travel_m
+        if travel and not (len(travel) == 2 and all(isinstance(v, (int, float)) and
+                                                    math.isfinite(v) for v in travel)
+                           and travel[0] < travel[1]):
+            raise ScenarioError(f"axes[{i}].travel_m = {travel!r} must be [min, max] in m, "
+                                "min < max")
     _validate_machine(sc)
     if sc.drive.heartbeat_consumer_ms and not sc.cnc.heartbeat_ms:
         raise ScenarioError(

@@ -643,6 +643,9 @@ class AxisSection:
         only TPDO1, which saves a frame per cycle on the bus.
     ports : PortsSection
         The FMU variables of this drive.
+    travel_m : list of float
+        ``[min, max]``: the axis's travel at the load, m (the CNC's software limits); a part
+        program that leaves it is refused before anything moves. Empty: not checked.
     """
 
     name: str = "x"
@@ -657,6 +660,7 @@ class AxisSection:
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
     ports: PortsSection = field(default_factory=PortsSection)
+    travel_m: list[float] = field(default_factory=list)
 
 
 @dataclass

@@ -35,6 +35,7 @@ from cosim.scenario_limits import check_drive_values, check_simulated_time
 
 if TYPE_CHECKING:
     from cosim.cnc.job import CncJobResult
+    from cosim.cnc.plan import CncPlan
     from cosim.commissioning.result import CommissioningResult
 
 #: The shipped machine types' modules (each registers its type on import).
@@ -151,14 +152,33 @@ def run_commissioning(
     return machine_type(scenario.machine.type).commission(scenario, out_dir, progress)
 
 
-def run_cnc(scenario: Scenario, out_dir: Path, **kwargs: Any) -> CncJobResult:
-    """``cosim cnc``: our CNC's job with the plan of the machine file's type
-    (:func:`cosim.cnc.job.run_cnc_job`; ``kwargs`` are its keyword arguments)."""
+def cnc_plan_for(scenario: Scenario, program: Path | None = None) -> CncPlan:
+    """The plan of ``cosim cnc`` on this machine: its type's, or with ``program`` that
+    plan running the part program (:class:`cosim.cnc.part_program_plan.PartProgramPlan`,
+    which reads and checks the program now).
+
+    Raises
+    ------
+    ScenarioError
+        For a program that cannot be read or is bad (naming its line).
+    """
+    plan = machine_type(scenario.machine.type).cnc_plan
+    if program is None:
+        return plan
+    from cosim.cnc.part_program_plan import PartProgramPlan
+
+    return PartProgramPlan(plan, program, scenario)
+
+
+def run_cnc(scenario: Scenario, out_dir: Path, *, plan: CncPlan | None = None,
+            **kwargs: Any) -> CncJobResult:
+    """``cosim cnc``: our CNC's job with ``plan``, by default the plan of the machine file's
+    type (:func:`cosim.cnc.job.run_cnc_job`; ``kwargs`` are its keyword arguments)."""
     from cosim.cnc.job import run_cnc_job  # loaded when it runs: other commands start fast
 
-    check_cnc_time(scenario, kwargs.get("moves", 2), kwargs.get("duration_s"))
-    return run_cnc_job(scenario, out_dir, plan=machine_type(scenario.machine.type).cnc_plan,
-                       **kwargs)
+    if plan is None:
+        check_cnc_time(scenario, kwargs.get("moves", 2), kwargs.get("duration_s"))
+    return run_cnc_job(scenario, out_dir, plan=plan or cnc_plan_for(scenario), **kwargs)
 
 
 __all__ = [
@@ -168,6 +188,7 @@ __all__ = [
     "check_cnc_time",
     "check_machine",
     "check_run_time",
+    "cnc_plan_for",
     "load_machine",
     "machine_type",
     "machine_types",
