@@ -80,26 +80,31 @@ class SignalRecorder:
         self._blocks_t.append(self._bt)
         self._blocks_v.append(self._bv)
         self._k = 0  # samples in the current block
-        # The latest samples as they came, written into the block's arrays together
-        # (:meth:`_settle`): one NumPy call per hand-out instead of one per cycle.
-        self._rows_t: list[int] = []
-        self._rows: list[tuple[float, ...]] = []
+        self._k_settled = 0  # of which written into its arrays
+        # The latest samples as they came, (t_ns, values) each, written into the block's
+        # arrays together (:meth:`_settle`): one NumPy call per hand-out, not one per cycle.
+        self._rows: list[tuple[int, tuple[float, ...]]] = []
 
     def _settle(self) -> None:
-        """Write the samples held as rows into the current block's arrays."""
+        """Write the samples held as rows into the current block's arrays (only those
+        counted: a sample an interruption appended but did not count yet is dropped)."""
         rows = self._rows
-        if rows:
-            k0 = self._k - len(rows)
-            try:
-                self._bv[k0:self._k] = rows
-            except (TypeError, ValueError) as err:
-                bad = next((r for r in rows if len(r) != len(self.names)), None)
-                what = (f"{len(bad)} values for {len(self.names)} signals" if bad is not None
-                        else str(err))
-                raise CosimError(f"a signal sample does not fit the recorder: {what}") from err
-            self._bt[k0:self._k] = self._rows_t
-            rows.clear()
-            self._rows_t.clear()
+        if not rows:
+            return
+        k0, k = self._k_settled, self._k
+        taken = rows[:k - k0]
+        rows.clear()
+        self._k_settled = k
+        if not taken:
+            return
+        try:
+            self._bv[k0:k] = [v for _, v in taken]
+        except (TypeError, ValueError) as err:
+            bad = next((v for _, v in taken if len(v) != len(self.names)), None)
+            what = (f"{len(bad)} values for {len(self.names)} signals" if bad is not None
+                    else str(err))
+            raise CosimError(f"a signal sample does not fit the recorder: {what}") from err
+        self._bt[k0:k] = [t for t, _ in taken]
 
     def add_listener(self, listener: Callable[[np.ndarray, np.ndarray], None]) -> None:
         """Call ``listener(t_ns, values)`` with every run of new samples, in order, once.
@@ -123,8 +128,7 @@ class SignalRecorder:
         self._count += 1
         if self._count % self.decimate:
             return
-        self._rows_t.append(time_ns)
-        self._rows.append(self._sample())
+        self._rows.append((time_ns, self._sample()))
         self._k = k = self._k + 1
         self._n += 1
         if k == _CHUNK:
@@ -134,9 +138,8 @@ class SignalRecorder:
                 if self.keep:
                     self._new_block()
                 else:
-                    self._k = 0  # the one block is reused
+                    self._k = self._k_settled = 0  # the one block is reused
                     self._rows.clear()
-                    self._rows_t.clear()
                 self._k_out = 0
 
     def flush(self) -> None:
@@ -168,8 +171,9 @@ class SignalRecorder:
         j = self.names.index(name)
         if self._n == 0:
             return math.nan
-        if self._rows:
-            return float(self._rows[-1][j])
+        pending = self._k - self._k_settled
+        if pending > 0:
+            return float(self._rows[pending - 1][1][j])
         if self._k:
             return float(self._bv[self._k - 1, j])
         full = self._blocks_v[-2] if self.keep else self._bv  # the block just completed

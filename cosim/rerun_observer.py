@@ -211,7 +211,8 @@ class RerunObserver:
         """Send the bus frames collected since the last call, then flush the file."""
         kept = self.bus.kept if self.bus is not None else None
         if kept is not None and len(kept):
-            new = list(zip(kept.timestamps, kept.ids, kept.payloads(), strict=True))
+            payloads = kept.payloads()  # trims a frame an interruption cut short
+            new = list(zip(kept.timestamps, kept.ids, payloads, strict=True))
             kept.clear()  # taken: the trace keeps no frame twice, however long the run
             if new:
                 t = np.array([round(ts * 1e9) for ts, _, _ in new], dtype=np.int64)

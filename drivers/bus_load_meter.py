@@ -131,6 +131,7 @@ class BusLoadMeter(can.Listener):
     def count_log(self, log: FrameLog) -> None:
         """Count every frame of ``log``, in order (the same as one
         :meth:`on_message_received` per frame)."""
+        log.trim()
         start = 0
         ends = log.ends
         ids = log.ids

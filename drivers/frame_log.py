@@ -90,7 +90,19 @@ class FrameLog:
         self.ends: list[int] = []
 
     def __len__(self) -> int:
-        return len(self.ids)
+        return len(self.ends)  # the field written last: a frame is whole once it is there
+
+    def trim(self) -> None:
+        """Drop a frame whose recording was cut short: an interruption (Ctrl-C in the Python
+        source) between two of its fields leaves it in some lists only. The frames whose end
+        offset was written are whole and stay."""
+        n = len(self.ends)
+        for lst in (self.timestamps, self.ids, self.flags, self.dlcs, self.channels):
+            if len(lst) > n:
+                del lst[n:]
+        end = self.ends[-1] if n else 0
+        if len(self.data) > end:
+            del self.data[end:]
 
     def add(self, msg: can.Message, timestamp_s: float, channel: Any, is_rx: bool) -> None:
         """Append ``msg`` as the receiver on ``channel`` got it at ``timestamp_s`` (s)."""
@@ -107,7 +119,9 @@ class FrameLog:
         self.add(msg, msg.timestamp, msg.channel, msg.is_rx)
 
     def extend(self, other: FrameLog) -> None:
-        """Append every frame of ``other``, in order."""
+        """Append every (whole) frame of ``other``, in order."""
+        other.trim()
+        self.trim()
         base = len(self.data)
         self.timestamps.extend(other.timestamps)
         self.ids.extend(other.ids)
@@ -121,7 +135,8 @@ class FrameLog:
             self.ends.extend(other.ends)
 
     def payloads(self) -> list[bytes]:
-        """The data bytes of every frame, in order."""
+        """The data bytes of every (whole) frame, in order."""
+        self.trim()
         out: list[bytes] = []
         start = 0
         data = self.data
@@ -216,6 +231,7 @@ class CandumpWriter:
         OSError
             When the file cannot be written (e.g. no space left on device).
         """
+        log.trim()
         n = len(log.ids)
         if n == 0:
             return

@@ -55,6 +55,7 @@ class FramePump:
             From the trace file; everything else has had the frames, and the log is empty.
         """
         log = self.log
+        log.trim()  # a frame cut short by an interruption is not handed on
         n = len(log.ids)
         if n == 0:
             return 0

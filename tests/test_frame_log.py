@@ -149,3 +149,25 @@ def test_a_tap_is_never_received_from() -> None:
     with pytest.raises(queue.Empty):
         tap.get(timeout=1.0)  # at once, not after the timeout
     assert tap.qsize() == 0 and tap.empty()
+
+
+def test_a_frame_cut_short_by_an_interruption_is_dropped_whole() -> None:
+    """Ctrl-C between two fields of a frame (the Python source) leaves it in some lists
+    only: every consumer sees the whole frames before it, the same in every list."""
+    log = FrameLog()
+    for k in range(3):
+        log.add(can.Message(arbitration_id=0x181 + k, data=bytes([k] * 4),
+                            is_extended_id=False), 0.001 * k, "cosim", True)
+    log.timestamps.append(0.5)  # the fourth frame got its time and id, nothing else
+    log.ids.append(0x7FF)
+    log.data += b"\x01\x02"
+    assert len(log) == 3
+    kept = FrameLog()
+    kept.extend(log)
+    assert len(kept.ids) == len(kept.timestamps) == len(kept.payloads()) == 3
+    assert kept.payloads() == [bytes([k] * 4) for k in range(3)]
+    assert len(log.ids) == 3 and len(log.data) == 12  # trimmed in place
+    meter = BusLoadMeter(1_000_000)
+    log.timestamps.append(0.6)
+    meter.count_log(log)
+    assert meter.setup_frames == 3  # no SYNC yet: all three are bring-up frames
