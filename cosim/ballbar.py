@@ -303,7 +303,9 @@ def run_ballbar(scenario: Scenario, out_dir: Path, spec: BallbarSpec, *,
     total_s = sum(p.duration_s + settle_s for p in paths) + 1.0
     entity = f"/{machine}/{scenario.axes[ix].name}"
     session = CommissioningSession(scenario, out_dir, entity=entity, blueprint_images=[],
-                                   total_sim_s=total_s, progress=progress)
+                                   total_sim_s=total_s, progress=progress,
+                                   extra_tabs=_path_views(machine, spec) if
+                                   scenario.output.rerun else ())
     with session:
         session.configure(OperationMode.CSV)
         session.enable()
@@ -354,6 +356,21 @@ def run_ballbar(scenario: Scenario, out_dir: Path, spec: BallbarSpec, *,
 
 #: Magnification of the radial error in the recording's 3D path (as on the polar plot).
 PATH_MAGNIFICATION = 200.0
+
+
+def _path_views(machine: str, spec: BallbarSpec) -> list[Any]:
+    """The recording's tab of the circular test: the nominal circle and the measured path
+    of each direction, seen from above with a fixed camera (the circle is about where the
+    axes stand at the start, near the machine's origin)."""
+    import rerun.blueprint as rrb
+
+    r = spec.radius_m
+    return [rrb.Spatial3DView(
+        origin=f"/{machine}/ballbar", name="circular test (error × 200)",
+        contents=[f"/{machine}/ballbar/**"],
+        eye_controls=rrb.EyeControls3D(position=(0.0, -0.5 * r, 5.0 * r),
+                                       look_target=(0.0, 0.0, 0.0), eye_up=(0.0, 1.0, 0.0)),
+    )]
 
 
 def _record_path(recorder: Any, entity: str, run: BallbarRun,

@@ -18,15 +18,20 @@ type that declares none. A layout is a :class:`RecordingLayout`:
 * the **unit corrections** of recorded signals whose generic unit does not fit the machine
   (a hydraulic drive's "torque" is its cylinder force, N);
 * the **state entities**: each axis's ``statusword`` decoded to its CiA 402 state name
-  (``cia402_state``, a state timeline).
+  (``cia402_state``, a state timeline);
+* the **3D scene** of a machine whose geometry is known (:class:`Scene3D`: the ballscrew,
+  the rack and pinion): fixed parts, moving boxes and a fixed camera; its job logs the
+  geometry before the run and the poses, from the recorded signals, after it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
+import numpy as np
 import rerun.blueprint as rrb
 
 from cosim.rerun_blueprint import default_blueprint
@@ -42,6 +47,9 @@ from cosim.rerun_conventions import (
     display_entity,
 )
 from cosim.scenario import Scenario
+
+if TYPE_CHECKING:
+    from cosim.rerun_loggers import TypedLoggers
 
 #: Where a plot's legend sits.
 Corner = Literal["LeftTop", "RightTop", "LeftBottom", "RightBottom"]
@@ -131,6 +139,9 @@ class RecordingLayout:
         ``statusword`` entity -> entity of its decoded CiA 402 state.
     units : mapping of str to str
         Corrected units of recorded signals (entity -> unit).
+    tabs : tuple
+        The blueprint's tabs (empty where the blueprint is not a row of tabs), for
+        :func:`with_tabs`.
     """
 
     blueprint: rrb.Blueprint
@@ -138,6 +149,30 @@ class RecordingLayout:
     limits: tuple[LimitLine, ...] = ()
     states: Mapping[str, str] = field(default_factory=dict)
     units: Mapping[str, str] = field(default_factory=dict)
+    tabs: tuple[rrb.Container | rrb.View, ...] = ()
+
+
+def with_tabs(layout: RecordingLayout,
+              extra: Sequence[rrb.Container | rrb.View]) -> RecordingLayout:
+    """``layout`` with ``extra`` tabs after its own (a job that logs more than the machine
+    type's run, e.g. the circular test's 3D path); a layout that is no row of tabs
+    (:func:`generic_layout`) is returned unchanged.
+
+    Parameters
+    ----------
+    layout : RecordingLayout
+        The machine type's layout.
+    extra : sequence of rerun.blueprint views or containers
+        The tabs to add.
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    if not extra or not layout.tabs:
+        return layout
+    tabs = (*layout.tabs, *extra)
+    return dataclasses.replace(layout, blueprint=_blueprint(tabs), tabs=tabs)
 
 
 # ------------------------------------------------------------------------------ choosing
@@ -339,10 +374,11 @@ def servo_axes_layout(
     """The layout of torque-in servo axes (``ballscrew``, ``torque_axes``).
 
     Tabs: overview (setpoint and actual in mm, following error in µm against ±0x6065, the
-    drive states), per axis (position in mm, velocity in m/s, torque in N m against the
-    torque limit, motor speed in rad/s, the following error on its own scale), per axis the
-    8 kHz drive trace (torque, motor speed, load velocity, excitation: one view each), the
-    report images, the bus.
+    drive states), for the ``ballscrew`` machine type the ballscrew in 3D
+    (:func:`ballscrew_scene`; a machine of another type has no 3D view), per axis (position
+    in mm, velocity in m/s, torque in N m against the torque limit, motor speed in rad/s,
+    the following error on its own scale), per axis the 8 kHz drive trace (torque, motor
+    speed, load velocity, excitation: one view each), the report images, the bus.
 
     Parameters
     ----------
@@ -359,10 +395,14 @@ def servo_axes_layout(
     """
     machine = _machine(axes)
     tabs: list[rrb.Container | rrb.View | None] = [_servo_overview(machine, axes)]
+    scene = ballscrew_scene(scenario, axes)
+    if scene is not None:  # only the ballscrew's job logs its geometry
+        tabs.append(scene.view())
     for a in axes:
         tabs += [_servo_axis_tab(machine, a), _trace_tab(machine, a)]
     tabs += [_report_tab(images), _bus_tab(machine)]
     return RecordingLayout(
+        tabs=tuple(t for t in tabs if t is not None),
         blueprint=_blueprint(tabs),
         display=tuple(_servo_display(axes)),
         limits=tuple(_servo_limits(machine, scenario)),
@@ -422,7 +462,8 @@ def rackpinion_layout(
     Tabs: overview (hold position and scale in µm, following error in µm against ±0x6065,
     the drive states), preload (both motor torques against ±M_T; the torque limit is in the
     axis tab), the shaker at the tool tip at 8 kHz (tool-tip acceleration, shaker force,
-    scale and tool-tip position in µm, motor angles), the axis (as a servo axis, positions
+    scale and tool-tip position in µm, motor angles), the axis in 3D with the ram's
+    deflection magnified (:func:`rackpinion_scene`), the axis (as a servo axis, positions
     in µm), the report images, the bus.
 
     Parameters
@@ -462,11 +503,13 @@ def rackpinion_layout(
             grid_columns=2,
             name="shaker 8 kHz",
         ),
+        rackpinion_scene(axes).view(),
         _servo_axis_tab(machine, a, "um"),
         _report_tab(images),
         _bus_tab(machine),
     ]
     return RecordingLayout(
+        tabs=tuple(t for t in tabs if t is not None),
         blueprint=_blueprint(tabs),
         display=tuple(_servo_display(axes, "um")),
         limits=tuple(limits),
@@ -604,6 +647,7 @@ def pressbrake_layout(
         ))
     tabs += [_report_tab(images), _bus_tab(machine)]
     return RecordingLayout(
+        tabs=tuple(t for t in tabs if t is not None),
         blueprint=_blueprint(tabs),
         display=tuple(display),
         limits=tuple(limits),
@@ -618,3 +662,316 @@ def _bar(entity: str) -> str:
 
 def _kn(entity: str) -> str:
     return display_entity(entity, "kN")
+
+
+# ------------------------------------------------------------------------------ 3D scenes
+
+Vec3 = tuple[float, float, float]
+
+_BED_COLOR: Color = (110, 115, 125)
+_STEEL_COLOR: Color = (185, 185, 195)
+_MOTOR_COLOR: Color = (60, 90, 160)
+_MOVING_COLOR: Color = (235, 150, 40)
+_RAM_COLOR: Color = (200, 70, 70)
+
+
+@dataclass(frozen=True)
+class StaticBoxes:
+    """Fixed parts of a machine drawn as boxes in one entity (:meth:`RerunRecorder.boxes_3d`).
+
+    Attributes
+    ----------
+    entity : str
+        Entity path.
+    half_sizes_m : tuple of Vec3
+        Half extent of each box along x, y, z, m.
+    centers_m : tuple of Vec3
+        Centre of each box, m.
+    color : Color
+        Colour of every box.
+    """
+
+    entity: str
+    half_sizes_m: tuple[Vec3, ...]
+    centers_m: tuple[Vec3, ...]
+    color: Color = _BED_COLOR
+
+
+@dataclass(frozen=True)
+class MovingBox:
+    """A box whose pose is logged over ``sim_time`` (:meth:`RerunRecorder.ram_3d`).
+
+    Attributes
+    ----------
+    entity : str
+        Entity path; a child of another moving box moves with it.
+    half_size_m : Vec3
+        Half extent along x, y, z, m.
+    center_m : Vec3
+        Box centre in the entity frame, m (the frame's origin is the pivot of a rotation).
+    color : Color
+        Box colour.
+    """
+
+    entity: str
+    half_size_m: Vec3
+    center_m: Vec3 = (0.0, 0.0, 0.0)
+    color: Color = _MOVING_COLOR
+
+
+@dataclass(frozen=True)
+class Scene3D:
+    """A machine in 3D: its fixed parts, its moving boxes, a label and a fixed camera.
+
+    x runs along the axis, z up. The job logs the fixed parts and the boxes before the run
+    (:meth:`log_static`), so the view is never empty, and the poses after it, from the
+    recorded signals.
+
+    Attributes
+    ----------
+    name : str
+        Name of the 3D view.
+    origin : str
+        The view's space origin; every entity is below it.
+    static : tuple of StaticBoxes
+        The fixed parts.
+    moving : tuple of MovingBox
+        The boxes whose poses are logged.
+    label_entity : str
+        Entity of the text label (what is drawn, and how magnified).
+    label_position_m : Vec3
+        Where the label sits, m.
+    eye_position_m, look_target_m, eye_up : Vec3
+        The fixed camera (``rrb.EyeControls3D``): eye position and the point it looks at,
+        m, and the up direction.
+    """
+
+    name: str
+    origin: str
+    static: tuple[StaticBoxes, ...]
+    moving: tuple[MovingBox, ...]
+    label_entity: str
+    label_position_m: Vec3
+    eye_position_m: Vec3
+    look_target_m: Vec3
+    eye_up: Vec3 = (0.0, 0.0, 1.0)
+
+    def __post_init__(self) -> None:
+        for e in self.entities:
+            _check_entity(e)
+            if not e.startswith(self.origin.rstrip("/") + "/"):
+                raise RecordingInputError(f"scene {self.name!r}: {e} is not below "
+                                          f"{self.origin}")
+
+    @property
+    def entities(self) -> tuple[str, ...]:
+        """Every entity the scene logs, fixed parts first."""
+        return (*(s.entity for s in self.static), *(m.entity for m in self.moving),
+                self.label_entity)
+
+    def box(self, entity: str) -> MovingBox:
+        """The moving box at ``entity``."""
+        for m in self.moving:
+            if m.entity == entity:
+                return m
+        raise RecordingInputError(f"scene {self.name!r} has no moving box {entity}")
+
+    def view(self) -> rrb.Spatial3DView:
+        """The 3D view of exactly the scene's entities, its camera fixed."""
+        return rrb.Spatial3DView(
+            origin=self.origin, contents=list(self.entities), name=self.name,
+            eye_controls=rrb.EyeControls3D(position=self.eye_position_m,
+                                           look_target=self.look_target_m,
+                                           eye_up=self.eye_up),
+        )
+
+    def log_static(self, recorder: TypedLoggers, label: str) -> None:
+        """Log the fixed parts, the moving boxes (no pose yet) and the label ``label``.
+
+        Parameters
+        ----------
+        recorder : TypedLoggers
+            The open recording (a :class:`~cosim.rerun_recorder.RerunRecorder`).
+        label : str
+            The label's text (logged again, e.g. with the magnification, by
+            :meth:`TypedLoggers.label_3d`).
+        """
+        for s in self.static:
+            recorder.boxes_3d(s.entity, np.asarray(s.half_sizes_m), np.asarray(s.centers_m),
+                              color=s.color)
+        empty = np.zeros(0, dtype=np.int64)
+        for m in self.moving:
+            recorder.ram_3d(m.entity, empty, np.zeros((0, 3)), half_size_m=m.half_size_m,
+                            center_m=m.center_m, color=m.color)
+        recorder.label_3d(self.label_entity, self.label_position_m, label)
+
+
+def pose_samples(t_ns: np.ndarray, rate_Hz: float) -> np.ndarray:
+    """Indices of the samples kept when poses are logged at ``rate_Hz``: the first sample of
+    each period ``1/rate_Hz`` (all of them for a slower signal).
+
+    Parameters
+    ----------
+    t_ns : numpy.ndarray
+        Sample times, integer ns, strictly increasing.
+    rate_Hz : float
+        Pose rate, Hz, > 0.
+
+    Returns
+    -------
+    numpy.ndarray
+        int64 indices into ``t_ns``, increasing.
+    """
+    if not rate_Hz > 0:
+        raise RecordingInputError(f"pose rate {rate_Hz!r} Hz must be > 0")
+    t = np.asarray(t_ns, dtype=np.int64)
+    if t.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    period = max(1, round(1e9 / rate_Hz))
+    bins = np.floor_divide(t, period)
+    keep = np.ones(t.size, dtype=bool)
+    keep[1:] = bins[1:] != bins[:-1]
+    return np.flatnonzero(keep).astype(np.int64)
+
+
+def magnification(peak_m: float, shown_m: float) -> float:
+    """A round factor (1, 2 or 5 times a power of ten, at least 1) that draws a peak
+    displacement ``peak_m`` at most ``shown_m`` long.
+
+    Parameters
+    ----------
+    peak_m : float
+        Largest displacement, m (0 or not finite: factor 1).
+    shown_m : float
+        Its largest drawn length, m, > 0.
+
+    Returns
+    -------
+    float
+    """
+    if not (np.isfinite(peak_m) and peak_m > 0) or shown_m <= peak_m:
+        return 1.0
+    ratio = shown_m / peak_m
+    decade = 10.0 ** np.floor(np.log10(ratio))
+    return float(max(f * decade for f in (1.0, 2.0, 5.0) if f * decade <= ratio))
+
+
+def _ballscrew_plant(scenario: Scenario, name: str) -> float:
+    """A ballscrew FMU parameter: the machine file's ``[plant]`` value or the FMU default."""
+    if name in scenario.plant:
+        return float(scenario.plant[name])
+    from fmus.build import FMUS_DIR
+    from fmus.variables import load_table
+
+    start = load_table(FMUS_DIR / "ballscrew" / "variables.toml").by_name()[name].start
+    if not isinstance(start, (int, float)):
+        raise RecordingInputError(f"plant.{name} has no numeric default in the ballscrew FMU")
+    return float(start)
+
+
+#: Pose rate of the ballscrew's table and the rack-and-pinion's carriage, Hz.
+SCENE_POSE_RATE_HZ = 100.0
+
+
+def ballscrew_scene(scenario: Scenario, axes: Sequence[str]) -> Scene3D | None:
+    """The ballscrew in 3D, for the ``ballscrew`` machine type (None for any other: the
+    geometry is the ballscrew FMU's).
+
+    Along x: the motor and coupling left of the screw, the screw (``plant.L_screw`` between
+    its bearings) on the bed between two guide rails, and the table (entity ``…/table``, its
+    origin at the nut) whose translation along x is the table position
+    ``/{machine}/{axis}/plant/table_position`` of the first axis, not magnified: table
+    position 0 puts the nut ``plant.x_nut0`` from the motor-side bearing. The camera looks
+    at the whole screw from the front, above.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The machine file.
+    axes : sequence of str
+        Entity of each recorded axis, ``/{machine}/{axis}``.
+
+    Returns
+    -------
+    Scene3D or None
+    """
+    if scenario.machine.type != "ballscrew" or not axes or not scenario.axes[0].ports.x_load:
+        return None
+    origin = f"{_machine(axes)}/scene"
+    length = _ballscrew_plant(scenario, "L_screw")
+    nut0 = _ballscrew_plant(scenario, "x_nut0")
+    if not (length > 0 and 0 <= nut0 <= length):
+        return None
+    left, right = -nut0, length - nut0  # the bearings, in table-position coordinates
+    x0, x1 = left - 0.3, right + 0.08
+    bed_cx, bed_hx = 0.5 * (x0 + x1), 0.5 * (x1 - x0)
+    mid = 0.5 * (left + right)
+    return Scene3D(
+        name="ballscrew (3D)",
+        origin=origin,
+        static=(
+            StaticBoxes(f"{origin}/bed",
+                        ((bed_hx, 0.2, 0.03), (0.5 * length + 0.05, 0.015, 0.015),
+                         (0.5 * length + 0.05, 0.015, 0.015), (0.02, 0.05, 0.04),
+                         (0.02, 0.05, 0.04)),
+                        ((bed_cx, 0.0, -0.11), (mid, 0.13, -0.065), (mid, -0.13, -0.065),
+                         (left - 0.02, 0.0, -0.04), (right + 0.02, 0.0, -0.04))),
+            StaticBoxes(f"{origin}/screw", ((0.5 * length, 0.012, 0.012),),
+                        ((mid, 0.0, 0.0),), _STEEL_COLOR),
+            StaticBoxes(f"{origin}/motor", ((0.08, 0.065, 0.065), (0.03, 0.025, 0.025)),
+                        ((left - 0.2, 0.0, 0.0), (left - 0.07, 0.0, 0.0)), _MOTOR_COLOR),
+        ),
+        moving=(MovingBox(f"{origin}/table", (0.12, 0.16, 0.03), (0.0, 0.0, 0.03)),),
+        label_entity=f"{origin}/label",
+        label_position_m=(mid, 0.0, 0.2),
+        eye_position_m=(bed_cx, -2.0 * bed_hx, 0.9 * bed_hx),
+        look_target_m=(bed_cx, 0.0, -0.05),
+    )
+
+
+#: The rack and pinion's drawn ram length (carriage to tool tip), m, and the longest its
+#: magnified tool-tip deflection is drawn, m.
+RAM_LENGTH_M = 1.2
+RAM_DEFLECTION_SHOWN_M = 0.12
+#: Pose rate of the ram during the shaker test, Hz: ≥ 10 poses per period up to 100 Hz.
+RAM_POSE_RATE_HZ = 1000.0
+
+
+def rackpinion_scene(axes: Sequence[str]) -> Scene3D:
+    """The rack-and-pinion axis in 3D.
+
+    Along x: the cross rail with the rack, the carriage (entity ``…/carriage``) whose
+    translation along x is the carriage position ``{axis}/plant/table_position``, not
+    magnified, and below it the ram (``…/carriage/ram``, a child of the carriage: it moves
+    with it), :data:`RAM_LENGTH_M` long, tilted about its top so that its tip is displaced
+    by the tool-tip deflection ``x_tool − x_scale`` of the shaker test, magnified (the
+    label says by how much). The camera looks at the ram from the front.
+
+    Parameters
+    ----------
+    axes : sequence of str
+        Entity of the recorded axis (the master), ``/rackpinion/x``.
+
+    Returns
+    -------
+    Scene3D
+    """
+    origin = f"{_machine(axes)}/scene"
+    carriage = f"{origin}/carriage"
+    return Scene3D(
+        name="rack and pinion (3D)",
+        origin=origin,
+        static=(
+            StaticBoxes(f"{origin}/rail", ((1.0, 0.15, 0.15), (0.95, 0.02, 0.03)),
+                        ((0.0, 0.3, 0.0), (0.0, 0.13, 0.1))),
+        ),
+        moving=(
+            MovingBox(carriage, (0.25, 0.1, 0.2)),
+            MovingBox(f"{carriage}/ram", (0.09, 0.09, 0.5 * RAM_LENGTH_M),
+                      (0.0, 0.0, -0.5 * RAM_LENGTH_M), _RAM_COLOR),
+        ),
+        label_entity=f"{origin}/label",
+        label_position_m=(0.35, 0.0, -0.5 * RAM_LENGTH_M),
+        eye_position_m=(0.5, -2.5, -0.2),
+        look_target_m=(0.0, 0.0, -0.55),
+    )

@@ -1,5 +1,5 @@
 """The typed loggers of a Rerun recording: scalar series, text logs, state changes, PNG
-images, a 3D box.
+images, a moving 3D box, static 3D boxes, paths and labels.
 
 Each logger checks its input (entity path, integer ns times that continue the entity's
 time axis, shapes, styling) and sends it to rerun in bulk as columns
@@ -494,6 +494,105 @@ class TypedLoggers:
             else:
                 archetype = rr.Points3D(pts, radii=radius_m, colors=colors)
             self._rec.log(entity, archetype, static=True)
+
+    def boxes_3d(
+        self,
+        entity: str,
+        half_sizes_m: np.ndarray,
+        centers_m: np.ndarray,
+        *,
+        color: Color | None = None,
+        solid: bool = True,
+    ) -> None:
+        """Log static boxes, valid at all times: a machine's fixed parts (bed, screw, motor)
+        as ``rr.Boxes3D``.
+
+        Parameters
+        ----------
+        entity : str
+            Entity path, e.g. ``/{machine}/scene/bed``.
+        half_sizes_m : numpy.ndarray
+            Half extent of each box along x, y, z, m, shape ``(n, 3)``, all > 0.
+        centers_m : numpy.ndarray
+            Centre of each box in the entity frame, m, shape ``(n, 3)``, finite.
+        color : Color or None
+            Colour of every box; None: rerun's automatic colour.
+        solid : bool
+            Filled boxes; False draws their edges only (as :meth:`ram_3d` does).
+
+        Raises
+        ------
+        RecordingInputError
+            On bad shapes, sizes or colour.
+        RecordingError
+            If the recorder is closed or rerun refuses the data.
+        """
+        self._check_open()
+        _check_entity(entity)
+        hs = np.asarray(half_sizes_m, dtype=np.float64)
+        ct = np.asarray(centers_m, dtype=np.float64)
+        if (hs.ndim != 2 or hs.shape[1] != 3 or hs.shape[0] < 1
+                or not np.all(np.isfinite(hs)) or not np.all(hs > 0)):
+            raise RecordingInputError(
+                f"boxes_3d {entity}: half_sizes_m shape {hs.shape} must be (n, 3), all > 0")
+        if ct.shape != hs.shape or not np.all(np.isfinite(ct)):
+            raise RecordingInputError(
+                f"boxes_3d {entity}: centers_m shape {ct.shape} must be {hs.shape}, finite")
+        colors = None if color is None else [_check_color(color, entity)] * hs.shape[0]
+        with _strict_rerun(f"boxes_3d {entity}"):
+            self._rec.log(
+                entity,
+                rr.Boxes3D(half_sizes=hs, centers=ct, colors=colors,
+                           fill_mode="solid" if solid else None),
+                static=True,
+            )
+
+    def label_3d(
+        self,
+        entity: str,
+        position_m: Sequence[float],
+        text: str,
+        *,
+        color: Color | None = None,
+    ) -> None:
+        """Log a text label at a point in space, static: an ``rr.Points3D`` of one small
+        point with its label shown (e.g. the magnification of a drawn deflection). A later
+        call for the same entity replaces the label.
+
+        Parameters
+        ----------
+        entity : str
+            Entity path, e.g. ``/{machine}/scene/label``.
+        position_m : sequence of 3 float
+            Where the label sits, m, in the entity frame.
+        text : str
+            The label.
+        color : Color or None
+            Colour of the point and its label.
+
+        Raises
+        ------
+        RecordingInputError
+            On a bad position, text or colour.
+        RecordingError
+            If the recorder is closed or rerun refuses the data.
+        """
+        self._check_open()
+        _check_entity(entity)
+        pos = np.asarray(position_m, dtype=np.float64)
+        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+            raise RecordingInputError(
+                f"label_3d {entity}: position_m={position_m!r} must be 3 finite numbers")
+        if not isinstance(text, str) or not text:
+            raise RecordingInputError(f"label_3d {entity}: text={text!r} must be a non-empty str")
+        colors = None if color is None else [_check_color(color, entity)]
+        with _strict_rerun(f"label_3d {entity}"):
+            self._rec.log(
+                entity,
+                rr.Points3D([pos], radii=[0.005], colors=colors, labels=[text],
+                            show_labels=True),
+                static=True,
+            )
 
     def _state(self, entity: str, kind: str) -> _EntityState | None:
         """The entity's state, checking it was logged by the same method before."""

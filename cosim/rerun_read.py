@@ -1,5 +1,6 @@
 """Reading Rerun recordings back (rerun-sdk 0.41): scalar series and their legend names,
-text logs, state changes, images, 3D poses, the stored blueprint.
+text logs, state changes, images, 3D poses, static 3D boxes and labels, the stored
+blueprint and the cameras of its 3D views.
 
 Written for tests and for users who post-process a run: ``read_recording`` gives
 ``{entity: (t_ns, values)}`` on the ``sim_time`` timeline, exactly as logged by
@@ -556,3 +557,183 @@ def read_blueprint_views(path: Path) -> list[BlueprintView]:
         if _VIEW_CLASS in f
     ]
     return sorted(views, key=lambda v: (v.kind, v.origin, v.name or ""))
+
+
+_POINTS_LABELS = "Points3D:labels"
+_POINTS_POSITIONS = "Points3D:positions"
+_EYE_SUFFIX = "/EyeControls3D"
+_EYE_FIELDS = {"position": "EyeControls3D:position", "look_target": "EyeControls3D:look_target",
+               "eye_up": "EyeControls3D:eye_up"}
+
+
+@dataclass(frozen=True)
+class EyeControls3DData:
+    """The fixed camera of a 3D view of the stored blueprint (``rrb.EyeControls3D``).
+
+    Attributes
+    ----------
+    view : BlueprintView
+        The view it belongs to.
+    position : numpy.ndarray or None
+        Eye position, m, float32, shape ``(3,)``; None if not set.
+    look_target : numpy.ndarray or None
+        The point looked at, m, float32, shape ``(3,)``; None if not set.
+    eye_up : numpy.ndarray or None
+        The up direction, float32, shape ``(3,)``; None if not set.
+    """
+
+    view: BlueprintView
+    position: np.ndarray | None
+    look_target: np.ndarray | None
+    eye_up: np.ndarray | None
+
+
+def read_eye_controls_3d(path: Path) -> list[EyeControls3DData]:
+    """The cameras of the stored blueprint's 3D views that fix one (``eye_controls``).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+
+    Returns
+    -------
+    list of EyeControls3DData
+        One per 3D view with eye controls, in the order of :func:`read_blueprint_views`; a
+        3D view without any is left out.
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read.
+    """
+    reader = _open(path)
+    wanted = [_VIEW_CLASS, _VIEW_ORIGIN, _VIEW_NAME, _VIEW_QUERY, *_EYE_FIELDS.values()]
+    fields: dict[str, dict[str, Any]] = {}
+    try:
+        for entry in reader.blueprints():
+            stream = reader.stream(store=entry).filter(components=wanted)
+            for chunk in stream.collect().stream():
+                rb = chunk.to_record_batch()
+                # a view's query and camera live on its children /view/<id>/<archetype>
+                view = chunk.entity_path.removesuffix(_VIEW_CONTENTS_SUFFIX).removesuffix(
+                    _EYE_SUFFIX)
+                for name in wanted:
+                    if name in rb.schema.names:
+                        cells = [c for c in rb.column(name).to_pylist() if c]
+                        if cells:
+                            fields.setdefault(view, {})[name] = cells[-1]
+    except Exception as err:
+        raise RecordingError(f"cannot read the blueprint of {str(path)!r}: {err}") from err
+
+    def vec(f: dict[str, Any], key: str) -> np.ndarray | None:
+        cell = f.get(_EYE_FIELDS[key])
+        return None if cell is None else np.asarray(cell[0], dtype=np.float32)
+
+    out = [
+        EyeControls3DData(
+            view=BlueprintView(
+                kind=str(f[_VIEW_CLASS][0]),
+                origin=str(f[_VIEW_ORIGIN][0]) if _VIEW_ORIGIN in f else "/",
+                name=str(f[_VIEW_NAME][0]) if _VIEW_NAME in f else None,
+                contents=tuple(str(q) for q in f.get(_VIEW_QUERY, ())),
+            ),
+            position=vec(f, "position"), look_target=vec(f, "look_target"),
+            eye_up=vec(f, "eye_up"),
+        )
+        for f in fields.values()
+        if _VIEW_CLASS in f and any(c in f for c in _EYE_FIELDS.values())
+    ]
+    return sorted(out, key=lambda e: (e.view.kind, e.view.origin, e.view.name or ""))
+
+
+@dataclass(frozen=True)
+class Boxes3DData:
+    """Static boxes of one entity, as logged by :meth:`RerunRecorder.boxes_3d`.
+
+    Attributes
+    ----------
+    half_sizes_m : numpy.ndarray
+        float32, shape ``(n, 3)``.
+    centers_m : numpy.ndarray
+        float32, shape ``(n, 3)``.
+    """
+
+    half_sizes_m: np.ndarray
+    centers_m: np.ndarray
+
+
+def read_boxes_3d(path: Path, entity: str) -> Boxes3DData:
+    """Read the static boxes of an entity (the last logged, all boxes of it).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+    entity : str
+        The entity, e.g. ``/ballscrew/scene/screw``.
+
+    Returns
+    -------
+    Boxes3DData
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read or holds no static Boxes3D at ``entity``.
+    """
+    _check_entity(entity)
+    store = _collect(path, f"boxes {entity}", content=entity, is_static=True,
+                     components=[_BOX_HALF_SIZES, _BOX_CENTERS])
+    # static rows in logging order (row ids): the last logged wins, as in rerun
+    table = _rows_by_time_then_log_order([c.to_record_batch() for c in store.stream()],
+                                         [_BOX_HALF_SIZES, _BOX_CENTERS])
+    halves = [c for c in table.column(_BOX_HALF_SIZES).to_pylist() if c]
+    centers = [c for c in table.column(_BOX_CENTERS).to_pylist() if c]
+    half = halves[-1] if halves else None
+    center = centers[-1] if centers else None
+    if not half:
+        raise RecordingError(f"{str(path)!r} holds no static Boxes3D at {entity}")
+    hs = np.asarray(half, dtype=np.float32).reshape(-1, 3)
+    ct = (np.zeros_like(hs) if not center
+          else np.asarray(center, dtype=np.float32).reshape(-1, 3))
+    return Boxes3DData(half_sizes_m=hs, centers_m=ct)
+
+
+def read_labels_3d(path: Path, entity: str) -> list[str]:
+    """The labels of the static ``Points3D`` at ``entity`` (:meth:`RerunRecorder.label_3d`;
+    the last logged).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+    entity : str
+        The label entity.
+
+    Returns
+    -------
+    list of str
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read or holds no labelled point at ``entity``.
+    """
+    _check_entity(entity)
+    store = _collect(path, f"labels {entity}", content=entity, is_static=True,
+                     components=[_POINTS_LABELS, _POINTS_POSITIONS])
+    # static rows in logging order (row ids): the last logged wins, as in rerun
+    table = _rows_by_time_then_log_order([c.to_record_batch() for c in store.stream()],
+                                         [_POINTS_LABELS])
+    cells = [c for c in table.column(_POINTS_LABELS).to_pylist() if c]
+    labels = [str(s) for s in cells[-1]] if cells else None
+    if not labels:
+        raise RecordingError(f"{str(path)!r} holds no labelled Points3D at {entity}")
+    return labels

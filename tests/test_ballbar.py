@@ -22,7 +22,7 @@ from cosim.ballbar import LOOP_DELAY_CYCLES, BallbarOutcome, BallbarSpec, run_ba
 from cosim.cli import main
 from cosim.cnc.part_program import parse_program
 from cosim.machines import load_machine
-from cosim.rerun_read import list_entities
+from cosim.rerun_read import list_entities, read_eye_controls_3d
 
 R = 0.025  # m
 FEED = 2000 / 60e3  # m/s (2000 mm/min)
@@ -140,6 +140,11 @@ def test_cli_writes_the_report_plot_and_programs(tmp_path: Path,
     entities = set(list_entities(out / "recording.rrd"))
     assert {"/xy_table/ballbar/ccw/measured", "/xy_table/ballbar/ccw/nominal",
             "/xy_table/x/position", "/xy_table/y/position"} <= entities
+    # ... in a 3D view of the saved blueprint, with a fixed camera
+    cams = [c for c in read_eye_controls_3d(out / "recording.rrd")
+            if c.view.origin == "/xy_table/ballbar"]
+    assert len(cams) == 1 and cams[0].position is not None
+    assert cams[0].position[2] == pytest.approx(5 * R)  # above the circle, looking down
 
 
 @pytest.mark.parametrize("args, words", [

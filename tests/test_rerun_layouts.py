@@ -122,8 +122,11 @@ def test_every_view_shows_existing_entities_with_finite_data(
             assert any(read_text_log(path, e).texts for e in shown), view.name
         elif view.kind == "2D":
             assert all(read_images(path, e) for e in shown), view.name
-        elif view.kind == "3D":
-            assert read_transform_3d(path, f"{view.origin}/ram").t_ns.size > 100
+        elif view.kind == "3D":  # its moving boxes have poses, its fixed parts none
+            moving = [e for e in shown if "Transform3D:translation" in entities[e]]
+            assert moving, f"view {view.name!r}: nothing moves"
+            for e in moving:
+                assert read_transform_3d(path, e).t_ns.size > 100, (view.name, e)
         else:
             pytest.fail(f"unexpected view kind {view.kind}")
 

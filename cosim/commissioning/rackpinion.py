@@ -25,7 +25,7 @@ import math
 import time
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -43,6 +43,9 @@ from cosim.machine import OBJ_TENSION_TORQUE
 from cosim.scenario import GainsSection, Scenario
 from drivers.busload import PeriodicFrame, bus_load_percent
 from drivers.cia402 import OperationMode
+
+if TYPE_CHECKING:
+    from cosim.rerun_layouts import Scene3D  # rerun is loaded when a recording is made
 
 ENTITY = "/rackpinion/x"
 #: 1 (m/min)/mm in 1/s.
@@ -203,6 +206,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
     session = CommissioningSession(dsc, out_dir, entity=ENTITY, blueprint_images=images,
                                    total_sim_s=total, progress=progress)
     with session:
+        scene = _log_scene(session)
         plant = InstrumentedPlant(session.machine.plant, TRACES)
         session.master.plant = plant
         clock = session.master.clock
@@ -238,6 +242,7 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         if session.recorder is not None:
             _log_traces(session, traces, clock.tick_ns)
             _log_slave_torque(session, hold, n0)
+            _log_scene_poses(session, scene, traces, clock.tick_ns)
             for name, file in PLOTS.items():
                 if (out_dir / file).exists():
                     session.recorder.image(f"{ENTITY}/plots/{name}", out_dir / file)
@@ -264,6 +269,94 @@ def _log_traces(session: CommissioningSession, traces: dict[str, np.ndarray], ti
     for name in ("tr_x_scale", "tr_x_tool"):  # the views show these in µm
         session.recorder.series(f"{ENTITY}/daq/{name[3:]}_um", t, traces[name] * 1e6,
                                 name=name[3:], unit="µm")
+
+
+def _log_scene(session: CommissioningSession) -> Scene3D | None:
+    """The axis in 3D (:func:`cosim.rerun_layouts.rackpinion_scene`): the rail, the carriage
+    and the ram logged before the run; None without a recording."""
+    if session.recorder is None:
+        return None
+    from cosim.rerun_layouts import rackpinion_scene
+
+    scene = rackpinion_scene([ENTITY])
+    scene.log_static(session.recorder, "ram deflection: drawn magnified during the shaker test")
+    return scene
+
+
+def ram_tilt_quaternions(deflection_m: np.ndarray, factor: float,
+                         length_m: float) -> np.ndarray:
+    """The rotation about y of a ram hanging down ``length_m`` from its pivot that moves its
+    tip by ``factor × deflection_m`` along +x (clipped to ±``length_m``).
+
+    Parameters
+    ----------
+    deflection_m : numpy.ndarray
+        Tool-tip deflection, m, shape ``(n,)``.
+    factor : float
+        Magnification.
+    length_m : float
+        Ram length, pivot to tip, m.
+
+    Returns
+    -------
+    numpy.ndarray
+        Quaternions, scalar last, shape ``(n, 4)``.
+    """
+    tilt = -np.arcsin(np.clip(factor * np.asarray(deflection_m, dtype=np.float64) / length_m,
+                              -1.0, 1.0))
+    zero = np.zeros_like(tilt)
+    return np.column_stack([zero, np.sin(0.5 * tilt), zero, np.cos(0.5 * tilt)])
+
+
+def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None,
+                     traces: dict[str, np.ndarray], tick_ns: int) -> None:
+    """The poses of the axis in 3D, from the recorded signals.
+
+    The carriage: its translation along x is the carriage position
+    ``{ENTITY}/plant/table_position`` (m, not magnified) at
+    :data:`~cosim.rerun_layouts.SCENE_POSE_RATE_HZ`. The ram, hanging from the carriage's
+    underside: straight at the first recorded sample (its deflection is traced during the
+    shaker test only), then tilted so that its tip moves by the tool-tip deflection
+    ``x_tool − x_scale`` of the 8 kHz acquisition (``{ENTITY}/daq``, m) magnified by a round
+    factor (:func:`cosim.rerun_layouts.magnification`, the label says which), at
+    :data:`~cosim.rerun_layouts.RAM_POSE_RATE_HZ`.
+    """
+    r = session.recorder
+    if scene is None or r is None:
+        return
+    from cosim.rerun_layouts import (
+        RAM_DEFLECTION_SHOWN_M,
+        RAM_LENGTH_M,
+        RAM_POSE_RATE_HZ,
+        SCENE_POSE_RATE_HZ,
+        magnification,
+        pose_samples,
+    )
+
+    carriage = scene.box(f"{scene.origin}/carriage")
+    t = session.signals.t_ns
+    x = session.signals.values(f"{ENTITY}/plant/table_position")
+    keep = pose_samples(t, SCENE_POSE_RATE_HZ)
+    keep = keep[np.isfinite(x[keep])]
+    zero = np.zeros(keep.size)
+    r.ram_3d(carriage.entity, t[keep], np.column_stack([x[keep], zero, zero]))
+    n = len(traces["tr_x_tool"])
+    if n == 0 or t.size == 0:
+        return
+    # the acquisition's time stamps, as _log_traces logs them
+    t_daq = session.master.clock.time_ns - tick_ns * np.arange(n - 1, -1, -1, dtype=np.int64)
+    deflection = np.asarray(traces["tr_x_tool"]) - np.asarray(traces["tr_x_scale"])
+    keep = pose_samples(t_daq, RAM_POSE_RATE_HZ)
+    keep = keep[np.isfinite(deflection[keep]) & (t_daq[keep] > t[0])]
+    factor = magnification(float(np.max(np.abs(deflection[keep]), initial=0.0)),
+                           RAM_DEFLECTION_SHOWN_M)
+    t_ram = np.concatenate([t[:1], t_daq[keep]])
+    quat = ram_tilt_quaternions(np.concatenate([[0.0], deflection[keep]]), factor,
+                                RAM_LENGTH_M)
+    top = np.tile([0.0, 0.0, -carriage.half_size_m[2]], (t_ram.size, 1))
+    r.ram_3d(f"{carriage.entity}/ram", t_ram, top, quaternion_xyzw=quat)
+    r.label_3d(scene.label_entity, scene.label_position_m,
+               f"ram deflection (tool tip − scale) × {factor:g}")
 
 
 def _log_slave_torque(session: CommissioningSession, hold: PositionHold, n0: int) -> None:

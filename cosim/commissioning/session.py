@@ -25,7 +25,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
-from typing import Self
+from typing import Any, Self
 
 import numpy as np
 
@@ -117,6 +117,9 @@ class CommissioningSession:
     derived : sequence of DerivedSignal
         Further signals recorded each cycle, computed from the axis signals (e.g. the press
         brake's Y1/Y2 parallelism deviation).
+    extra_tabs : sequence of rerun.blueprint views or containers
+        Tabs of the saved blueprint after the machine type's own
+        (:func:`cosim.rerun_layouts.with_tabs`), for what the job logs besides its run.
 
     Attributes
     ----------
@@ -138,8 +141,9 @@ class CommissioningSession:
         total_sim_s: float,
         progress: bool = True,
         derived: Sequence[DerivedSignal] = (),
+        extra_tabs: Sequence[Any] = (),
     ) -> None:
-        from cosim.rerun_layouts import recording_layout  # rerun stays out of the master
+        from cosim.rerun_layouts import recording_layout, with_tabs  # rerun: not the master
 
         self.scenario = scenario
         self.out_dir = out_dir
@@ -178,9 +182,9 @@ class CommissioningSession:
             if scenario.output.rerun:
                 machine = entity.strip("/").split("/")[0]
                 # the machine type's layout: blueprint, display units, limits, states
-                layout = recording_layout(
+                layout = with_tabs(recording_layout(
                     scenario, [e for e, _ in self._axis_drives()], blueprint_images
-                )
+                ), extra_tabs)
                 self.recorder = RerunRecorder(
                     out_dir / "recording.rrd", app_id=f"feeddrive-{machine}",
                     blueprint=layout.blueprint,

@@ -26,13 +26,14 @@ as a single-axis machine's report reads them.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -61,6 +62,9 @@ from drivers.busload import PeriodicFrame, bus_load_percent
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import ExcitationPoint
 from drivers.measuring import Measurement
+
+if TYPE_CHECKING:
+    from cosim.rerun_layouts import Scene3D  # rerun is loaded when a recording is made
 
 #: Plot files per axis (``<stem>.png``, or ``<stem>_<axis>.png`` on a machine of several).
 PLOTS = {
@@ -264,12 +268,16 @@ def run_torque_axes(
         total_sim_s=planned_simulated_time_s(scenario), progress=progress,
     )
     with session:
+        scene = _log_scene(session, scenario)
         try:
             runs = _run_experiments(session, scenario)
         except BaseException as err:
             session.stop(err)
+            with contextlib.suppress(Exception):  # the poses up to the fault, if it can
+                _log_scene_poses(session, scene)
             raise
         session.stop()
+        _log_scene_poses(session, scene)
         result = _analyse(scenario, session, runs, out_dir, model, criteria)
         session.step_done("analysis and plots")
         if session.recorder is not None:
@@ -287,6 +295,38 @@ def run_torque_axes(
         (report or write_torque_axes_report)(result, out_dir)
         session.step_done("report")
     return result
+
+
+def _log_scene(session: CommissioningSession, sc: Scenario) -> Scene3D | None:
+    """The machine in 3D, for a machine type whose geometry is known (the ballscrew's,
+    :func:`cosim.rerun_layouts.ballscrew_scene`): its fixed parts and the table logged
+    before the run; None without one or without a recording."""
+    if session.recorder is None:
+        return None
+    from cosim.rerun_layouts import ballscrew_scene
+
+    scene = ballscrew_scene(sc, [session.entity])
+    if scene is not None:
+        scene.log_static(session.recorder, "table at its position (true scale)")
+    return scene
+
+
+def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None) -> None:
+    """The table's poses: its translation along x is the recorded table position
+    ``{entity}/plant/table_position`` (m, not magnified) at
+    :data:`~cosim.rerun_layouts.SCENE_POSE_RATE_HZ` (the first sample of each period), from
+    the first recorded sample on."""
+    if scene is None or session.recorder is None:
+        return
+    from cosim.rerun_layouts import SCENE_POSE_RATE_HZ, pose_samples
+
+    t = session.signals.t_ns
+    x = session.signals.values(f"{session.entity}/plant/table_position")
+    keep = pose_samples(t, SCENE_POSE_RATE_HZ)
+    keep = keep[np.isfinite(x[keep])]
+    zero = np.zeros(keep.size)
+    session.recorder.ram_3d(scene.box(f"{scene.origin}/table").entity, t[keep],
+                            np.column_stack([x[keep], zero, zero]))
 
 
 def _runs(session: CommissioningSession, sc: Scenario) -> list[AxisRun]:
