@@ -19,6 +19,7 @@ import numpy as np
 from cosim.errors import CosimError
 from drivers.frame_log import CandumpWriter, FrameLog
 from drivers.frame_pump import FramePump
+from drivers.virtual_bus import FrameTap
 
 if TYPE_CHECKING:
     from cosim.master import LockstepMaster
@@ -242,8 +243,8 @@ class BusTrace:
 
     The sniffer is one more bus on the same channel (a virtual bus peer, or one more socket
     on a SocketCAN interface), so the capture sees exactly what the nodes see. An in-process
-    sniffer records straight into the trace's :class:`~drivers.frame_log.FrameLog`
-    (:meth:`drivers.virtual_bus.FastVirtualBus.record_into`: no copy, no receive queue);
+    sniffer records straight into a :class:`~drivers.frame_log.FrameLog`
+    (:meth:`drivers.virtual_bus.FastVirtualBus.record`: no copy, no receive queue);
     any other sniffer is drained with non-blocking receives into the same log. Once per
     cycle (:meth:`drain`) the log goes, in this order:
 
@@ -285,12 +286,10 @@ class BusTrace:
         self._logger: CandumpWriter | can.Listener | None = None
         self.listeners = list(listeners or [])
         self.kept: FrameLog | None = FrameLog() if keep_frames else None
-        self.log = FrameLog()
-        self._pump = FramePump(self.log, self.kept)
-        record_into = getattr(sniffer, "record_into", None)
-        self._recorded = record_into is not None
-        if record_into is not None:
-            record_into(self.log)
+        self.log = FrameLog()  # filled from the sniffer's receive queue
+        self._pump = FramePump(self.kept)
+        record = getattr(sniffer, "record", None)
+        self._tap: FrameTap | None = record() if callable(record) else None
 
     def on_start(self, master: LockstepMaster | None) -> None:
         """Open the trace file."""
@@ -311,7 +310,8 @@ class BusTrace:
             logger is stopped, a text trace is cut back to its last whole line, and the
             frames that follow are still counted and handed to the listeners.
         """
-        if not self._recorded:
+        tap = self._tap
+        if tap is None:
             log = self.log
             recv = self.sniffer.recv
             while True:
@@ -319,14 +319,19 @@ class BusTrace:
                 if msg is None:
                     break
                 log.add_received(msg)
+        else:
+            log = tap.take()
         logger = self._logger
         try:
             if isinstance(logger, CandumpWriter):
-                self._pump.pump(self.listeners, logger, None)
+                self._pump.pump(log, self.listeners, logger, None)
             else:
-                self._pump.pump(self.listeners, None, logger)
+                self._pump.pump(log, self.listeners, None, logger)
         except OSError as err:
             self._log_failed(err)
+        finally:
+            if tap is not None:
+                tap.recycle(log)
 
     @property
     def count(self) -> int:

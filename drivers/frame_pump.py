@@ -20,8 +20,6 @@ class FramePump:
 
     Parameters
     ----------
-    log : FrameLog
-        The frames received since the last :meth:`pump`.
     kept : FrameLog or None
         Where the frames are kept for the recording (None: not kept).
 
@@ -32,16 +30,18 @@ class FramePump:
         write failed is counted too).
     """
 
-    def __init__(self, log: FrameLog, kept: FrameLog | None) -> None:
-        self.log = log
+    def __init__(self, kept: FrameLog | None) -> None:
         self.kept = kept
         self.count = 0
 
-    def pump(self, listeners: list[Any], writer: CandumpWriter | None, logger: Any) -> int:
-        """Hand every frame of the log on, then empty it; the number of frames.
+    def pump(self, log: FrameLog, listeners: list[Any], writer: CandumpWriter | None,
+             logger: Any) -> int:
+        """Hand every frame of ``log`` on, then empty it; the number of frames.
 
         Parameters
         ----------
+        log : FrameLog
+            The frames received since the last call.
         listeners : list
             :class:`BusLoadMeter` objects and other python-can listeners.
         writer : CandumpWriter or None
@@ -54,7 +54,6 @@ class FramePump:
         OSError
             From the trace file; everything else has had the frames, and the log is empty.
         """
-        log = self.log
         log.trim()  # a frame cut short by an interruption is not handed on
         n = len(log.ids)
         if n == 0:

@@ -10,6 +10,7 @@ modules :mod:`drivers.compiled` compiles.
 from __future__ import annotations
 
 import queue
+import threading
 import time
 from typing import Any
 
@@ -27,37 +28,55 @@ class FrameTap:
 
     It stands in the channel's list of receive queues like any peer's queue, so every sender
     on the channel delivers to it: :class:`FastVirtualBus` writes the frame's fields into
-    the log directly (no copy, no queue), python-can's own
+    the log directly (no copy, no queue, :meth:`add`), python-can's own
     :class:`~can.interfaces.virtual.VirtualBus` puts its copy (:meth:`put`). Nothing is ever
-    received from it: the log is read instead.
-
-    Parameters
-    ----------
-    log : FrameLog
-        Where the frames go.
+    received from it: the reader :meth:`take` s the log, which a lock keeps whole when the
+    senders run in other threads (a machine served in real time).
     """
 
-    def __init__(self, log: FrameLog) -> None:
-        self.log = log
+    def __init__(self) -> None:
+        self._log = FrameLog()
+        self._spare: FrameLog | None = FrameLog()
+        self._lock = threading.Lock()
+
+    def add(self, msg: can.Message, timestamp_s: float, channel: Any, is_rx: bool) -> None:
+        """Record ``msg`` as a receiver on ``channel`` gets it at ``timestamp_s`` (s)."""
+        with self._lock:
+            self._log.add(msg, timestamp_s, channel, is_rx)
 
     def put(self, msg: can.Message, block: bool = True, timeout: float | None = None) -> None:
         """Record a peer's copy of a frame (its timestamp and channel as the peer set them)."""
-        self.log.add(msg, msg.timestamp, msg.channel, True)
+        self.add(msg, msg.timestamp, msg.channel, True)
+
+    def take(self) -> FrameLog:
+        """The frames recorded since the last call; hand the log back with :meth:`recycle`
+        once it is read (the tap records into another one meanwhile)."""
+        spare = self._spare if self._spare is not None else FrameLog()
+        with self._lock:
+            log = self._log
+            self._log = spare
+        self._spare = None
+        return log
+
+    def recycle(self, log: FrameLog) -> None:
+        """Give a log :meth:`take` returned back, to be reused (it is emptied)."""
+        log.clear()
+        self._spare = log
 
     def get(self, block: bool = True, timeout: float | None = None) -> can.Message:
-        """Nothing to receive: always raises :class:`queue.Empty` (read :attr:`log`)."""
+        """Nothing to receive: always raises :class:`queue.Empty` (read :meth:`take`)."""
         raise queue.Empty
 
     def get_nowait(self) -> can.Message:
-        """Nothing to receive: always raises :class:`queue.Empty` (read :attr:`log`)."""
+        """Nothing to receive: always raises :class:`queue.Empty` (read :meth:`take`)."""
         raise queue.Empty
 
     def qsize(self) -> int:
-        """0: the frames are in :attr:`log`."""
+        """0: the frames are taken with :meth:`take`."""
         return 0
 
     def empty(self) -> bool:
-        """True: the frames are in :attr:`log`."""
+        """True: the frames are taken with :meth:`take`."""
         return True
 
 
@@ -111,13 +130,13 @@ class FastVirtualBus(VirtualBus):
             self.queue = rx  # type: ignore[assignment]
             self.channel.append(self.queue)
 
-    def record_into(self, log: FrameLog) -> None:
+    def record(self) -> FrameTap:
         """Make this bus a listen-only recorder: every frame on the channel from now on goes
-        into ``log`` (through a :class:`FrameTap` in place of this bus's receive queue), and
-        the frames already queued are moved there first. :meth:`recv` then returns None."""
+        to the returned :class:`FrameTap` (in place of this bus's receive queue), the frames
+        already queued first. :meth:`recv` then returns None."""
         with channels_lock:
             old = self.queue
-            tap = FrameTap(log)
+            tap = FrameTap()
             try:
                 self.channel[self.channel.index(old)] = tap  # type: ignore[call-overload]
             except ValueError:
@@ -125,9 +144,11 @@ class FastVirtualBus(VirtualBus):
             self.queue = tap  # type: ignore[assignment]
         while True:
             try:
-                log.add_received(old.get_nowait())
+                msg = old.get_nowait()
             except queue.Empty:
                 break
+            tap.add(msg, msg.timestamp, msg.channel, msg.is_rx)
+        return tap
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """Receive a frame; ``timeout=0`` is the lockstep poll.
@@ -162,7 +183,7 @@ class FastVirtualBus(VirtualBus):
             if bus_queue is own and not self.receive_own_messages:
                 continue
             if isinstance(bus_queue, FrameTap):  # a recorder: the fields, not a copy
-                bus_queue.log.add(msg, timestamp, self.channel_id, bus_queue is not own)
+                bus_queue.add(msg, timestamp, self.channel_id, bus_queue is not own)
                 continue
             target = copy_frame(msg, timestamp, self.channel_id, bus_queue is not own)
             try:

@@ -89,9 +89,8 @@ def test_the_in_process_bus_records_into_a_tap_what_a_queue_would_receive() -> N
         early = can.Message(timestamp=0.25, arbitration_id=0x080, data=b"",
                             is_extended_id=False)
         sender.send(early)
-        log = FrameLog()
-        recorder.record_into(log)
-        assert isinstance(recorder.queue, FrameTap)
+        tap = recorder.record()
+        assert isinstance(recorder.queue, FrameTap) and recorder.queue is tap
         assert recorder.recv(0.0) is None  # the frames are in the log
         frames = [can.Message(timestamp=0.25 + k * 1e-3, arbitration_id=0x181 + k,
                               data=bytes([k] * (k % 9)), is_extended_id=False)
@@ -102,12 +101,21 @@ def test_the_in_process_bus_records_into_a_tap_what_a_queue_would_receive() -> N
                                is_extended_id=True))
         got_q = [queued.recv(0.0) for _ in range(7)]
         assert queued.recv(0.0) is None
+        log = tap.take()
         assert len(log) == 7
         for i, want in enumerate(got_q):
             assert want is not None
             assert log.message(i).equals(want, timestamp_delta=0.0, check_channel=True,
                                          check_direction=True)
         assert plain.recv(0.0) is not None  # plain saw the sender's frames as ever
+        tap.recycle(log)  # handed back empty: the tap records into it after the next take
+        sender.send(early)
+        again = tap.take()
+        assert len(again) == 1 and len(log) == 0
+        tap.recycle(again)
+        sender.send(early)
+        third = tap.take()
+        assert third is log and len(third) == 1  # two logs, taken in turn
     finally:
         for b in (sender, queued, recorder, plain):
             b.shutdown()
@@ -143,12 +151,42 @@ def test_the_load_meter_counts_a_log_as_it_counts_messages() -> None:
 
 
 def test_a_tap_is_never_received_from() -> None:
-    tap = FrameTap(FrameLog())
+    tap = FrameTap()
     with pytest.raises(queue.Empty):
         tap.get_nowait()
     with pytest.raises(queue.Empty):
         tap.get(timeout=1.0)  # at once, not after the timeout
     assert tap.qsize() == 0 and tap.empty()
+
+
+def test_a_tap_keeps_every_frame_whole_with_senders_in_other_threads() -> None:
+    """A machine served in real time sends from its own thread while the trace takes the
+    log: every frame arrives once and whole."""
+    import threading
+
+    tap = FrameTap()
+    n_threads, n_frames = 3, 2000
+    msg = can.Message(arbitration_id=0x181, data=bytes(8), is_extended_id=False)
+
+    def send(k: int) -> None:
+        for i in range(n_frames):
+            tap.add(msg, k + i * 1e-6, "cosim", True)
+
+    threads = [threading.Thread(target=send, args=(k,)) for k in range(n_threads)]
+    for t in threads:
+        t.start()
+    seen = 0
+    while any(t.is_alive() for t in threads) or seen < n_threads * n_frames:
+        log = tap.take()
+        assert len(log.timestamps) == len(log.ids) == len(log.ends) == len(log)
+        assert len(log.data) == 8 * len(log)
+        seen += len(log)
+        tap.recycle(log)
+        if seen > n_threads * n_frames:
+            break
+    for t in threads:
+        t.join(10)
+    assert seen == n_threads * n_frames
 
 
 def test_a_frame_cut_short_by_an_interruption_is_dropped_whole() -> None:
