@@ -12,10 +12,10 @@ plant:
   tool-tip compliance peak, the decoupled tool-tip-only mode aside);
 * the **FRF** is the tool-tip accelerance of the same loop by the paper's two LFTs
   (:func:`closed_loop_frf` with continuous controllers, so that it is exactly the state
-  space's), on the commissioning's grid (25–100 Hz, 0.1 Hz) and band (25–100 Hz), fitted as
+  space's), on the commissioning's grid (25–100 Hz, 0.1 Hz) and band (25–100 Hz), fitted
   as the commissioning calls it, ``fit_modes(frf, (25, 100), 2, frf_kind="accelerance")``,
-  once with ``order="stabilised"`` (the order from the stabilisation diagram) and once with
-  the default ``order="minimal"`` (the two modes and the residual terms);
+  once with ``order="stabilised"`` (the default: further poles as the FRF supports them)
+  and once with ``order="minimal"`` (the two modes and the residual terms);
 * **sdypy-EMA** (optional) gets the same accelerance: ``EMA.Model(frf, freq, 25, 100,
   pol_order_high=60, frf_form="accelerance")``, ``get_poles(method="lscf")`` and
   ``select_closest_poles`` (its non-interactive selection from the stabilisation chart)
@@ -26,6 +26,8 @@ plant:
 The table gives, per plant, the true and fitted f and ζ, the errors (Δf in %, Δζ in
 percentage points), the model order the fit chose, and the distance of the nearest servo
 mode from the structural one; then max and median of |Δf| and |Δζ| for each fit.
+``benchmarks/modal_fit_noise.py`` runs the same plants and fits on simulated noisy H1
+measurements.
 
     .venv/bin/python benchmarks/modal_fit_accuracy.py [--plants 50] [--seed 7]
         [--no-ema] [--ema-order 60] [--reference-fit FILE]
@@ -294,8 +296,7 @@ def main(argv: list[str] | None = None) -> int:
         except ImportError:
             print("sdypy-EMA is not installed (pip install sdypy-EMA): its columns are "
                   "skipped")
-    # the second column: another fit_modes, by default the minimal order (the default of
-    # fit_modes, which the commissioning uses)
+    # the second column: another fit_modes, by default the minimal order
     ref = load_reference_fit(args.reference_fit) if args.reference_fit else _minimal
 
     cases = accuracy_cases(args.plants, args.seed)

@@ -81,7 +81,7 @@ def test_fit_recovers_the_closed_loop_eigenvalue(i: int) -> None:
 
 def test_default_plant_at_low_gain_matches_the_continuous_poles() -> None:
     """Kp 0.5 (servo modes at 40–42 Hz, ζ ~ 38 %): the fitted 35 Hz mode is the continuous
-    closed loop's 35.66 Hz, 3.20 % (the minimal order, the default, gives 3.11 %)."""
+    closed loop's 35.66 Hz, 3.20 % (the minimal order gives 3.11 %)."""
     c = rm.ControllerSettings(Kp=0.5, sampled=False)
     want = min(rm.closed_loop_modes(c=c), key=lambda x: abs(x.f_Hz - 35.7))
     frf = rm.tool_tip_compliance(c=c)

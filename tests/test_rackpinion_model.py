@@ -322,7 +322,10 @@ def test_a_mode_table_override_moves_the_tool_tip_mode() -> None:
     before = ram_mode(rm.tool_tip_modes())
     after = ram_mode(rm.tool_tip_modes(p))
     assert after.f_Hz / before.f_Hz == pytest.approx(math.sqrt(1.2), rel=2e-3)
-    assert after.f_Hz == pytest.approx(39.12, abs=0.01)
+    # the fit of the model's FRF is the closed-loop eigenvalue (39.154 Hz) within 0.05 %
+    (eig,) = [m for m in rm.closed_loop_modes(p) if 33.5 < m.f_Hz < 45.0]
+    assert eig.f_Hz == pytest.approx(39.15, abs=0.01)
+    assert after.f_Hz == pytest.approx(eig.f_Hz, rel=5e-4)
     assert after.zeta > before.zeta
     by_hand = ram_mode(rm.tool_tip_modes(rm.RackPinionParameters(modes=(ram, rm.DEFAULT_MODES[1]))))
     assert after.f_Hz == by_hand.f_Hz and after.zeta == by_hand.zeta
