@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import csv
 import math
+import multiprocessing
 import os
 import time
 from collections.abc import Sequence
@@ -172,7 +173,9 @@ def run_ballbar_sweep(scenario: str, params: Sequence[Any], out_dir: Path, *,
     if workers == 1:
         rows = [run_ballbar_point(*t) for t in tasks]
     else:
-        with ProcessPoolExecutor(workers) as pool:
+        # spawned workers, as the commissioning sweep's (no copy of this process's threads)
+        with ProcessPoolExecutor(workers,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
             rows = list(pool.map(run_ballbar_point, *zip(*tasks, strict=True)))
     result = BallbarSweepResult(names, rows, time.perf_counter() - t0, workers)
     write_ballbar_table(result, out_dir)
