@@ -176,7 +176,10 @@ def test_realtime_cnc_stops_the_axis_when_a_drive_falls_silent(tmp_path: Path) -
     assert not result.ok and not result.stopped_by_error  # the axis was stopped on purpose
     assert "heartbeat of drive node 1 lost" in s["error"]
     assert s["heartbeats_lost"] == [1]
-    assert s["late_cycles"] >= 250 and s["missing_tpdos"] >= 2 * 250
+    # Late from the stop until the consumer's 300 ms run out after the drive's last
+    # heartbeat (every 100 ms), which came 0..100 ms before the stop: 200..300 cycles. Where
+    # in that window depends on how late the stopping thread saw the 400th SYNC.
+    assert s["late_cycles"] >= 190 and s["missing_tpdos"] >= 2 * 190
     assert s["realtime"]["cycles"] == s["cycles"]
 
 
