@@ -279,9 +279,10 @@ def test_ten_simulated_minutes_keep_the_memory_flat(rerun: bool, tmp_path: Path)
             try:
                 st = _status(proc.pid)
                 size = path.stat().st_size if path.exists() else 0
-            except (OSError, KeyError):  # the process is ending
+                sample = (size, st["VmRSS"], st["VmHWM"])
+            except (OSError, KeyError):  # the process is ending: a zombie has no VmRSS
                 break
-            samples.append((size, st["VmRSS"], st["VmHWM"]))
+            samples.append(sample)
             time.sleep(0.2)
         assert proc.wait(timeout=300) == 0, proc.stderr.read().decode()  # type: ignore[union-attr]
     finally:
