@@ -681,3 +681,62 @@ def bar_plot(
     """
     _check_png(path_png)
     return _save(bar_figure(labels, values, title, **options), path_png, dpi)
+
+
+# ----------------------------------------------------------------------------- Nyquist
+def nyquist_figure(
+    loops: Sequence[tuple[str, Frf]],
+    ms_limit: float | None = None,
+    title: str = "",
+    *,
+    styles: Sequence[Mapping[str, Any] | None] | None = None,
+    figsize_in: tuple[float, float] = (7.5, 6.5),
+) -> Figure:
+    """Open loops ``L`` in the complex plane around −1, with the circle a loop must stay
+    outside to keep its maximum sensitivity below ``ms_limit`` (centre −1, radius 1/Ms).
+
+    Parameters
+    ----------
+    loops : sequence of (str, Frf)
+        Legend label and open loop (its first output).
+    ms_limit : float, optional
+        The Ms bound; its circle is drawn and named.
+    title : str
+        Figure title.
+    styles : sequence of mapping, optional
+        Line keywords per loop (``color``, ``ls``, ...).
+    figsize_in : (float, float)
+        Figure size, inches.
+    """
+    fig = _new_figure(figsize_in)
+    ax = fig.add_subplot(1, 1, 1)
+    for k, (label, frf) in enumerate(loops):
+        H = frf.H if frf.H.ndim == 1 else frf.H[:, 0]
+        style = dict((styles[k] if styles and k < len(styles) else None) or {})
+        ax.plot(H.real, H.imag, label=label, lw=style.pop("lw", 1.4), **style)
+    ax.plot([-1.0], [0.0], "k+", ms=12, mew=2, label="−1")
+    if ms_limit is not None:
+        phi = np.linspace(0.0, 2.0 * np.pi, 361)
+        r = 1.0 / ms_limit
+        ax.plot(-1.0 + r * np.cos(phi), r * np.sin(phi), color="tab:red", ls="--",
+                label=f"Ms = {ms_limit:g} (radius 1/Ms about −1)")
+    ax.set_xlim(-3.0, 1.5)
+    ax.set_ylim(-2.5, 2.0)
+    ax.set_aspect("equal")
+    ax.axhline(0.0, color="0.7", lw=0.8)
+    ax.axvline(0.0, color="0.7", lw=0.8)
+    ax.set_xlabel("Re L")
+    ax.set_ylabel("Im L")
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="upper left", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def nyquist_plot(path_png: str | Path, loops: Sequence[tuple[str, Frf]],
+                 ms_limit: float | None = None, title: str = "", *, dpi: int = 110,
+                 **options: Any) -> Path:
+    """:func:`nyquist_figure` written to ``path_png``; returns it."""
+    _check_png(path_png)
+    return _save(nyquist_figure(loops, ms_limit, title, **options), path_png, dpi)

@@ -58,6 +58,7 @@ from cosim.commissioning.torque_axes_report import write_torque_axes_report
 from cosim.commissioning.verdict import Verdict, at_most, bus_fit_of
 from cosim.errors import ScenarioError
 from cosim.scenario import ChirpSection, Scenario
+from cosim.scenario_sections import MoveSection
 from drivers.busload import PeriodicFrame, bus_load_percent
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import ExcitationPoint
@@ -329,7 +330,8 @@ def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None) -> No
                             np.column_stack([x[keep], zero, zero]))
 
 
-def _runs(session: CommissioningSession, sc: Scenario) -> list[AxisRun]:
+def axis_runs(session: CommissioningSession, sc: Scenario) -> list[AxisRun]:
+    """One :class:`AxisRun` per ``[[axes]]`` entry, in its order."""
     machine = sc.machine.name
     return [
         AxisRun(index=i, name=ax.name, entity=f"/{machine}/{ax.name}",
@@ -340,7 +342,7 @@ def _runs(session: CommissioningSession, sc: Scenario) -> list[AxisRun]:
 
 def _run_experiments(session: CommissioningSession, sc: Scenario) -> list[AxisRun]:
     ex = sc.experiments
-    runs = _runs(session, sc)
+    runs = axis_runs(session, sc)
     session.cnc.per_drive_hold = len(runs) > 1
     # 1-2: bring-up in CST, mechanics FRF with a torque chirp, axis by axis.
     session.configure(OperationMode.CST)
@@ -367,16 +369,17 @@ def _run_experiments(session: CommissioningSession, sc: Scenario) -> list[AxisRu
             session.step_done(f"active-damping FRF {r.name}")
     # 4: point-to-point move under the CNC position loop, active damping kept on.
     for r in runs:
-        r.move = _run_move(session, sc, r, runs)
+        r.move = run_move(session, sc, r, runs)
         session.step_done(f"move {r.name}")
     return runs
 
 
-class _HoldOthers:
+class HoldOthers:
     """Per-drive targets: the moving axis from its position loop, every other axis held at
     its position by a P loop of the same gain (CSV velocities, m/s)."""
 
-    def __init__(self, session: CommissioningSession, moving: int, loop: PositionLoop,
+    def __init__(self, session: CommissioningSession, moving: int,
+                 loop: Callable[[int, AxisActuals], float],
                  Kv_1_s: float, feedback: str) -> None:
         self.axes = session.cnc.axes
         self.moving = moving
@@ -398,8 +401,11 @@ class _HoldOthers:
         return tuple(out)
 
 
-def _run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
-              runs: list[AxisRun]) -> dict[str, Any]:
+def run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
+             runs: list[AxisRun]) -> dict[str, Any]:
+    """The point-to-point move of ``[experiments.move]`` on axis ``r`` under the CNC
+    position loop (every other axis held): time, position, demand, following error,
+    profile, start and start time."""
     mv = sc.experiments.move
     cnc = session.cnc
     session.run(5)  # settle the actual values after the FRF
@@ -415,7 +421,7 @@ def _run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
     if len(runs) == 1:
         program: Callable[[int, Any], float | tuple[float, ...]] = loop
     else:
-        program = _HoldOthers(session, r.index, loop, mv.Kv_1_s, mv.position_feedback)
+        program = HoldOthers(session, r.index, loop, mv.Kv_1_s, mv.position_feedback)
     t0_s = t0 * 1e-9
     at = profile.at
 
@@ -442,6 +448,28 @@ def _run_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
             "demand_m": signal(f"{e}/position_demand")[n0:].copy(),
             "following_error_m": signal(f"{e}/following_error")[n0:].copy(),
             "profile": profile, "start_m": start, "t0_ns": t0}
+
+
+def move_figures(move: dict[str, Any], spec: MoveSection) -> dict[str, Any]:
+    """The figures of a move (:func:`run_move`'s result) made to ``spec``: the largest
+    recorded following error, the settling time after the profile, the overshoot, m/s."""
+    t, x = move["t_s"], move["x_m"]
+    prof: JerkLimitedProfile = move["profile"]
+    target = move["start_m"] + spec.distance_m
+    return {
+        # the recorded following error (the recording's /{machine}/{axis}/following_error)
+        "max_following_error_m": peak_error(t, move["following_error_m"]),
+        "settling_time_s": settling_time(t, x, target, spec.settle_tolerance_m,
+                                         prof.duration_s),
+        "settle_tolerance_m": spec.settle_tolerance_m,
+        "dwell_s": spec.dwell_s,
+        "overshoot_m": overshoot(x, move["start_m"], target),
+        "distance_m": spec.distance_m,
+        "Kv_1_s": spec.Kv_1_s,
+        "feedforward": spec.feedforward,
+        "profile_duration_s": prof.duration_s,
+        "position_feedback": spec.position_feedback,
+    }
 
 
 def _closest(modes: list[Mode], wn_guess: float) -> Mode:
@@ -486,23 +514,7 @@ def _analyse_axis(sc: Scenario, r: AxisRun) -> tuple[dict[str, Any], dict[str, A
         fits["active_damping"] = fit_ad
         rms["active_damping"] = fit_ad.rms_log_error
 
-    mv = r.move
-    t, x = mv["t_s"], mv["x_m"]
-    prof: JerkLimitedProfile = mv["profile"]
-    target = mv["start_m"] + ex.move.distance_m
-    measured["move"] = {
-        # the recorded following error (the recording's /{machine}/{axis}/following_error)
-        "max_following_error_m": peak_error(t, mv["following_error_m"]),
-        "settling_time_s": settling_time(t, x, target, ex.move.settle_tolerance_m,
-                                         prof.duration_s),
-        "settle_tolerance_m": ex.move.settle_tolerance_m,
-        "dwell_s": ex.move.dwell_s,
-        "overshoot_m": overshoot(x, mv["start_m"], target),
-        "distance_m": ex.move.distance_m,
-        "Kv_1_s": ex.move.Kv_1_s,
-        "profile_duration_s": prof.duration_s,
-        "position_feedback": ex.move.position_feedback,
-    }
+    measured["move"] = move_figures(r.move, ex.move)
     measured["fits"] = {
         "mechanics_band_Hz": list(band_m),
         "velocity_loop_band_Hz": list(band_v),
@@ -510,7 +522,7 @@ def _analyse_axis(sc: Scenario, r: AxisRun) -> tuple[dict[str, Any], dict[str, A
         "rms_log_error": rms,
     }
     measured["feed_constant_m"] = r.feed_m
-    return measured, {"frfs": frfs, "fits": fits, "move": mv}
+    return measured, {"frfs": frfs, "fits": fits, "move": r.move}
 
 
 def _bus_section(sc: Scenario, session: CommissioningSession) -> tuple[dict[str, Any], Any,
