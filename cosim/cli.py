@@ -381,6 +381,32 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
     return _finished(folder, EXIT_RUNTIME if result.stopped_by_error else EXIT_CHECK_FAILED)
 
 
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from cosim.analysis.loop_tuning import MarginBounds, TuningError
+    from cosim.commissioning.tuning import TuneOptions
+    from cosim.errors import ScenarioError
+    from cosim.machines import load_machine, run_tuning
+
+    scenario = load_machine(args.scenario, args.set)
+    try:  # the bounds are checked before anything runs (exit code 2)
+        options = TuneOptions(
+            loop=args.loop,
+            bounds=MarginBounds(pm_deg=args.pm, gm_dB=args.gm, ms=args.ms),
+            max_load_peak=10.0 ** (args.peak / 20.0),
+            max_position_peak=10.0 ** (args.position_peak / 20.0),
+            integral_ratio=args.integral_ratio,
+        )
+    except TuningError as err:
+        raise ScenarioError(str(err)) from None
+    out = Path(args.out) if args.out else Path("results") / f"{scenario.machine.name}-tune"
+    with _run_folder(args, out, "tune", scenario) as folder:
+        result = run_tuning(scenario, out, options, progress=not args.no_progress)
+    from cosim.commissioning.tuning_report import tuning_text
+
+    print(tuning_text(result))
+    return _finished(folder, EXIT_OK if result.ok else EXIT_CHECK_FAILED)
+
+
 def _plant_outputs(machine: object) -> list[str]:
     """The load and motor outputs of every drive of ``machine`` (for summary.json): the ports
     its machine file names."""
@@ -647,6 +673,40 @@ def build_parser() -> argparse.ArgumentParser:
     from cosim.drive_check import register as register_drive_check
 
     register_drive_check(sub)
+
+    tune = sub.add_parser(
+        "tune", help="tune the velocity and position loops from measured FRFs",
+        epilog=_EPILOG,
+        description="Measure the velocity loop's plant over the bus (a torque chirp by the "
+        "drive's measuring function), propose the velocity PI, acceleration feedback and the "
+        "CNC's position gain Kv of the highest crossover within the margins, confirm them in "
+        "a second run with the gains written by SDO, and write report.md, summary.json and, "
+        "when confirmed, gains.toml and a DCF and concise DCF per drive.",
+    )
+    tune.add_argument("scenario", help="shipped machine (ballscrew, xy_table) or the path of "
+                      "a machine file (TOML) of servo axes")
+    tune.add_argument("--loop", choices=("velocity", "position", "both"), default="both",
+                      help="what to tune (position: keep the machine file's velocity gains; "
+                      "default both)")
+    tune.add_argument("--pm", type=float, default=45.0, metavar="DEG",
+                      help="least phase margin, degrees (default 45)")
+    tune.add_argument("--gm", type=float, default=6.0, metavar="DB",
+                      help="least gain margin, dB (default 6)")
+    tune.add_argument("--ms", type=float, default=2.0, metavar="MAX",
+                      help="largest maximum sensitivity max|1/(1+L)| (default 2, 6 dB)")
+    tune.add_argument("--peak", type=float, default=1.0, metavar="DB",
+                      help="largest resonance peak of the load velocity over the velocity "
+                      "set-point in closed loop, dB (default 1)")
+    tune.add_argument("--position-peak", type=float, default=0.4, metavar="DB",
+                      help="largest peak of the closed position loop, dB (default 0.4)")
+    tune.add_argument("--integral-ratio", type=float, default=None, metavar="R",
+                      help="set the velocity PI's integral corner Ki/Kp to crossover / R "
+                      "(default: keep the machine file's Ki/Kp)")
+    tune.add_argument("--out", help=_out_help("results/<machine>-tune"))
+    tune.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                      help="override a scenario or plant value by dotted name (repeatable)")
+    tune.add_argument("--no-progress", action="store_true", help="no progress bar")
+    tune.set_defaults(func=_cmd_tune)
 
     build = sub.add_parser("build-fmus", help="build the plant FMUs", epilog=_EPILOG)
     build.add_argument("--out", default=None,

@@ -63,8 +63,9 @@ TOOL_FILES = frozenset({
     SUMMARY, "report.md", "recording.rrd", "signals.arrow", "signals.npz", "bus.log",
     "table.csv", "table.md",
     "P_identified.uff", "replay.json", "points", "signals", RESERVE,
+    "gains.toml", "measurement", "confirmation", "traces.npz",
 })
-TOOL_SUFFIXES = (".png", ".nc")
+TOOL_SUFFIXES = (".png", ".nc", ".dcf", ".cdcf")
 
 #: The values of ``summary.json``'s ``status``.
 STATUSES = ("running", "complete", "interrupted", "failed")

@@ -138,9 +138,13 @@ class LoopMargins:
     pm_deg : float
         Smallest phase margin over the gain crossovers, degrees (NaN: no crossover).
     crossover_Hz : float
-        Highest gain crossover ``|L| = 1``, Hz (a loop whose ``|L|`` dips below 1 at an
-        anti-resonance and rises again crosses several times; ``pm_deg`` is the least over
-        all of them).
+        Highest gain crossover, where ``|L|`` falls through 1, Hz (a loop whose ``|L|`` dips
+        below 1 at an anti-resonance and rises again crosses several times; ``pm_deg`` is
+        the least over all of them).
+    first_crossover_Hz : float
+        Lowest gain crossover, Hz: up to it ``|L| > 1`` from the lowest frequency of the
+        band on (the band where the loop rejects disturbances and tracks); NaN when ``|L|``
+        is below 1 at the bottom of the band.
     gm_dB : float
         Smallest gain margin over the phase crossovers with ``|L| < 1``, dB (inf: none in
         the band and ``|L|`` below 1 at its top).
@@ -164,6 +168,7 @@ class LoopMargins:
 
     pm_deg: float
     crossover_Hz: float
+    first_crossover_Hz: float
     gm_dB: float
     phase_crossover_Hz: float
     ms: float
@@ -241,13 +246,17 @@ def loop_margins(f_Hz: ArrayLike, L: ArrayLike) -> LoopMargins:
     phase = phase - _TWO_PI * math.ceil(phase[0] / _TWO_PI)
     pm = math.nan
     wc = math.nan
+    w_first = math.nan
     for i in _crossings(db, 0.0):
         # On the unwrapped phase, not modulo 360°: a loop whose phase has gone round past
         # −180° (a delay, a resonance) has a negative margin there, not a wrapped one.
         margin = math.degrees(_interp_at(int(i), db, 0.0, phase)) + 180.0
         if not margin >= pm:
             pm = margin if math.isnan(pm) else min(pm, margin)
-        wc = math.exp(_interp_at(int(i), db, 0.0, logf))  # the last one wins
+        if db[i] > 0.0:  # |L| falls through 1 here
+            wc = math.exp(_interp_at(int(i), db, 0.0, logf))  # the last one wins
+            if math.isnan(w_first) and db[0] > 0.0:
+                w_first = wc
     gm = math.inf
     wpc = math.nan
     lo = math.floor(np.min(phase) / _TWO_PI) - 1
@@ -268,7 +277,8 @@ def loop_margins(f_Hz: ArrayLike, L: ArrayLike) -> LoopMargins:
     T = np.abs(Lc * S)
     below = np.flatnonzero(T < 1.0 / math.sqrt(2.0))
     bw = float(f[below[0]]) if below.size and below[0] > 0 else math.nan
-    return LoopMargins(pm_deg=pm, crossover_Hz=wc, gm_dB=float(gm), phase_crossover_Hz=wpc,
+    return LoopMargins(pm_deg=pm, crossover_Hz=wc, first_crossover_Hz=w_first,
+                       gm_dB=float(gm), phase_crossover_Hz=wpc,
                        ms=float(np.abs(S[j])), ms_Hz=float(f[j]), bandwidth_Hz=bw,
                        mt=float(np.max(T)),
                        top_gain_dB=float(db[-1]), band_Hz=(float(f[0]), float(f[-1])))
@@ -522,7 +532,11 @@ class PiProposal:
 
 
 def _slack(m: LoopMargins, b: MarginBounds) -> float:
-    """A continuous measure that is >= 0 iff the bounds hold (degrees-ish scale)."""
+    """A continuous measure that is >= 0 iff the bounds hold (degrees-ish scale) and the
+    loop gain is above 1 at the bottom of the band (a loop that does not track there is no
+    design)."""
+    if not math.isfinite(m.first_crossover_Hz):
+        return -90.0
     pm = m.pm_deg - b.pm_deg if math.isfinite(m.pm_deg) else -90.0
     gm = (m.gm_dB - b.gm_dB) * 5.0 if math.isfinite(m.gm_dB) else 90.0
     ms = (b.ms - m.ms) * 100.0
@@ -550,6 +564,7 @@ def _boundary(g: Callable[[float], float], grid: NDArray[np.float64]) -> float |
 OBJECTIVES: dict[str, Callable[[PiProposal], float]] = {
     "bandwidth": lambda p: p.load_bandwidth_Hz,
     "crossover": lambda p: p.margins.crossover_Hz,
+    "first_crossover": lambda p: p.margins.first_crossover_Hz,
 }
 
 

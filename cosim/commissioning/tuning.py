@@ -82,6 +82,8 @@ from drivers.firmware_api import ExcitationPoint
 from drivers.measuring import Measurement
 from drivers.unit_scaling import GAIN_SUBINDEX
 
+#: The confirmation run's raw traces (:func:`write_traces`), in its folder.
+TRACES_FILE = "traces.npz"
 #: Which loops ``--loop`` tunes.
 LOOPS = ("velocity", "position", "both")
 #: The acceleration-feedback gains tried, in units of the machine file's 1/ω0.
@@ -147,7 +149,7 @@ class TuneOptions:
 
     def velocity_design(self, sc: Scenario) -> dict[str, Any]:
         """The keywords of :func:`~cosim.analysis.loop_tuning.tune_velocity_pi` for ``sc``."""
-        kw: dict[str, Any] = {"max_load_peak": self.max_load_peak, "objective": "crossover"}
+        kw: dict[str, Any] = {"max_load_peak": self.max_load_peak, "objective": "first_crossover"}
         if self.integral_ratio is None:
             g = sc.drive.gains
             kw["integral_corner_rad_s"] = g.Ki / g.Kp if g.Kp > 0 else 0.0
@@ -185,6 +187,10 @@ class AxisTuning:
     step: dict[str, float] = dataclasses.field(default_factory=dict)
     move: dict[str, Any] = dataclasses.field(default_factory=dict)
     frfs: dict[str, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)
+    #: Why no design was proposed (the bounds cannot be met), else empty.
+    error: str = ""
+    #: The confirmation run's raw traces (``traces.npz``), by name.
+    traces: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
 
 def _drive_loop(sc: Scenario) -> DriveLoop:
@@ -250,14 +256,13 @@ def _file_gains(sc: Scenario, has_acceleration: bool) -> dict[str, float]:
 def _velocity_chirp_amplitude(plant: LoopPlant, L: np.ndarray, Kp: float, Ki: float,
                               drive: DriveLoop, sc: Scenario) -> float:
     """The velocity-set-point chirp amplitude whose torque, predicted ``|K/(1 + L)|`` at its
-    peak, is :data:`CHIRP_TORQUE_SHARE` of the torque limit, velocity units; at least the
-    machine file's ``experiments.velocity_loop.amplitude``. A loud chirp keeps the motor's
-    high-frequency motion many encoder increments wide, so the quantised feedback measures
-    the loop's linear gain."""
+    peak, is :data:`CHIRP_TORQUE_SHARE` of the torque limit, velocity units (the machine
+    file's ``experiments.velocity_loop.amplitude`` is for its own gains). A chirp as loud as
+    the torque allows keeps the motor's high-frequency motion many encoder increments wide,
+    so that the quantised feedback measures the loop's linear gain, and never saturates."""
     K = controller_response(Kp, Ki, drive, plant.f_Hz, plant.tick_s)
     peak = float(np.max(np.abs(K / (1.0 + L))))
-    amp = CHIRP_TORQUE_SHARE * sc.drive.gains.torque_limit_Nm / peak
-    return max(sc.experiments.velocity_loop.amplitude, amp)
+    return CHIRP_TORQUE_SHARE * sc.drive.gains.torque_limit_Nm / peak
 
 
 def _load_response(m: Measurement, band: tuple[float, float],
@@ -457,6 +462,10 @@ def _confirmation_run(sc: Scenario, out_dir: Path, progress: bool, tunings: list
             r.velocity_loop = m
             L = loop_from_closed_loop(m.excitation, m.signals["torque_Nm"], p.Kp, p.Ki, drive,
                                       m.tick_s, band, _nperseg(m, ex.velocity_loop.duration_s))
+            t.traces.update({"velocity_excitation": m.excitation,
+                             "velocity_torque_Nm": m.signals["torque_Nm"],
+                             "velocity_v_load": m.signals["v_load_m_s"],
+                             "tick_s": np.array(m.tick_s)})
             t.confirmed = loop_margins(L.f_Hz, L.H)
             t.confirmed_load_bw, t.confirmed_load_peak = _load_response(
                 m, band, ex.velocity_loop.duration_s)
@@ -492,6 +501,8 @@ def _confirmation_run(sc: Scenario, out_dir: Path, progress: bool, tunings: list
             session.run(math.ceil((dur + 0.2) / cycle_s),
                         _program(session, r, runs, chirp, t.Kv_1_s, mv.position_feedback))
             d, x = np.asarray(chirp.demand), np.asarray(chirp.actual)
+            t.traces.update({"position_demand_m": d, "position_actual_m": x,
+                             "cycle_s": np.array(cycle_s)})
             Lp = loop_from_tracking(d, x, cycle_s, POSITION_BAND_HZ, round(1.0 / cycle_s))
             t.Kv_confirmed = loop_margins(Lp.f_Hz, Lp.H)
             t.frfs["position_confirmed"] = (Lp.f_Hz, Lp.H)
@@ -605,11 +616,28 @@ def run_tune(scenario: Scenario, out_dir: Path, options: TuneOptions | None = No
     check_tunable(scenario)
     t_wall0 = time.perf_counter()
     tunings = _measurement_run(scenario, out_dir / "measurement", progress)
-    for t in tunings:
-        _design_velocity(t, scenario, opts)
-    _confirmation_run(scenario, out_dir / "confirmation", progress, tunings, opts)
     multi = len(tunings) > 1
-    verdicts = tuning_verdicts(tunings, opts, multi)
+    refused: list[Verdict] = []
+    for t in tunings:
+        try:
+            _design_velocity(t, scenario, opts)
+        except TuningError as err:
+            t.error = str(err)
+            on = f"{t.run.name}: " if multi else ""
+            refused.append(at_least(f"{on}velocity loop: a design meets the bounds", 0.0, 1.0,
+                                    ""))
+    if refused:
+        verdicts = refused
+    else:
+        try:
+            _confirmation_run(scenario, out_dir / "confirmation", progress, tunings, opts)
+        except TuningError as err:  # Kv: no position gain meets the bounds
+            for t in tunings:
+                if math.isnan(t.Kv_1_s):
+                    t.error = str(err)
+            refused.append(at_least("position loop: a design meets the bounds", 0.0, 1.0, ""))
+        verdicts = refused + tuning_verdicts(tunings, opts, multi)
+        write_traces(out_dir / "confirmation" / TRACES_FILE, tunings)
     summary: dict[str, Any] = {
         "machine": scenario.machine.name,
         "command": "tune",
@@ -629,8 +657,25 @@ def run_tune(scenario: Scenario, out_dir: Path, options: TuneOptions | None = No
     return result
 
 
+def write_traces(path: Path, tunings: list[AxisTuning]) -> None:
+    """The confirmation run's raw traces as ``<axis>/<name>`` arrays of an ``.npz``: the
+    velocity-set-point chirp and the torque and load velocity it drove (drive tick), the
+    position demand and the latched position of the position chirp (bus cycle), and the
+    proposed gains; what anyone recomputes the confirmed margins from."""
+    arrays: dict[str, np.ndarray] = {}
+    for t in tunings:
+        p = t.proposal
+        gains = {} if p is None else {"Kp": p.Kp, "Ki": p.Ki, "acc_gain_s": p.acc_gain_s,
+                                      "Kv_1_s": t.Kv_1_s}
+        for k, v in {**t.traces, **{k: np.array(v) for k, v in gains.items()}}.items():
+            arrays[f"{t.run.name}/{k}"] = np.asarray(v)
+    if arrays:
+        np.savez_compressed(path, **arrays)  # type: ignore[arg-type]
+
+
 def _axis_summary(t: AxisTuning, sc: Scenario) -> dict[str, Any]:
     return {
+        "error": t.error or None,
         "file_gains": t.file_gains,
         "file_velocity_loop": {"predicted": _margins_dict(t.file_predicted),
                                "measured": _margins_dict(t.file_measured),

@@ -151,6 +151,38 @@ def _axis_sections(t: AxisTuning, sc: Scenario, out_dir: Path, single: bool,
     ]
 
 
+def tuning_text(result: CommissioningResult) -> str:
+    """A few lines for the terminal: per axis the proposal and its confirmed margins."""
+    lines = []
+    for name, a in result.summary["axes"].items():
+        p, c = a.get("proposal"), a.get("velocity_loop_confirmed")
+        if a.get("error"):
+            lines.append(f"{name}: no proposal: {a['error']}")
+            continue
+        if p and c:
+            lines.append(
+                f"{name}: velocity loop Kp {p['Kp']:.5g}, Ki {p['Ki']:.5g}, acceleration "
+                f"feedback {p['acc_gain_s']:.4g} s: crossover {c['crossover_Hz']:.0f} Hz, "
+                f"phase margin {c['pm_deg']:.1f}°, gain margin {c['gm_dB']:.1f} dB, Ms "
+                f"{c['ms']:.2f} (confirmed; predicted {p['predicted']['pm_deg']:.1f}°, "
+                f"{p['predicted']['gm_dB']:.1f} dB, {p['predicted']['ms']:.2f})")
+        pl = a.get("position_loop") or {}
+        pc = pl.get("confirmed")
+        if pc:
+            lines.append(
+                f"{name}: position loop Kv {pl['Kv_1_s']:.4g} 1/s: crossover "
+                f"{pc['crossover_Hz']:.1f} Hz, phase margin {pc['pm_deg']:.1f}°, gain margin "
+                f"{pc['gm_dB']:.1f} dB, Ms {pc['ms']:.2f} (confirmed)")
+        mv = a.get("move") or {}
+        if mv:
+            lines.append(f"{name}: move: max following error "
+                         f"{1e6 * mv['max_following_error_m']:.2f} µm")
+    files = result.summary.get("files") or {}
+    lines.append("gains written: " + ", ".join(files.values()) if files else
+                 "no gains written: the proposal did not pass (see report.md)")
+    return "\n".join(lines)
+
+
 def write_tuning_report(result: CommissioningResult, sc: Scenario, out_dir: Path) -> Path:
     """Write ``report.md`` of a tuning run."""
     s = result.summary

@@ -20,6 +20,7 @@ import math
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from cosim.errors import ScenarioError
 from cosim.machines import ballscrew, pressbrake, rackpinion, torque_axes
 from cosim.machines.registry import (
     ENTRY_POINT_GROUP,
@@ -124,6 +125,31 @@ def check_cnc_time(scenario: Scenario, moves: int, duration_s: float | None) -> 
                              "experiments.move's profile and dwell_s)")
 
 
+def run_tuning(scenario: Scenario, out_dir: Path, options: Any = None, *,
+               progress: bool = True) -> CommissioningResult:
+    """``cosim tune``: the tuner of the machine file's type
+    (:func:`cosim.commissioning.tuning.run_tune` for torque-in servo axes).
+
+    Raises
+    ------
+    ScenarioError
+        For a machine type without a tuner (the message names the types that have one), or
+        a run longer than ``limits.max_simulated_time_s``.
+    """
+    mt = machine_type(scenario.machine.type)
+    if mt.tune is None:
+        have = [t.name for t in machine_types().values() if t.tune is not None]
+        raise ScenarioError(
+            f"machine.type = {mt.name!r} has no tuner: cosim tune tunes the velocity and "
+            f"position loops of servo axes (machine types {', '.join(have)})")
+    from cosim.commissioning.tuning import planned_simulated_time_s
+
+    check_simulated_time(scenario, planned_simulated_time_s(scenario),
+                         "the tuning's measurement and confirmation runs (its [experiments] "
+                         "chirp durations × repeats)")
+    return mt.tune(scenario, out_dir, options, progress)
+
+
 def run_commissioning(
     scenario: Scenario, out_dir: Path, *, progress: bool = True
 ) -> CommissioningResult:
@@ -195,4 +221,5 @@ __all__ = [
     "register",
     "run_cnc",
     "run_commissioning",
+    "run_tuning",
 ]

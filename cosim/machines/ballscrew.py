@@ -5,7 +5,7 @@ damping it was commissioned with."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cosim.cnc.plan import CncPlan
 from cosim.machines.registry import MachineType, register
@@ -25,6 +25,13 @@ def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> Commission
     return run_ballscrew(scenario, out_dir, progress=progress)
 
 
+def _tune(scenario: Scenario, out_dir: Path, options: Any, progress: bool
+          ) -> CommissioningResult:
+    from cosim.commissioning.tuning import run_tune  # loaded when it runs
+
+    return run_tune(scenario, out_dir, options, progress=progress)
+
+
 def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
     from cosim.rerun_layouts import servo_axes_layout  # rerun is loaded when a recording is made
 
@@ -39,4 +46,5 @@ MACHINE_TYPE = register(MachineType(
     cnc_plan=CncPlan(active_damping=True),
     planned_time_s=planned_time_s,
     layout=_layout,
+    tune=_tune,
 ))

@@ -17,7 +17,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cosim.cnc.plan import CncPlan
 from cosim.errors import ScenarioError
@@ -32,6 +32,9 @@ ENTRY_POINT_GROUP = "feeddrive_cosim.machines"
 
 #: ``cosim run``: (machine file, output folder, progress bar) -> result.
 CommissioningJob = Callable[[Scenario, Path, bool], "CommissioningResult"]
+#: ``cosim tune``: (machine file, output folder, options, progress bar) -> result; options
+#: are a :class:`cosim.commissioning.tuning.TuneOptions`.
+TuneJob = Callable[[Scenario, Path, Any, bool], "CommissioningResult"]
 #: The layout of a recording: (machine file, axis entities ``/{machine}/{axis}``, report
 #: image entities) -> :class:`cosim.rerun_layouts.RecordingLayout`.
 LayoutHook = Callable[[Scenario, list[str], list[str]], "RecordingLayout"]
@@ -97,6 +100,10 @@ class MachineType:
     derived : mapping of str to str
         The keys :attr:`effective` sets from the type's own settings -> where from, for the
         messages that refuse such a value.
+    tune : callable, optional
+        ``cosim tune``: ``tune(scenario, out_dir, options, progress)`` measures its loops,
+        proposes gains and confirms them (None: the type has no tuner, and ``cosim tune``
+        says so).
     layout : callable, optional
         ``layout(scenario, axes, images)``: the layout of its commissioning recording
         (blueprint, display series in engineering units, limit lines,
@@ -118,6 +125,7 @@ class MachineType:
     cnc_move_s: Callable[[Scenario], float] | None = reversing_move_s
     derived: Mapping[str, str] = field(default_factory=dict)
     layout: LayoutHook | None = None
+    tune: TuneJob | None = None
 
 
 _REGISTRY: dict[str, MachineType] = {}
