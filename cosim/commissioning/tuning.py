@@ -186,6 +186,9 @@ class AxisTuning:
     file_Kv_predicted: LoopMargins | None = None
     step: dict[str, float] = dataclasses.field(default_factory=dict)
     move: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: The same at the machine file's gains (the measurement run).
+    file_step: dict[str, float] = dataclasses.field(default_factory=dict)
+    file_move: dict[str, Any] = dataclasses.field(default_factory=dict)
     frfs: dict[str, tuple[np.ndarray, np.ndarray]] = dataclasses.field(default_factory=dict)
     #: Why no design was proposed (the bounds cannot be met), else empty.
     error: str = ""
@@ -220,7 +223,7 @@ def planned_simulated_time_s(sc: Scenario) -> float:
     per_axis = (ex.mechanics.duration_s * ex.mechanics.repeats
                 + 2 * ex.velocity_loop.duration_s * ex.velocity_loop.repeats
                 + ex.velocity_loop.duration_s * ex.velocity_loop.repeats
-                + POSITION_CHIRP_S + STEP_S + 1.0 + ex.move.dwell_s)
+                + POSITION_CHIRP_S + 2 * (STEP_S + 1.0 + ex.move.dwell_s))
     return per_axis * len(sc.axes)
 
 
@@ -295,6 +298,7 @@ def _measurement_run(sc: Scenario, out_dir: Path, progress: bool,
     with session:
         runs = axis_runs(session, sc)
         tunings = [AxisTuning(r) for r in runs]
+        tunings_runs = runs
         session.cnc.per_drive_hold = len(runs) > 1
         session.configure(OperationMode.CST)
         session.enable()
@@ -335,6 +339,9 @@ def _measurement_run(sc: Scenario, out_dir: Path, progress: bool,
             L = loop_from_closed_loop(m.excitation, m.signals["torque_Nm"], fg["Kp"], fg["Ki"],
                                       drive, m.tick_s, band, _nperseg(m, ex.velocity_loop.duration_s))
             t.file_measured = loop_margins(L.f_Hz, L.H)
+            session.run(5)
+            t.file_step, t.file_move = _step_and_move(session, sc, r, tunings_runs,
+                                                      sc.experiments.move.Kv_1_s)
             t.frfs["file_measured"] = (L.f_Hz, L.H)
             session.step_done(f"velocity loop at the file's gains {r.name}")
         session.stop()
@@ -509,19 +516,28 @@ def _confirmation_run(sc: Scenario, out_dir: Path, progress: bool, tunings: list
             t.frfs["position_predicted"] = (
                 f_v, position_loop(f_v, T_v, t.Kv_1_s, cycle_s))
             session.step_done(f"position loop confirmed {r.name}")
-            # A position step, then the machine file's move at the proposed Kv.
-            x0 = _position(session.cnc.axes[r.index].actual, mv.position_feedback)
-            t0_s = session.master.clock.time_ns * 1e-9 + 3 * cycle_s
-            step = _Step(t.Kv_1_s, x0, scale, t0_s, STEP_M)
-            session.run(math.ceil(STEP_S / cycle_s),
-                        _program(session, r, runs, step, t.Kv_1_s, mv.position_feedback))
-            t.step = _step_figures(step)
-            session.step_done(f"position step {r.name}")
-            sc_kv = dataclasses.replace(sc, experiments=dataclasses.replace(
-                ex, move=dataclasses.replace(mv, Kv_1_s=t.Kv_1_s)))
-            t.move = move_figures(run_move(session, sc_kv, r, runs), sc_kv.experiments.move)
-            session.step_done(f"move {r.name}")
+            t.step, t.move = _step_and_move(session, sc, r, runs, t.Kv_1_s)
         session.stop()
+
+
+def _step_and_move(session: CommissioningSession, sc: Scenario, r: AxisRun,
+                   runs: list[AxisRun], Kv_1_s: float) -> tuple[dict[str, float],
+                                                             dict[str, Any]]:
+    """A position step of the P loop, then the machine file's move with feed-forward, at
+    the position gain ``Kv_1_s`` and the drive's gains as they are: their figures."""
+    mv = sc.experiments.move
+    cycle_s = session.master.clock.cycle_ns * 1e-9
+    x0 = _position(session.cnc.axes[r.index].actual, mv.position_feedback)
+    t0_s = session.master.clock.time_ns * 1e-9 + 3 * cycle_s
+    step = _Step(Kv_1_s, x0, mv.position_feedback == "scale", t0_s, STEP_M)
+    session.run(math.ceil(STEP_S / cycle_s),
+                _program(session, r, runs, step, Kv_1_s, mv.position_feedback))
+    session.step_done(f"position step {r.name}")
+    sc_kv = dataclasses.replace(sc, experiments=dataclasses.replace(
+        sc.experiments, move=dataclasses.replace(mv, Kv_1_s=Kv_1_s)))
+    move = move_figures(run_move(session, sc_kv, r, runs), sc_kv.experiments.move)
+    session.step_done(f"move {r.name}")
+    return _step_figures(step), move
 
 
 def _step_figures(step: _Step) -> dict[str, float]:
@@ -698,4 +714,6 @@ def _axis_summary(t: AxisTuning, sc: Scenario) -> dict[str, Any]:
         },
         "step": t.step,
         "move": t.move,
+        "file_step": t.file_step,
+        "file_move": t.file_move,
     }

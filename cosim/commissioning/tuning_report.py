@@ -127,18 +127,20 @@ def _axis_sections(t: AxisTuning, sc: Scenario, out_dir: Path, single: bool,
          *_m(t.Kv_confirmed)],
     ]
     pos = Table(["gains", "Kv [1/s]", "", *_MARGIN_HEADER], pos_rows)
-    st, mo = t.step, t.move
-    motion = Table(["experiment", "figure", "value"], [
-        ["position step (P loop, no feed-forward)", "step [µm]", 1e6 * st.get("step_m", math.nan)],
-        ["", "overshoot [%]", st.get("overshoot_percent")],
-        ["", "rise time 10–90 % [ms]", 1e3 * st.get("rise_time_s", math.nan)],
-        ["", "settling time ±2 % [ms]", 1e3 * st.get("settling_time_s", math.nan)],
-        [(f"move {mo.get('distance_m', math.nan) * 1e3:g} mm (feed-forward "
-          f"{mo.get('feedforward', math.nan):g})"), "max following error [µm]",
-         1e6 * mo.get("max_following_error_m", math.nan)],
-        ["", "settling time [ms]", 1e3 * mo.get("settling_time_s", math.nan)],
-        ["", "overshoot [µm]", 1e6 * mo.get("overshoot_m", math.nan)],
-    ])
+    def figures(st: dict[str, Any], mo: dict[str, Any]) -> list[object]:
+        return [1e6 * st.get("step_m", math.nan), st.get("overshoot_percent"),
+                1e3 * st.get("rise_time_s", math.nan), 1e3 * st.get("settling_time_s", math.nan),
+                1e6 * mo.get("max_following_error_m", math.nan),
+                1e3 * mo.get("settling_time_s", math.nan), 1e6 * mo.get("overshoot_m", math.nan)]
+
+    mo = t.move or t.file_move
+    motion = Table(
+        ["gains", "Kv [1/s]", "step [µm]", "step overshoot [%]", "rise 10–90 % [ms]",
+         "settling ±2 % [ms]",
+         f"move {mo.get('distance_m', math.nan) * 1e3:g} mm: max following error [µm]",
+         "move settling [ms]", "move overshoot [µm]"],
+        [["machine file", mv.Kv_1_s, *figures(t.file_step, t.file_move)],
+         ["**proposal**", t.Kv_1_s, *figures(t.step, t.move)]])
     images = _plots(t, out_dir, "" if single else f"_{name}", ms)
     return [
         Section(f"Velocity loop{on}", text, tables),
@@ -146,8 +148,10 @@ def _axis_sections(t: AxisTuning, sc: Scenario, out_dir: Path, single: bool,
             "The CNC's position loop at the bus cycle, designed on the closed velocity loop "
             "measured at the proposed gains (`L_p = Kv·z⁻¹·Tc/(z − 1)·T_v`), then measured "
             "with a chirp on the position demand (`L_p = T/(1 − T)`).")], [pos]),
-        Section(f"Step and move{on}", ["At the proposed gains, in the confirmation run."],
-                [motion], images),
+        Section(f"Step and move{on}", [
+            ("A position step of the P loop (no feed-forward), then the machine file's move "
+            f"with feed-forward {mv.feedforward:g}: at the machine file's gains in the "
+            "measurement run, at the proposal in the confirmation run.")], [motion], images),
     ]
 
 
