@@ -51,13 +51,19 @@ def _traces(out: Path, axis: str = "x") -> dict[str, np.ndarray]:
         return {k.split("/", 1)[1]: d[k] for k in d.files if k.startswith(f"{axis}/")}
 
 
-def _h1(u: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, float]
+def _h1(u: np.ndarray, y: np.ndarray, fs: float, band: tuple[float, float], sweeps: int = 1
         ) -> tuple[np.ndarray, np.ndarray]:
+    """H1 with 1 s Welch segments; a record of several sweeps (the axis traversing forth and
+    back) is taken apart at its sweep boundaries and the spectra summed."""
     n = round(fs)  # 1 s segments: 1 Hz lines
-    f, puu = signal.welch(u, fs, nperseg=n, detrend="linear")
-    _, puy = signal.csd(u, y, fs, nperseg=n, detrend="linear")
+    m = u.size // sweeps
+    puu = puy = 0.0
+    for k in range(0, u.size, m):
+        f, a = signal.welch(u[k:k + m], fs, nperseg=n, detrend="linear")
+        _, b = signal.csd(u[k:k + m], y[k:k + m], fs, nperseg=n, detrend="linear")
+        puu, puy = puu + a, puy + b
     keep = (f >= band[0]) & (f <= band[1])
-    return f[keep], puy[keep] / puu[keep]
+    return f[keep], (puy / puu)[keep]
 
 
 def _ct_margins(f: np.ndarray, L: np.ndarray) -> tuple[float, float, float]:
@@ -75,7 +81,8 @@ def _velocity_loop_from_traces(out: Path, axis: str = "x") -> tuple[np.ndarray, 
     tick = float(tr["tick_s"])
     sc = load_machine("ballscrew", QUIET)
     g = sc.drive.gains
-    f, H = _h1(tr["velocity_excitation"], tr["velocity_torque_Nm"], 1 / tick, (15.0, 2850.0))
+    f, H = _h1(tr["velocity_excitation"], tr["velocity_torque_Nm"], 1 / tick, (15.0, 2850.0),
+               int(tr["velocity_sweeps"]))
     Kp, Ki = float(tr["Kp"]), float(tr["Ki"])
     C = ct.c2d(ct.tf([Kp, Ki], [1.0, 0.0]), tick, method="tustin") * g.Ka * g.Kt
     K = np.array([complex(C(np.exp(2j * np.pi * fk * tick))) for fk in f])
@@ -248,9 +255,16 @@ def test_two_axes_get_one_proposal_each(tmp_path: Path) -> None:
     assert result.ok, [v.criterion for v in result.verdicts if not v.passed]
     axes = result.summary["axes"]
     assert set(axes) == {"x", "y"}
-    # Y is 1.5× heavier on a softer screw: it gets the lower crossover.
-    assert (axes["y"]["velocity_loop_confirmed"]["crossover_Hz"]
-            < axes["x"]["velocity_loop_confirmed"]["crossover_Hz"])
+    # Y is 1.5× heavier on a softer screw (ω_a 872.5 against 1261.5 rad/s): as on the softer
+    # ballscrew, its table follows over a narrower band and it gets the lower Kv.
+    x, y = axes["x"], axes["y"]
+    assert y["load_bandwidth_confirmed_Hz"] < 0.8 * x["load_bandwidth_confirmed_Hz"]
+    assert y["position_loop"]["Kv_1_s"] < x["position_loop"]["Kv_1_s"]
+    # Friction (X 40 N, Y 60 N) does not bend the plant: measured while traversing, the
+    # prediction at the machine file's gains meets its closed-loop measurement within 1°.
+    for a in (x, y):
+        fl = a["file_velocity_loop"]
+        assert fl["predicted"]["pm_deg"] == pytest.approx(fl["measured"]["pm_deg"], abs=1.0)
     for name in ("x", "y"):
         assert (tmp_path / "xy" / f"{name}.dcf").is_file()
         assert (tmp_path / "xy" / f"{name}.cdcf").stat().st_size == 4 + 3 * 11

@@ -244,6 +244,7 @@ def h1_frf(
     output_labels: Sequence[str] | None = None,
     input_unit: str = "",
     output_units: Sequence[str] | None = None,
+    sweep_samples: int | None = None,
 ) -> Frf:
     """H1 estimate and coherence of one input and one or several outputs (Welch averaging).
 
@@ -266,6 +267,10 @@ def h1_frf(
         Segment detrending for :func:`scipy.signal.csd` (default removes the mean).
     input_label, output_labels, input_unit, output_units
         Names and units carried into the :class:`Frf`.
+    sweep_samples : int, optional
+        The record is several sweeps of this many samples each, taken apart (e.g. forth and
+        back while the axis traverses): no Welch segment spans two, and the spectra of all
+        sweeps' segments are averaged. Must divide the record and be at least ``nperseg``.
 
     Returns
     -------
@@ -315,10 +320,20 @@ def h1_frf(
     kw: dict[str, Any] = {
         "fs": fs_Hz, "window": window, "nperseg": nperseg, "noverlap": noverlap, "detrend": detrend
     }
-    f, Puu = signal.welch(uu, **kw)
-    # csd(x, y) = conj(X)·Y averaged: that is G_uy, the numerator of H1.
-    _, Puy = signal.csd(uu[None, :], y2.T, axis=-1, **kw)
-    _, Pyy = signal.welch(y2.T, axis=-1, **kw)
+    m = n if sweep_samples is None else int(sweep_samples)
+    if not nperseg <= m <= n or n % m:
+        raise AnalysisError(f"sweep_samples = {sweep_samples!r} must divide the {n} samples "
+                            f"into sweeps of at least nperseg = {nperseg}")
+    Puu = Puy = Pyy = None
+    for k in range(0, n, m):  # equal sweeps: the mean of their Welch averages is theirs
+        f, puu_k = signal.welch(uu[k:k + m], **kw)
+        # csd(x, y) = conj(X)·Y averaged: that is G_uy, the numerator of H1.
+        _, puy_k = signal.csd(uu[None, k:k + m], y2.T[:, k:k + m], axis=-1, **kw)
+        _, pyy_k = signal.welch(y2.T[:, k:k + m], axis=-1, **kw)
+        Puu = puu_k if Puu is None else Puu + puu_k
+        Puy = puy_k if Puy is None else Puy + puy_k
+        Pyy = pyy_k if Pyy is None else Pyy + pyy_k
+    assert Puu is not None and Puy is not None and Pyy is not None
     Puy = Puy.T
     Pyy = Pyy.T
     if np.max(Puu) <= 0.0:

@@ -369,10 +369,17 @@ def loop_plant_from_trace(
     feedback_scale: float,
     band_Hz: Sequence[float],
     nperseg: int,
+    excitation: ArrayLike | None = None,
+    sweep_samples: int | None = None,
 ) -> LoopPlant:
     """The velocity loop's plant from a torque-chirp trace of the drive's measuring
     function (one sample per tick; the torque applied during the tick, the velocity and
     acceleration at its end).
+
+    In open loop (cyclic synchronous torque) the responses are referred to the torque. In
+    closed loop (the chirp added to the velocity loop's torque, ``excitation`` given) the
+    torque is not the loop's input alone, so each response is referred to the excitation
+    and divided by the torque's: ``H = (y/e)/(T/e)``, unbiased by the loop.
 
     Parameters
     ----------
@@ -387,6 +394,11 @@ def loop_plant_from_trace(
         The part of the chirp's band to keep, Hz.
     nperseg : int
         Welch segment, samples.
+    excitation : array_like, optional
+        The injected torque chirp of a closed-loop measurement, N m.
+    sweep_samples : int, optional
+        The samples of each sweep of a trace of several taken apart
+        (:func:`~cosim.analysis.frf.h1_frf`).
 
     Returns
     -------
@@ -396,16 +408,25 @@ def loop_plant_from_trace(
     ys = [np.asarray(omega_m_rad_s, dtype=float), np.asarray(v_load, dtype=float)]
     if a_load is not None:
         ys.append(np.asarray(a_load, dtype=float))
-    frf = h1_frf(torque_Nm, np.column_stack(ys), fs, nperseg=nperseg, detrend="linear")
+    if excitation is None:
+        frf = h1_frf(torque_Nm, np.column_stack(ys), fs, nperseg=nperseg, detrend="linear")
+        H_all = frf.H
+        coherence = frf.coherence
+    else:
+        ys.append(np.asarray(torque_Nm, dtype=float))
+        frf = h1_frf(excitation, np.column_stack(ys), fs, nperseg=nperseg, detrend="linear",
+                     sweep_samples=sweep_samples)
+        H_all = frf.H[:, :-1] / frf.H[:, -1:]
+        coherence = frf.coherence
     keep = _band(frf.f_Hz, float(band_Hz[0]), float(band_Hz[1]))
     if np.count_nonzero(keep) < 8:
         raise AnalysisError(f"band {list(band_Hz)} Hz holds {np.count_nonzero(keep)} FRF "
                             f"lines of the measurement (spacing {fs / nperseg:g} Hz)")
-    H = frf.H[keep]
-    assert frf.coherence is not None
+    H = H_all[keep]
+    assert coherence is not None
     return LoopPlant(f_Hz=frf.f_Hz[keep], H_omega=H[:, 0], H_load=H[:, 1],
                      H_acc=H[:, 2] if a_load is not None else None,
-                     coherence=frf.coherence[keep][:, 0], tick_s=tick_s,
+                     coherence=coherence[keep][:, 0], tick_s=tick_s,
                      feedback_scale=feedback_scale)
 
 
@@ -461,17 +482,21 @@ def velocity_loop(plant: LoopPlant, Kp: float, Ki: float, acc_gain_s: float,
 
 def loop_from_closed_loop(excitation: ArrayLike, torque_Nm: ArrayLike, Kp: float, Ki: float,
                           drive: DriveLoop, tick_s: float, band_Hz: Sequence[float],
-                          nperseg: int) -> Frf:
+                          nperseg: int, sweep_samples: int | None = None) -> Frf:
     """The open velocity loop measured in closed loop: a chirp added to the velocity
     set-point and the torque traced give ``T/r = K/(1 + L)`` with ``K = Kt·F·C`` known, so
     ``L = K/(T/r) − 1`` (no plant model, no open-loop measurement).
+
+    ``sweep_samples``: a record of several sweeps taken apart
+    (:func:`~cosim.analysis.frf.h1_frf`).
 
     Returns
     -------
     Frf
         ``L`` on ``band_Hz``, with the coherence of ``T/r``.
     """
-    frf = h1_frf(excitation, torque_Nm, 1.0 / tick_s, nperseg=nperseg, detrend="linear")
+    frf = h1_frf(excitation, torque_Nm, 1.0 / tick_s, nperseg=nperseg, detrend="linear",
+                 sweep_samples=sweep_samples)
     keep = _band(frf.f_Hz, float(band_Hz[0]), float(band_Hz[1]))
     f = frf.f_Hz[keep]
     K = controller_response(Kp, Ki, drive, f, tick_s)

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import TracebackType
@@ -39,7 +39,8 @@ from cosim.errors import CommissioningError, ScenarioError
 from cosim.machine import VirtualMachine
 from cosim.master import LockstepMaster
 from cosim.observers import BusTrace, Progress, SignalRecorder
-from cosim.rerun_log import RerunRecorder
+from cosim.rerun_conventions import EMCY_ENTITY
+from cosim.rerun_log import BUS_FRAMES_ENTITY, RerunRecorder
 from cosim.rerun_observer import RerunObserver
 from cosim.scenario import Scenario
 from drivers.bus import open_bus
@@ -120,6 +121,12 @@ class CommissioningSession:
     extra_tabs : sequence of rerun.blueprint views or containers
         Tabs of the saved blueprint after the machine type's own
         (:func:`cosim.rerun_layouts.with_tabs`), for what the job logs besides its run.
+    recorded : collection of str or None
+        For a job that fills only part of the machine type's layout: the entities it logs
+        besides the session's own (the signals, their display series, the decoded states,
+        the limit lines, the events and the bus). The saved blueprint then keeps only the
+        views of these and the session's own (:func:`cosim.rerun_layouts.recorded_views`).
+        None (the default): the whole layout.
 
     Attributes
     ----------
@@ -142,8 +149,13 @@ class CommissioningSession:
         progress: bool = True,
         derived: Sequence[DerivedSignal] = (),
         extra_tabs: Sequence[Any] = (),
+        recorded: Collection[str] | None = None,
     ) -> None:
-        from cosim.rerun_layouts import recording_layout, with_tabs  # rerun: not the master
+        from cosim.rerun_layouts import (  # rerun: not the master
+            recorded_views,
+            recording_layout,
+            with_tabs,
+        )
 
         self.scenario = scenario
         self.out_dir = out_dir
@@ -185,6 +197,13 @@ class CommissioningSession:
                 layout = with_tabs(recording_layout(
                     scenario, [e for e, _ in self._axis_drives()], blueprint_images
                 ), extra_tabs)
+                if recorded is not None:
+                    names = set(self.units)
+                    own = {*names, f"/{machine}/events", BUS_FRAMES_ENTITY,
+                           *(d.entity for d in layout.display if d.source in names),
+                           *(st for src, st in layout.states.items() if src in names)}
+                    layout = recorded_views(layout, [*own, *recorded],
+                                            [EMCY_ENTITY, *(lim.entity for lim in layout.limits)])
                 self.recorder = RerunRecorder(
                     out_dir / "recording.rrd", app_id=f"feeddrive-{machine}",
                     blueprint=layout.blueprint,
@@ -380,12 +399,17 @@ class CommissioningSession:
         duration_s: float,
         repeats: int = 1,
         node: int = 0,
+        program: Program | None = None,
+        sweep: Sweep = Sweep.LINEAR_CHIRP,
     ) -> Measurement:
         """Run the drive's measuring function ``repeats`` times back to back.
 
         The chirp is configured and started by SDO (0x2100), exactly as a commissioning
         tool does on a real drive; the trace (one sample per drive tick) is then fetched from
-        the drive's trace buffer.
+        the drive's trace buffer. ``program`` is a setpoint program the CNC runs throughout,
+        the SDO transfers included (e.g. a constant velocity in CSV, to measure while the
+        axis traverses); None: each drive holds where it is (CSV 0 m/s). ``sweep`` is the
+        chirp type (0x2100.3): linear, or exponential (equal time per octave).
 
         Returns
         -------
@@ -402,17 +426,21 @@ class CommissioningSession:
         cycle_s = self.master.clock.cycle_ns * 1e-9
         n_cycles = math.ceil(duration_s / cycle_s) + 2
         for _ in range(repeats):
-            self.sdo_write(
-                (OBJ_MEASURING, 3, int(Sweep.LINEAR_CHIRP)),
-                (OBJ_MEASURING, 4, int(point)),
-                (OBJ_MEASURING, 5, amplitude),
-                (OBJ_MEASURING, 6, f_start_Hz),
-                (OBJ_MEASURING, 7, f_end_Hz),
-                (OBJ_MEASURING, 8, duration_s),
-                (OBJ_MEASURING, 1, 1),  # start
-                node=node,
-            )
-            self.run(n_cycles)
+            self.cnc.program = program  # through the SDO cycles too
+            try:
+                self.sdo_write(
+                    (OBJ_MEASURING, 3, int(sweep)),
+                    (OBJ_MEASURING, 4, int(point)),
+                    (OBJ_MEASURING, 5, amplitude),
+                    (OBJ_MEASURING, 6, f_start_Hz),
+                    (OBJ_MEASURING, 7, f_end_Hz),
+                    (OBJ_MEASURING, 8, duration_s),
+                    (OBJ_MEASURING, 1, 1),  # start
+                    node=node,
+                )
+            finally:
+                self.cnc.program = None
+            self.run(n_cycles, program)
             m = drive.measurement()
             if m.status is not MeasurementStatus.FINISHED:
                 raise CommissioningError(f"measuring function ended {m.status.name}")
