@@ -26,8 +26,10 @@ type that declares none. A layout is a :class:`RecordingLayout`:
 
 from __future__ import annotations
 
+import copy
 import dataclasses
-from collections.abc import Mapping, Sequence
+import uuid
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
 
@@ -172,6 +174,78 @@ def with_tabs(layout: RecordingLayout,
     if not extra or not layout.tabs:
         return layout
     tabs = (*layout.tabs, *extra)
+    return dataclasses.replace(layout, blueprint=_blueprint(tabs), tabs=tabs)
+
+
+def recorded_views(layout: RecordingLayout, entities: Collection[str],
+                   companions: Collection[str] = ()) -> RecordingLayout:
+    """``layout`` with only what a job that records ``entities`` can show: each view keeps
+    its rules that take in one of them (an entity it names, a ``/**`` or ``$origin`` rule
+    that matches one), and those of ``companions`` if it shows one of ``entities``; a view
+    left without any is dropped, and so is a container left empty (a tab of views the job
+    does not fill, a 3D scene it does not log).
+
+    For a job that records fewer entities than the machine type's run, e.g. ``cosim cnc``
+    (no plant signals, no acquisitions, no 3D scene). A layout that is no row of tabs
+    (:func:`generic_layout`) is returned unchanged.
+
+    Parameters
+    ----------
+    layout : RecordingLayout
+        The machine type's layout.
+    entities : collection of str
+        The entities the job records (signals, display series, decoded states, events).
+    companions : collection of str
+        Entities it records that are of no use in a view on their own (limit lines).
+
+    Returns
+    -------
+    RecordingLayout
+    """
+    from cosim.rerun_read import BlueprintView  # the rule matching of the reader
+
+    data, recorded = set(entities), {*entities, *companions}
+
+    def rules_kept(view: rrb.View) -> list[str] | None:
+        contents = view.contents if view.contents is not None else "$origin/**"
+        rules = [contents] if isinstance(contents, str) else contents
+        if not isinstance(rules, (list, tuple)) or not all(isinstance(r, str) for r in rules):
+            return None  # a ViewContents object: kept as it is
+        origin = str(view.origin) if view.origin is not None else "/"
+        kept = []
+        for rule in rules:
+            probe = BlueprintView("", origin, None, (rule.lstrip("+").strip(),))
+            if rule.strip().startswith("-") or any(probe.shows(e) for e in recorded):
+                kept.append(rule)
+        shows = BlueprintView("", origin, None, tuple(kept))
+        return kept if any(shows.shows(e) for e in data) else []
+
+    def prune(node: rrb.Container | rrb.View) -> rrb.Container | rrb.View | None:
+        if isinstance(node, rrb.View):
+            kept = rules_kept(node)
+            if kept is None:
+                return node
+            if not kept:
+                return None
+            view = copy.copy(node)
+            view.contents = kept
+            view.id = uuid.uuid4()
+            return view
+        children = [c for c in (prune(c) for c in node.contents) if c is not None]
+        if not children:
+            return None
+        box = copy.copy(node)
+        box.contents = children
+        box.id = uuid.uuid4()
+        if len(children) != len(list(node.contents)):
+            box.column_shares = box.row_shares = None  # one share per child
+            if isinstance(box.active_tab, int) and box.active_tab >= len(children):
+                box.active_tab = 0
+        return box
+
+    if not layout.tabs:
+        return layout
+    tabs = tuple(t for t in (prune(t) for t in layout.tabs) if t is not None)
     return dataclasses.replace(layout, blueprint=_blueprint(tabs), tabs=tabs)
 
 

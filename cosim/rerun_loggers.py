@@ -51,12 +51,14 @@ class TypedLoggers:
 
     A base of :class:`cosim.rerun_recorder.RerunRecorder`, which provides the recording
     stream ``_rec``, the per-entity state ``_entities`` (what was logged first, and up to
-    which time) and :meth:`_check_open`. An entity holds one kind of data: the first call
-    decides which, and every later call must be of the same kind and continue its time axis.
+    which time), the count of time-indexed chunks sent per entity ``_temporal_chunks`` and
+    :meth:`_check_open`. An entity holds one kind of data: the first call decides which,
+    and every later call must be of the same kind and continue its time axis.
     """
 
     _rec: rr.RecordingStream
     _entities: dict[str, _EntityState]
+    _temporal_chunks: dict[str, int]
 
     def _check_open(self) -> None:
         """Raise :class:`~cosim.rerun_conventions.RecordingError` once the recording is
@@ -153,7 +155,7 @@ class TypedLoggers:
                     rr.SeriesLines(names=list(names), colors=colors),
                     static=True,
                 )
-            self._rec.send_columns(
+            self._send_columns(
                 entity, indexes=_time_column(t), columns=rr.Scalars.columns(scalars=v)
             )
         if state is None:
@@ -222,7 +224,7 @@ class TypedLoggers:
         if t.size == 0:
             return
         with _strict_rerun(f"text_log {entity}"):
-            self._rec.send_columns(
+            self._send_columns(
                 entity,
                 indexes=_time_column(t),
                 columns=rr.TextLog.columns(text=[str(s) for s in text_list], level=levels),
@@ -274,7 +276,7 @@ class TypedLoggers:
         if t.size == 0:
             return
         with _strict_rerun(f"states {entity}"):
-            self._rec.send_columns(
+            self._send_columns(
                 entity, indexes=_time_column(t),
                 columns=rr.StateChange.columns(state=[str(s) for s in names]),
             )
@@ -320,7 +322,7 @@ class TypedLoggers:
                 self._rec.log(entity, archetype, static=True)
             else:
                 t = np.array([int(t_ns)], dtype=np.int64)
-                self._rec.send_columns(
+                self._send_columns(
                     entity,
                     indexes=_time_column(t),
                     columns=rr.EncodedImage.columns(blob=[data], media_type=["image/png"]),
@@ -429,7 +431,7 @@ class TypedLoggers:
                     static=True,
                 )
             if t.size:
-                self._rec.send_columns(
+                self._send_columns(
                     entity,
                     indexes=_time_column(t),
                     columns=rr.Transform3D.columns(translation=tr, quaternion=q),
@@ -593,6 +595,11 @@ class TypedLoggers:
                             show_labels=True),
                 static=True,
             )
+
+    def _send_columns(self, entity: str, *, indexes: Any, columns: Any) -> None:
+        """``send_columns``, one chunk of time-indexed data, counted per entity."""
+        self._rec.send_columns(entity, indexes=indexes, columns=columns)
+        self._temporal_chunks[entity] = self._temporal_chunks.get(entity, 0) + 1
 
     def _state(self, entity: str, kind: str) -> _EntityState | None:
         """The entity's state, checking it was logged by the same method before."""

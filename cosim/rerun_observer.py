@@ -8,7 +8,8 @@ file. Logging a block (a chunk per signal, 0.3–1 ms each, then the bus frames 
 would hold one cycle up for several ms, so it is spread over the next cycles, one signal a
 cycle, and the flush is not waited for. When the run stops, also after an error, everything
 pending, the last partial block and the last frames are logged at once and flushed, so the
-recording keeps everything up to the fault.
+recording keeps everything up to the fault. When the run completes, the recorder compacts
+the file on closing (:mod:`cosim.rerun_compact`).
 
 With a :class:`~cosim.rerun_layouts.RecordingLayout` the observer also logs, block by block,
 its display series (SI signals again in µm, mm, bar, kN) and each axis's ``statusword``
@@ -171,7 +172,10 @@ class RerunObserver:
 
     def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
         """Log what is left: the pending blocks, the recorder's partial block, the last
-        frames; then flush (the recorder is closed by its owner)."""
+        frames; then flush (the recorder is closed by its owner). After an error the
+        recorder is told so: it keeps the file as streamed, not compacted."""
+        if error is not None:
+            self.recorder.note_run_error(error)
         self.signals.flush()  # a no-op when the recorder's own on_stop came first
         while self._pending:
             self._log_next(blocking=True)

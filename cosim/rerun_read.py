@@ -1,6 +1,6 @@
 """Reading Rerun recordings back (rerun-sdk 0.41): scalar series and their legend names,
 text logs, state changes, images, 3D poses, static 3D boxes and labels, the stored
-blueprint and the cameras of its 3D views.
+blueprint and the cameras of its 3D views; the chunk counts of its stores.
 
 Written for tests and for users who post-process a run: ``read_recording`` gives
 ``{entity: (t_ns, values)}`` on the ``sim_time`` timeline, exactly as logged by
@@ -737,3 +737,34 @@ def read_labels_3d(path: Path, entity: str) -> list[str]:
     if not labels:
         raise RecordingError(f"{str(path)!r} holds no labelled Points3D at {entity}")
     return labels
+
+
+def read_chunk_counts(path: Path) -> dict[str, int]:
+    """How many chunks the file's stores hold, from its footer (no chunk is loaded).
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file; it must have its footer (a file its writer closed).
+
+    Returns
+    -------
+    dict of str to int
+        ``{"recording": n, "blueprint": m}``: the chunks of the recording store and of the
+        blueprint store (0 when the file stores no blueprint), as ``rerun rrd stats``
+        counts them (``num_chunks_indexed``).
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read or has no footer.
+    """
+    reader = _open(path)
+    try:
+        recording = len(reader.store())
+        blueprint = sum(len(reader.store(store=entry)) for entry in reader.blueprints())
+    except Exception as err:
+        raise RecordingError(f"cannot count the chunks of {str(path)!r}: {err}") from err
+    return {"recording": recording, "blueprint": blueprint}

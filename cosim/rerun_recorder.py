@@ -10,12 +10,17 @@ only (rerun's own default bind is every interface): per recorder (``serve_grpc_p
 for the first recorder a run opens inside :func:`live_view` (``cosim run/cnc --view``, whose
 machine types open their recorders themselves). :meth:`RerunRecorder.flush` writes the
 chunks logged so far, so a hard crash loses only what came after it.
+
+When a run completes, :meth:`RerunRecorder.close` compacts the file's chunks as ``rerun rrd
+optimize`` does (:mod:`cosim.rerun_compact`); after an error or an interruption the file is
+kept as it was streamed.
 """
 
 from __future__ import annotations
 
 import errno
 import os
+import sys
 import uuid
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -28,6 +33,7 @@ import rerun.blueprint as rrb
 
 from cosim.errors import OutputWriteError
 from cosim.rerun_blueprint import _generic_blueprint
+from cosim.rerun_compact import compact_recording
 from cosim.rerun_conventions import (
     LOOPBACK_BIND_IP,
     RecordingError,
@@ -90,9 +96,10 @@ class RerunRecorder(TypedLoggers):
 
     Lifecycle: construct (opens the file and stores the blueprint), call the logging
     methods any number of times as the run goes, then :meth:`close` (or leave the ``with``
-    block). Leaving the block through an exception also closes the file, so everything
-    logged before the exception stays readable; the exception itself propagates. After
-    :meth:`close`, every logging method raises :class:`RecordingError`.
+    block), which also compacts the file's chunks. Leaving the block through an exception
+    also closes the file, so everything logged before the exception stays readable, as it
+    was streamed; the exception itself propagates. After :meth:`close`, every logging method
+    raises :class:`RecordingError`.
 
     Parameters
     ----------
@@ -152,6 +159,8 @@ class RerunRecorder(TypedLoggers):
         self._app_id = app_id
         self._recording_id = recording_id if recording_id is not None else uuid.uuid4().hex
         self._entities: dict[str, _EntityState] = {}
+        self._temporal_chunks: dict[str, int] = {}
+        self._run_error: BaseException | None = None
         self._closed = False
         self._grpc_uri: str | None = None
         bp = blueprint if blueprint is not None else _generic_blueprint()
@@ -216,7 +225,7 @@ class RerunRecorder(TypedLoggers):
         tb: TracebackType | None,
     ) -> None:
         # Close on every exit path so the file is finalized; never swallow the exception.
-        self.close()
+        self.close(compact=exc_type is None)
 
     # -- flushing -----------------------------------------------------------------------
 
@@ -237,8 +246,31 @@ class RerunRecorder(TypedLoggers):
         with self._write_errors(), _strict_rerun("RerunRecorder.flush"):
             self._rec.flush(**({} if blocking else {"timeout_sec": 0.0}))
 
-    def close(self) -> None:
+    def note_run_error(self, error: BaseException) -> None:
+        """Say that the run ended with ``error`` (a failure, an interruption): :meth:`close`
+        then keeps the file as it was streamed, without compacting it.
+
+        Parameters
+        ----------
+        error : BaseException
+            What ended the run.
+        """
+        self._run_error = error
+
+    def close(self, *, compact: bool = True) -> None:
         """Flush, write the file footer and close; idempotent.
+
+        A complete run's file is then compacted (:func:`~cosim.rerun_compact.compact_recording`:
+        fewer, bigger chunks, the same data; replaced atomically, left as it was if that
+        fails). It is kept as it was streamed when ``compact`` is False, after
+        :meth:`note_run_error`, when ``close`` is called while an exception is being handled
+        (the ``with`` block or its owner is left through one), or when no entity has more
+        than one chunk of time-indexed data (nothing to merge).
+
+        Parameters
+        ----------
+        compact : bool
+            Compact the file of a complete run (the default).
 
         Raises
         ------
@@ -252,6 +284,9 @@ class RerunRecorder(TypedLoggers):
             self._rec.flush()
             # Closes the file sink (writing the RRD footer) and any loopback server.
             self._rec.disconnect()
+        if (compact and self._run_error is None and sys.exc_info()[1] is None
+                and max(self._temporal_chunks.values(), default=0) > 1):
+            compact_recording(self._path)
 
     # -- helpers ------------------------------------------------------------------------
 

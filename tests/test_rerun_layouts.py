@@ -8,6 +8,8 @@ display series in µm, mm, bar, kN beside them); the display series are the SI o
 the limit lines hold the machine file's values; the decoded CiA 402 states; the side panels
 collapsed and the time panel paused. A press-brake run with a following-error window too
 tight faults a drive: its EMCY is in the recording as an ERROR entry, its state as FAULT.
+The rack and pinion's identification (≈ 2 s) and a ``cosim cnc`` run (≈ 4 s) get the views
+of the machine's layout they fill, the identification's 3D view included.
 """
 
 from __future__ import annotations
@@ -92,11 +94,9 @@ def _unit_of_title(title: str) -> str | None:
 # --------------------------------------------------------------------------- every view
 
 
-@pytest.mark.parametrize("job", ["ballscrew", "pressbrake", "rackpinion"])
-def test_every_view_shows_existing_entities_with_finite_data(
-        job: str, request: pytest.FixtureRequest) -> None:
-    result: CommissioningResult = request.getfixturevalue(job)
-    path = _rrd(result)
+def assert_every_view_has_data(path: Path) -> None:
+    """Every view of the recording's stored blueprint shows entities that exist, with finite
+    data of the view's kind (series in the view's unit, states, texts, images, 3D poses)."""
     entities = list_entities(path)
     series = read_recording(path)
     names = read_series_names(path)
@@ -129,6 +129,68 @@ def test_every_view_shows_existing_entities_with_finite_data(
                 assert read_transform_3d(path, e).t_ns.size > 100, (view.name, e)
         else:
             pytest.fail(f"unexpected view kind {view.kind}")
+
+
+@pytest.mark.parametrize("job", ["ballscrew", "pressbrake", "rackpinion"])
+def test_every_view_shows_existing_entities_with_finite_data(
+        job: str, request: pytest.FixtureRequest) -> None:
+    result: CommissioningResult = request.getfixturevalue(job)
+    assert_every_view_has_data(_rrd(result))
+
+
+def test_the_identification_recording_fills_every_view_of_its_layout(tmp_path: Path) -> None:
+    """The rack and pinion's low-gain identification (one 1 s shaker sweep and torque chirp
+    per drive) records under the machine's layout, less the shaker tab (its 8 kHz
+    acquisitions are not logged): the 3D view is filled (the scene and its poses are
+    logged), so are the following error and the slave torque; P is identified."""
+    from cosim.commissioning.identification import run_identification
+
+    P = run_identification(load_scenario("rackpinion", SHORT_SHAKER), tmp_path)
+    assert (tmp_path / "P_identified.uff").is_file() and P is not None
+    path = tmp_path / "recording.rrd"
+    views = read_blueprint_views(path)
+    assert {v.kind for v in views} >= {"3D", "TimeSeries", "StateTimeline", "TextLog"}
+    assert not [v.name for v in views if "/daq/" in " ".join(v.contents)]
+    assert_every_view_has_data(path)
+    ram = read_transform_3d(path, "/rackpinion/scene/carriage/ram")
+    assert np.any(ram.quaternion_xyzw[:, 1] != 0), "the ram never tilts"
+
+
+@pytest.mark.parametrize("machine", ["ballscrew", "rackpinion"])
+def test_a_cnc_recording_gets_the_views_of_the_machine_layout_it_fills(
+        machine: str, tmp_path: Path) -> None:
+    """``cosim cnc`` (one move forward and back, in process): the machine type's layout,
+    less the views of what the job does not record (plant signals, acquisitions, the 3D
+    scene, the bus frames), plus the other drives of a master-slave axis; every view
+    filled."""
+    import time
+
+    from cosim.machines import load_machine, run_cnc
+
+    sc = load_machine(machine, [f'bus.spec="virtual:layout-{time.monotonic_ns()}"',
+                                "output.bus_log=false"])
+    result = run_cnc(sc, tmp_path, in_process=True, moves=1)
+    assert result.ok, result.summary["error"]
+    path = tmp_path / "recording.rrd"
+    assert_every_view_has_data(path)
+    views = {v.name: v for v in read_blueprint_views(path)}
+    entity = f"/{machine}/x"
+
+    def names(node: object) -> set[str]:
+        if isinstance(node, rr.blueprint.View):
+            return {str(node.name)}
+        return set().union(*(names(c) for c in getattr(node, "contents", ())))
+
+    full = names(rr.blueprint.Tabs(*recording_layout(sc, [entity], []).tabs))
+    assert set(views) - {"position, every drive", "torque, every drive"} <= full
+    assert len(full) > len(views) + 3  # plant, trace (acquisitions), 3D, bus frames
+    assert {"drive states (CiA 402)", "X following error [µm]", "events and EMCY"} <= set(views)
+    assert "bus frames" not in views and not any(v.kind == "3D" for v in views.values())
+    assert views["X following error [µm]"].contents == (
+        f"{entity}/following_error_um", f"/{machine}/limits/following_error_window_um")
+    assert ("torque, every drive" in views) == (machine == "rackpinion")
+    states = read_states(path, f"{entity}/cia402_state")
+    assert "OPERATION_ENABLED" in states.states
 
 
 @pytest.mark.parametrize("job", ["ballscrew", "pressbrake", "rackpinion"])

@@ -280,23 +280,43 @@ class CncJob:
             raise
 
     def _rerun_observer(self, entity: str) -> object:
-        from cosim.rerun_log import RerunRecorder, default_blueprint
+        """The Rerun observer of the job: its recording under the machine type's layout,
+        with only the views of what the job records (its signals, their display series,
+        the decoded drive states and the job's events; the limit lines beside them), and a
+        tab of the positions and torques of every drive of the axis when it has several."""
+        from cosim.rerun_layouts import recorded_views, recording_layout, with_tabs
+        from cosim.rerun_log import RerunRecorder
         from cosim.rerun_observer import RerunObserver
 
         machine = self.scenario.machine.name
-        bp = default_blueprint(
-            machine, [self.scenario.axes[0].name],
-            {"position": ["position_demand", "position", "position_motor"],
-             "following error": ["following_error"],
-             "velocity": ["velocity_command", "velocity"],
-             "torque": ["torque"] + [f"torque_node{c.node_id}" for c in self.configs[1:]]},
-            images=[], has_bus=True,
-        )
+        layout = recording_layout(self.scenario, [entity], [])
+        names = set(self.names)
+        recorded = {
+            *names, f"/{machine}/events",
+            *(d.entity for d in layout.display if d.source in names),
+            *(state for source, state in layout.states.items() if source in names),
+        }
+        layout = recorded_views(layout, recorded, [lim.entity for lim in layout.limits])
+        others = [c.node_id for c in self.configs[1:]]
+        if others:  # the other drives of the axis: no view of the machine type shows them
+            import rerun.blueprint as rrb
+
+            def plot(title: str, quantity: str) -> rrb.TimeSeriesView:
+                return rrb.TimeSeriesView(
+                    origin="/", name=title,
+                    contents=[f"{entity}/{quantity}",
+                              *(f"{entity}/{quantity}_node{n}" for n in others)],
+                    axis_x=rrb.TimeAxis(link="LinkToGlobal"),
+                    plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
+
+            layout = with_tabs(layout, [rrb.Vertical(
+                plot("position, every drive", "position"),
+                plot("torque, every drive", "torque"), name="drives")])
         recorder = RerunRecorder(self.out_dir / "recording.rrd",
-                                 app_id=f"feeddrive-{machine}-cnc", blueprint=bp)
+                                 app_id=f"feeddrive-{machine}-cnc", blueprint=layout.blueprint)
         self.recorder = recorder
         self._closers.append(recorder.close)
-        return RerunObserver(recorder, self.signals, self.units, self.trace)
+        return RerunObserver(recorder, self.signals, self.units, self.trace, layout=layout)
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a job event at the current simulation time."""

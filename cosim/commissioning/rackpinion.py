@@ -242,7 +242,9 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
         if session.recorder is not None:
             _log_traces(session, traces, clock.tick_ns)
             _log_slave_torque(session, hold, n0)
-            _log_scene_poses(session, scene, traces, clock.tick_ns)
+            _log_scene_poses(session, scene, traces,
+                             daq_times(len(traces["tr_x_tool"]), clock.tick_ns,
+                                       clock.time_ns))
             for name, file in PLOTS.items():
                 if (out_dir / file).exists():
                     session.recorder.image(f"{ENTITY}/plots/{name}", out_dir / file)
@@ -256,12 +258,17 @@ def run_rackpinion(sc: Scenario, out_dir: Path, *, progress: bool = True) -> Com
     return result
 
 
+def daq_times(n: int, tick_ns: int, t_end_ns: int) -> np.ndarray:
+    """The time stamps of an acquisition of ``n`` samples, one per drive tick, the last at
+    ``t_end_ns`` (the simulation time when it was stopped), int64 ns."""
+    return t_end_ns - tick_ns * np.arange(n - 1, -1, -1, dtype=np.int64)
+
+
 def _log_traces(session: CommissioningSession, traces: dict[str, np.ndarray], tick_ns: int) -> None:
     n = len(traces["tr_F_tool"])
     if n == 0 or session.recorder is None:
         return
-    t_end = session.master.clock.time_ns
-    t = t_end - tick_ns * np.arange(n - 1, -1, -1, dtype=np.int64)
+    t = daq_times(n, tick_ns, session.master.clock.time_ns)
     units = {"tr_F_tool": "N", "tr_a_tool": "m/s²", "tr_x_tool": "m", "tr_x_scale": "m",
              "tr_theta_m1": "rad", "tr_theta_m2": "rad"}
     for name, values in traces.items():
@@ -271,15 +278,18 @@ def _log_traces(session: CommissioningSession, traces: dict[str, np.ndarray], ti
                                 name=name[3:], unit="µm")
 
 
-def _log_scene(session: CommissioningSession) -> Scene3D | None:
+def _log_scene(session: CommissioningSession,
+               label: str = "ram deflection: drawn magnified during the shaker test",
+               ) -> Scene3D | None:
     """The axis in 3D (:func:`cosim.rerun_layouts.rackpinion_scene`): the rail, the carriage
-    and the ram logged before the run; None without a recording."""
+    and the ram logged before the run, with the label ``label``; None without a
+    recording."""
     if session.recorder is None:
         return None
     from cosim.rerun_layouts import rackpinion_scene
 
     scene = rackpinion_scene([ENTITY])
-    scene.log_static(session.recorder, "ram deflection: drawn magnified during the shaker test")
+    scene.log_static(session.recorder, label)
     return scene
 
 
@@ -309,16 +319,17 @@ def ram_tilt_quaternions(deflection_m: np.ndarray, factor: float,
 
 
 def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None,
-                     traces: dict[str, np.ndarray], tick_ns: int) -> None:
+                     traces: dict[str, np.ndarray], t_daq: np.ndarray) -> None:
     """The poses of the axis in 3D, from the recorded signals.
 
     The carriage: its translation along x is the carriage position
     ``{ENTITY}/plant/table_position`` (m, not magnified) at
     :data:`~cosim.rerun_layouts.SCENE_POSE_RATE_HZ`. The ram, hanging from the carriage's
     underside: straight at the first recorded sample (its deflection is traced during the
-    shaker test only), then tilted so that its tip moves by the tool-tip deflection
-    ``x_tool − x_scale`` of the 8 kHz acquisition (``{ENTITY}/daq``, m) magnified by a round
-    factor (:func:`cosim.rerun_layouts.magnification`, the label says which), at
+    acquisitions only), then tilted so that its tip moves by the tool-tip deflection
+    ``x_tool − x_scale`` of the 8 kHz acquisition ``traces`` (time stamps ``t_daq``, int64
+    ns, increasing; as ``{ENTITY}/daq`` logs them, m) magnified by a round factor
+    (:func:`cosim.rerun_layouts.magnification`, the label says which), at
     :data:`~cosim.rerun_layouts.RAM_POSE_RATE_HZ`.
     """
     r = session.recorder
@@ -343,8 +354,7 @@ def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None,
     n = len(traces["tr_x_tool"])
     if n == 0 or t.size == 0:
         return
-    # the acquisition's time stamps, as _log_traces logs them
-    t_daq = session.master.clock.time_ns - tick_ns * np.arange(n - 1, -1, -1, dtype=np.int64)
+    t_daq = np.asarray(t_daq, dtype=np.int64)
     deflection = np.asarray(traces["tr_x_tool"]) - np.asarray(traces["tr_x_scale"])
     keep = pose_samples(t_daq, RAM_POSE_RATE_HZ)
     keep = keep[np.isfinite(deflection[keep]) & (t_daq[keep] > t[0])]
@@ -359,10 +369,12 @@ def _log_scene_poses(session: CommissioningSession, scene: Scene3D | None,
                f"ram deflection (tool tip − scale) × {factor:g}")
 
 
-def _log_slave_torque(session: CommissioningSession, hold: PositionHold, n0: int) -> None:
+def _log_slave_torque(session: CommissioningSession, hold: PositionHold, n0: int,
+                      count: int | None = None) -> None:
     """The slave motor's torque (TPDO 0x6077, N m) beside the master's ``torque``, at the
-    cycles of the position hold (one sample each, from the recorder's sample ``n0`` on)."""
-    torques = np.asarray(hold.torques, dtype=np.float64).reshape(-1, 2)
+    cycles of the position hold (one sample each, from the recorder's sample ``n0`` on; its
+    first ``count`` samples, default all)."""
+    torques = np.asarray(hold.torques[:count], dtype=np.float64).reshape(-1, 2)
     t = np.asarray(session.signals.t_ns[n0:n0 + len(torques)], dtype=np.int64)
     if session.recorder is None or t.size == 0:
         return
