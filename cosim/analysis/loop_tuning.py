@@ -9,8 +9,8 @@ The drive's velocity loop runs at the drive tick ``T`` exactly as the firmware d
 Tustin, ``C(z) = Kp + Ki·T/2·(z + 1)/(z − 1)``, the current loop is the gain ``Ka`` or a
 Tustin lag of ``current_tau``, and the torque ``Kt·i`` is held over the tick. The loop
 plant the PI sees, velocity feedback per newton metre, is taken from a torque-chirp trace
-(the drive's measuring function in cyclic synchronous torque, :class:`LoopPlant`): the
-trace holds the torque applied during tick ``k`` and the motor velocity and load
+(the drive's measuring function, in open loop or added behind the PI in closed loop,
+:class:`LoopPlant`): the trace holds the torque applied during tick ``k`` and the motor velocity and load
 acceleration at its end, so
 
     P_v(z) = z⁻¹·(scale·(1 + z⁻¹)/2·H_ω(z) + acc_gain·H_a(z)),

@@ -3,14 +3,17 @@
 What a drive vendor's tuning assistant does, through the bus only, for each axis of the
 machine file in turn:
 
-1. **measurement run** (``measurement/``): bring-up at the machine file's gains, then in
-   cyclic synchronous torque the drive's measuring function injects a torque chirp over a
-   wide band and traces torque, motor velocity and load acceleration at the drive tick:
-   the velocity loop's plant as the firmware sees it
-   (:func:`cosim.analysis.loop_tuning.loop_plant_from_trace`). Then in cyclic synchronous
-   velocity the closed loop at the file's gains is measured too, and its open loop
-   recomputed (:func:`~cosim.analysis.loop_tuning.loop_from_closed_loop`): the prediction
-   of the file's margins is checked against a measurement before anything is proposed.
+1. **measurement run** (``measurement/``): bring-up in cyclic synchronous velocity at the
+   machine file's gains; while the axis traverses forth and back at a constant speed (its
+   friction a constant offset, :func:`_traversing`), the drive's measuring function adds
+   an exponential torque chirp behind the PI and traces torque, motor velocity and load
+   acceleration at the drive tick: the velocity loop's plant as the firmware sees it,
+   referred to the excitation (:func:`cosim.analysis.loop_tuning.loop_plant_from_trace`).
+   Then the closed loop at the file's gains is measured with a chirp on the velocity
+   set-point and its open loop recomputed
+   (:func:`~cosim.analysis.loop_tuning.loop_from_closed_loop`): the prediction of the
+   file's margins is checked against a measurement before anything is proposed; the
+   position step and the move at the file's gains follow.
 2. **velocity-loop design**: the PI with the highest crossover that meets the phase margin,
    gain margin and Ms bounds on that FRF, with the 8 kHz PI, current loop and sampling as
    the firmware runs them, and the acceleration feedback on an axis that has an
