@@ -176,6 +176,24 @@ def test_two_axis_user_machine_is_commissioned(plants: Path, tmp_path: Path) -> 
     assert {"/xy_table/x/position", "/xy_table/y/position"} <= set(entities)
 
 
+def test_user_machine_is_tuned(plants: Path, tmp_path: Path) -> None:
+    """``cosim tune`` on the user's own FMU, the drive firmware on the Python path: the
+    proposal's confirmed margins meet the default bounds, and the gains files are written."""
+    path = machine_file(plants, "TwoInertiaFeedDrive.fmu", [("x", 1, "")], name="tune_me")
+    out = tmp_path / "tune"
+    assert main(["tune", str(path), "--out", str(out), "--no-progress",
+                 "--set", "output.rerun=false", "--set", "output.bus_log=false"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["ok"] is True
+    a = summary["axes"]["x"]
+    c, pl = a["velocity_loop_confirmed"], a["position_loop"]["confirmed"]
+    assert c["pm_deg"] >= 45.0 and c["gm_dB"] >= 6.0 and c["ms"] <= 2.0
+    assert pl["pm_deg"] >= 45.0 and pl["gm_dB"] >= 6.0 and pl["ms"] <= 2.0
+    assert c["pm_deg"] == pytest.approx(a["proposal"]["predicted"]["pm_deg"], abs=3.0)
+    for name in ("gains.toml", "x.dcf", "x.cdcf"):
+        assert (out / name).stat().st_size > 0
+
+
 # ----------------------------------------------------------------------------- bad input
 
 
