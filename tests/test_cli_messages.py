@@ -215,7 +215,13 @@ def test_view_serves_the_run_on_loopback_and_still_writes_the_recording(
     summary = json.loads((out / "summary.json").read_text(encoding="utf-8"))
     assert summary["status"] == "complete"
     series = read_recording(out / "recording.rrd")
-    assert series and all(len(t) == summary["cycles"] for t, _ in series.values())
+    # every recorded signal has every cycle; a limit line is a constant series drawn from
+    # the first to the last cycle (two points)
+    signals = {e: t for e, (t, _) in series.items() if "/limits/" not in e}
+    limits = {e: t for e, (t, _) in series.items() if "/limits/" in e}
+    assert signals and all(len(t) == summary["cycles"] for t in signals.values())
+    t_all = next(iter(signals.values()))
+    assert all(list(t) == [t_all[0], t_all[-1]] for t in limits.values()), limits
     assert read_blueprint_views(out / "recording.rrd")
     assert _listeners(port) == []  # the server ended with the run
 
