@@ -683,8 +683,8 @@ def build_parser() -> argparse.ArgumentParser:
         "a second run with the gains written by SDO, and write report.md, summary.json and, "
         "when confirmed, gains.toml and a DCF and concise DCF per drive.",
     )
-    tune.add_argument("scenario", help="shipped machine (ballscrew, xy_table) or the path of "
-                      "a machine file (TOML) of servo axes")
+    tune.add_argument("scenario", help="shipped machine (ballscrew, xy_table, rackpinion) or "
+                      "the path of a machine file (TOML) of servo axes")
     tune.add_argument("--loop", choices=("velocity", "position", "both"), default="both",
                       help="what to tune (position: keep the machine file's velocity gains; "
                       "default both)")

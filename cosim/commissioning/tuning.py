@@ -80,6 +80,7 @@ from cosim.commissioning.torque_axes import (
 from cosim.commissioning.verdict import Verdict, at_least, at_most
 from cosim.errors import ScenarioError
 from cosim.scenario import Scenario
+from cosim.scenario_limits import check_simulated_time
 from drivers.cia402 import OperationMode
 from drivers.firmware_api import ExcitationPoint
 from drivers.measuring import Measurement, Sweep
@@ -241,11 +242,15 @@ def check_tunable(sc: Scenario) -> None:
     Raises
     ------
     ScenarioError
-        For what :func:`~cosim.commissioning.torque_axes.check_torque_axes` refuses, and for
+        For what :func:`~cosim.commissioning.torque_axes.check_torque_axes` refuses, a run
+        longer than ``limits.max_simulated_time_s``, and for
         a drive whose EDS has no 0x2000 gains (a vendor's drive: its tuning objects are the
         vendor's, which this tuner does not know).
     """
     check_torque_axes(sc)
+    check_simulated_time(sc, planned_simulated_time_s(sc),
+                         "the tuning's measurement and confirmation runs (its [experiments] "
+                         "chirp durations × repeats, the position chirp, steps and moves)")
     if not sc.drive.manufacturer_objects:
         raise ScenarioError(
             "drive.manufacturer_objects = false: cosim tune writes the proposed gains by SDO "
@@ -450,7 +455,7 @@ def _design_velocity(t: AxisTuning, sc: Scenario, opts: TuneOptions) -> None:
     t.frfs["predicted"] = (t.plant.f_Hz, L)
 
 
-class _DemandChirp:
+class DemandChirp:
     """The CNC position loop ``v = Kv·(x_d − x)`` without feed-forward, the demand an
     exponential chirp about the start position, compared at the instant the drive latched ``x``; keeps
     (demand, actual) per cycle."""
@@ -483,7 +488,7 @@ class _DemandChirp:
         return self.Kv * (d - x)
 
 
-class _Step(_DemandChirp):
+class _Step(DemandChirp):
     """A position step of the P loop (no feed-forward)."""
 
     def __init__(self, Kv: float, x0: float, scale: bool, t0_s: float, step_m: float) -> None:
@@ -587,7 +592,7 @@ def _confirmation_run(sc: Scenario, out_dir: Path, progress: bool, tunings: list
             x0 = _position(session.cnc.axes[r.index].actual, mv.position_feedback)
             t0_s = session.master.clock.time_ns * 1e-9 + 2 * cycle_s
             dur = POSITION_CHIRP_S
-            chirp = _DemandChirp(t.Kv_1_s, x0, scale, t0_s, dur, POSITION_CHIRP_M,
+            chirp = DemandChirp(t.Kv_1_s, x0, scale, t0_s, dur, POSITION_CHIRP_M,
                                  POSITION_CHIRP_HZ)
             session.run(math.ceil((dur + 0.2) / cycle_s),
                         _program(session, r, runs, chirp, t.Kv_1_s, mv.position_feedback))

@@ -134,7 +134,7 @@ def run_tuning(scenario: Scenario, out_dir: Path, options: Any = None, *,
     ------
     ScenarioError
         For a machine type without a tuner (the message names the types that have one), or
-        a run longer than ``limits.max_simulated_time_s``.
+        what the type's tuner refuses before it runs.
     """
     mt = machine_type(scenario.machine.type)
     if mt.tune is None:
@@ -142,11 +142,6 @@ def run_tuning(scenario: Scenario, out_dir: Path, options: Any = None, *,
         raise ScenarioError(
             f"machine.type = {mt.name!r} has no tuner: cosim tune tunes the velocity and "
             f"position loops of servo axes (machine types {', '.join(have)})")
-    from cosim.commissioning.tuning import planned_simulated_time_s
-
-    check_simulated_time(scenario, planned_simulated_time_s(scenario),
-                         "the tuning's measurement and confirmation runs (its [experiments] "
-                         "chirp durations × repeats)")
     return mt.tune(scenario, out_dir, options, progress)
 
 

@@ -6,7 +6,7 @@ torque M_T by SDO before it moves the axis."""
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from cosim.cnc.plan import CncPlan, JobOperations
 from cosim.machine import OBJ_TENSION_TORQUE
@@ -55,6 +55,13 @@ def _commission(scenario: Scenario, out_dir: Path, progress: bool) -> Commission
     return run_rackpinion(scenario, out_dir, progress=progress)
 
 
+def _tune(scenario: Scenario, out_dir: Path, options: Any, progress: bool
+          ) -> CommissioningResult:
+    from cosim.commissioning.rackpinion_tuning import run_rackpinion_tune  # loaded when it runs
+
+    return run_rackpinion_tune(scenario, out_dir, options, progress=progress)
+
+
 def _layout(scenario: Scenario, axes: list[str], images: list[str]) -> RecordingLayout:
     from cosim.rerun_layouts import rackpinion_layout  # rerun is loaded when a recording is made
 
@@ -71,6 +78,7 @@ MACHINE_TYPE = register(MachineType(
     experiments=("shaker", "move"),
     planned_time_s=_planned_time_s,
     layout=_layout,
+    tune=_tune,
     derived={
         "drive.gains.Kp": "rackpinion.Kp_Nms_rad / plant.r_pinion",
         "drive.gains.Ki": "rackpinion.Kp_Nms_rad / (rackpinion.Ti_s × plant.r_pinion)",
