@@ -66,7 +66,6 @@ __all__ = [
     "PiProposal",
     "TuningError",
     "bandwidth_Hz",
-    "check_margins",
     "controller_response",
     "current_loop_tf",
     "load_velocity_loop",
@@ -74,6 +73,7 @@ __all__ = [
     "loop_from_tracking",
     "loop_margins",
     "loop_plant_from_trace",
+    "margin_slack",
     "pi_tf",
     "position_loop",
     "tune_position_gain",
@@ -553,10 +553,9 @@ class PiProposal:
     margins: LoopMargins
     load_bandwidth_Hz: float = math.nan
     load_peak: float = math.nan
-    load_lag_s: float = math.nan
 
 
-def _slack(m: LoopMargins, b: MarginBounds) -> float:
+def margin_slack(m: LoopMargins, b: MarginBounds) -> float:
     """A continuous measure that is >= 0 iff the bounds hold (degrees-ish scale) and the
     loop gain is above 1 at the bottom of the band (a loop that does not track there is no
     design)."""
@@ -629,9 +628,8 @@ class _VelocityDesigns:
         L = Kp * unit
         T_load = Kp * (1.0 + wi * self.q) * self.KF * self.plant.H_load / (1.0 + L)
         f = self.plant.f_Hz
-        lag = -float(np.angle(T_load[0])) / (_TWO_PI * f[0])
         return PiProposal(Kp, Kp * wi, acc, loop_margins(f, L), bandwidth_Hz(f, T_load),
-                          float(np.max(np.abs(T_load))), lag)
+                          float(np.max(np.abs(T_load))))
 
 
 def tune_velocity_pi(
@@ -731,7 +729,7 @@ def tune_velocity_pi(
         def g(fc: float) -> float:
             p = designs.design(fc, ratio, acc)
             closest.append(p)
-            s = min(_slack(p.margins, target), (peak_target - p.load_peak) * 100.0)
+            s = min(margin_slack(p.margins, target), (peak_target - p.load_peak) * 100.0)
             if s >= 0.0:
                 feasible.append(p)
             return s
@@ -744,7 +742,7 @@ def tune_velocity_pi(
     table = {(float(a), r): best_fc(r, float(a)) for a in acc_gains_s for r in ratios}
     found = [p for p in table.values() if p is not None]
     if not found:
-        q = max(closest, key=lambda p: min(_slack(p.margins, target),
+        q = max(closest, key=lambda p: min(margin_slack(p.margins, target),
                                            (peak_target - p.load_peak) * 100.0))
         m = q.margins
         raise TuningError(
@@ -811,7 +809,7 @@ def tune_position_gain(
     def g(Kv: float) -> float:
         m = margins(Kv)
         # The crossover must be inside the band: the smallest gains cross below it.
-        s = min(_slack(m, target), (peak - m.mt) * 100.0) if math.isfinite(
+        s = min(margin_slack(m, target), (peak - m.mt) * 100.0) if math.isfinite(
             m.crossover_Hz) else -90.0
         seen.append((s, Kv, m))
         return s
@@ -826,22 +824,6 @@ def tune_position_gain(
             f"closest (Kv {k:.3g} 1/s) has {m.pm_deg:.1f}°, {m.gm_dB:.2f} dB, Ms {m.ms:.3f}, "
             f"peak {m.mt:.3f}: relax the bounds")
     return Kv, margins(Kv)
-
-
-def check_margins(name: str, predicted: LoopMargins, confirmed: LoopMargins,
-                  tolerance: MarginBounds) -> list[str]:
-    """Where a confirmation disagrees with its prediction by more than ``tolerance``
-    (degrees, dB, and a ratio for Ms), one line each."""
-    out = []
-    for key, tol, unit in (("pm_deg", tolerance.pm_deg, "°"), ("gm_dB", tolerance.gm_dB, " dB")):
-        a, b = getattr(predicted, key), getattr(confirmed, key)
-        if math.isfinite(a) and math.isfinite(b) and abs(a - b) > tol:
-            out.append(f"{name}: {key} predicted {a:.2f}{unit}, confirmed {b:.2f}{unit} "
-                       f"(more than {tol:g}{unit} apart)")
-    if not (predicted.ms / tolerance.ms <= confirmed.ms <= predicted.ms * tolerance.ms):
-        out.append(f"{name}: Ms predicted {predicted.ms:.3f}, confirmed {confirmed.ms:.3f} "
-                   f"(more than a factor {tolerance.ms:g} apart)")
-    return out
 
 
 #: How far a confirmation may differ from its prediction: 3°, 1 dB, Ms within 8 %.

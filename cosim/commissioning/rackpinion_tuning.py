@@ -82,6 +82,7 @@ from cosim.analysis.loop_tuning import (
     TuningError,
     controller_response,
     loop_margins,
+    margin_slack,
     position_loop,
     tune_position_gain,
 )
@@ -320,15 +321,6 @@ class VelocityPoint:
     load_peak: float
 
 
-def _slack(m: LoopMargins, b: MarginBounds) -> float:
-    """>= 0 iff ``m`` meets ``b`` and ``|L| > 1`` at the bottom of the band (degrees-ish)."""
-    if not math.isfinite(m.first_crossover_Hz):
-        return -90.0
-    pm = m.pm_deg - b.pm_deg if math.isfinite(m.pm_deg) else -90.0
-    gm = (m.gm_dB - b.gm_dB) * 5.0 if math.isfinite(m.gm_dB) else 90.0
-    return min(pm, gm, (b.ms - m.ms) * 100.0)
-
-
 class VelocityDesigns:
     """The velocity loop at any Kp (N m s/rad), with the integral time of the options."""
 
@@ -390,7 +382,7 @@ def design_velocity(designs: VelocityDesigns, bounds: MarginBounds,
 
     def g(Kp: float) -> float:
         p = designs.point(Kp)
-        s = _slack(p.margins, target)
+        s = margin_slack(p.margins, target)
         if s >= 0.0:
             feasible.append(p)
         return s
@@ -402,7 +394,7 @@ def design_velocity(designs: VelocityDesigns, bounds: MarginBounds,
             root = optimize.brentq(g, float(xs[i]), float(xs[i + 1]), xtol=xs[i] * 1e-5)
             g(root)
     if not feasible:
-        q = max(designs.seen, key=lambda p: _slack(p.margins, target))
+        q = max(designs.seen, key=lambda p: margin_slack(p.margins, target))
         m = q.margins
         raise TuningError(
             f"no velocity gain Kp in {xs[0]:g}..{xs[-1]:g} N m s/rad meets phase margin >= "
@@ -434,7 +426,7 @@ def _refine(designs: VelocityDesigns, target: MarginBounds,
     for _ in range(steps):
         mid = math.sqrt(lo * hi)
         p = designs.point(mid)
-        if _slack(p.margins, target) >= 0.0 and not accept(p):
+        if margin_slack(p.margins, target) >= 0.0 and not accept(p):
             lo, good = mid, p
         else:
             hi = mid
@@ -570,7 +562,7 @@ def _design(t: RackPinionTuning, sc: Scenario, opts: Any) -> None:
         for Kv in POSITION_CHECK_KV:
             m = loop_margins(fp[coarse], position_loop(fp[coarse], Tv[pos][coarse],
                                                        float(Kv), cycle_s))
-            if math.isfinite(m.crossover_Hz) and min(_slack(m, target),
+            if math.isfinite(m.crossover_Hz) and min(margin_slack(m, target),
                                                      (peak - m.mt) * 100.0) >= 0.0:
                 return position_reason(p)  # tune_position_gain designs it
         return "no position gain of the check meets the bounds"
