@@ -223,6 +223,28 @@ def _cmd_dbc(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _cmd_export_ssp(args: argparse.Namespace) -> int:
+    """Write the machine's plant system as an SSP 1.0 archive (:mod:`cosim.ssp_export`)."""
+    from cosim.errors import SspExportError
+    from cosim.machines import load_machine
+    from cosim.ssp_export import check_ssp_out, export_ssp
+
+    try:
+        if args.out:
+            check_ssp_out(Path(args.out))  # before a shipped plant is built
+        scenario = load_machine(args.scenario, args.set)
+        out = Path(args.out) if args.out else Path(f"{scenario.machine.name}.ssp")
+        plan = export_ssp(scenario, out, system_connectors=not args.no_system_connectors)
+    except SspExportError as err:
+        print(f"cosim: error: {err}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"SSP of machine {plan.machine} written to {out}: {plan.fmu_resource} "
+          f"({len(plan.inputs)} inputs, {len(plan.outputs)} outputs), {plan.ssv_resource} "
+          f"({len(plan.parameters)} parameters), fixed step {plan.step_s * 1e3:g} ms")
+    print(plan.scope_text())
+    return EXIT_OK
+
+
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from cosim.machines import load_machine
     from cosim.sweep import ChatterSpec, parse_param, run_sweep
@@ -425,12 +447,18 @@ def _cmd_build(args: argparse.Namespace) -> int:
     With ``--out DIR`` every FMU is built into DIR (replacing what is there). Without it (an
     ``args.out`` of None) each goes where the runs load it from (:func:`fmus.build.ensure_fmu`:
     ``$COSIM_FMU_DIR``, else the per-user cache), built only when missing there.
+    ``--fmi-version 3`` (``args.fmi_version``) builds the FMI 3.0 co-simulation FMUs
+    ``<plant>-fmi3.fmu`` from the same sources instead of the FMI 2.0 ones.
     """
     from fmus.build import available_plants, build_fmu, ensure_fmu
 
     plants = args.plant or available_plants()
+    version = args.fmi_version
     for plant in plants:
-        path = ensure_fmu(plant) if args.out is None else build_fmu(plant, Path(args.out))
+        if args.out is None:
+            path = ensure_fmu(plant, fmi_version=version)
+        else:
+            path = build_fmu(plant, Path(args.out), fmi_version=version)
         print(path)
     return EXIT_OK
 
@@ -563,6 +591,30 @@ def build_parser() -> argparse.ArgumentParser:
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value by dotted name (repeatable)")
     dbc.set_defaults(func=_cmd_dbc)
+
+    ssp = sub.add_parser(
+        "export-ssp", help="write the machine's plant system as an SSP 1.0 archive",
+        epilog=_EPILOG,
+        description="Write SystemStructure.ssd, the plant FMU (resources/<plant>.fmu) and the "
+        "machine file's plant parameters (resources/<machine>.ssv, bound to the FMU) into one "
+        "SSP 1.0 archive for other co-simulation masters; the plant's inputs and outputs are "
+        "the system's connectors. The CAN bus, the CiA 402 drives and the CNC stay in this "
+        "tool (SSP has no element for them; the SSD says so); the drive firmware in the FMU "
+        "is switched off, so the plant's own inputs (torques, valve commands, forces) act.",
+    )
+    ssp.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake, "
+                     "xy_table) or the path of a machine file (TOML)")
+    ssp.add_argument("--out", help="the .ssp file (default <machine>.ssp; replaced when it "
+                     "exists)")
+    ssp.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                     help="override a machine-file or plant value by dotted name, e.g. "
+                     "plant.J_m=6e-4 (repeatable); the archive carries the result")
+    ssp.add_argument("--no-system-connectors", action="store_true",
+                     help="leave out the system's connectors and their connections (the "
+                     "plant component keeps all its own): libcosim (libcosimpy 0.0.6) refuses "
+                     "a connection without startElement/endElement, SSP 1.0's way of naming "
+                     "the system's own connectors")
+    ssp.set_defaults(func=_cmd_export_ssp)
 
     sweep = sub.add_parser(
         "sweep", help="sweep controller parameters (the paper's Tables 1 and 2)", epilog=_EPILOG,
@@ -712,6 +764,10 @@ def build_parser() -> argparse.ArgumentParser:
     build.add_argument("--out", default=None,
                        help="folder for the .fmu files (default: where the runs load them: "
                        "$COSIM_FMU_DIR, else the per-user cache)")
+    build.add_argument("--fmi-version", type=int, choices=(2, 3), default=2,
+                       help="2: FMI 2.0 co-simulation FMUs <plant>.fmu, the ones the runs load "
+                       "(default); 3: FMI 3.0 co-simulation FMUs <plant>-fmi3.fmu from the same "
+                       "sources")
     build.add_argument("plant", nargs="*", help="plants to build (default: all)")
     build.set_defaults(func=_cmd_build)
 

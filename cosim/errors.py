@@ -48,3 +48,9 @@ class OutputWriteError(CosimError, OSError):
 
     def __str__(self) -> str:
         return str(self.args[0]) if self.args else ""
+
+
+class SspExportError(CosimError, ValueError):
+    """A machine cannot be written as an SSP archive: the ``--out`` file cannot be written
+    (its folder is missing or read-only, it is a folder, it does not end in ``.ssp``) or a
+    plant parameter has no SSP value. Nothing was written (the CLI exits with code 2)."""
