@@ -245,8 +245,9 @@ class BusTrace:
     on a SocketCAN interface), so the capture sees exactly what the nodes see. An in-process
     sniffer records straight into a :class:`~drivers.frame_log.FrameLog`
     (:meth:`drivers.virtual_bus.FastVirtualBus.record`: no copy, no receive queue);
-    any other sniffer is drained with non-blocking receives into the same log. Once per
-    cycle (:meth:`drain`) the log goes, in this order:
+    any other sniffer is drained with non-blocking receives into the same log. Every
+    ``drain_every`` cycles (:meth:`drain`; every cycle for a sniffer that is not in-process,
+    whose receive queue is the kernel's) the log goes, in this order:
 
     * to the bus-load meters among ``listeners`` (:meth:`BusLoadMeter.count_log`), and to
       the other listeners as :class:`can.Message` objects;
@@ -267,6 +268,10 @@ class BusTrace:
         Additional listeners (e.g. :class:`drivers.busload.BusLoadMeter`).
     keep_frames : bool
         Keep every frame in :attr:`kept` until the recording takes it.
+    drain_every : int
+        Bus cycles between two drains of an in-process sniffer's log (16: the frames of 16
+        cycles formatted and written in one go, which costs less per frame than one cycle's
+        four; :meth:`on_stop` drains the rest, so the trace is complete at every stop).
 
     Attributes
     ----------
@@ -280,6 +285,7 @@ class BusTrace:
         log_path: Path | None = None,
         listeners: list[can.Listener] | None = None,
         keep_frames: bool = True,
+        drain_every: int = 16,
     ) -> None:
         self.sniffer = sniffer
         self.log_path = log_path
@@ -290,6 +296,10 @@ class BusTrace:
         self._pump = FramePump(self.kept)
         record = getattr(sniffer, "record", None)
         self._tap: FrameTap | None = record() if callable(record) else None
+        if drain_every < 1:
+            raise ValueError(f"drain_every = {drain_every} must be >= 1")
+        self.drain_every = drain_every if self._tap is not None else 1
+        self._cycles = 0
 
     def on_start(self, master: LockstepMaster | None) -> None:
         """Open the trace file."""
@@ -335,12 +345,16 @@ class BusTrace:
 
     @property
     def count(self) -> int:
-        """Frames seen so far."""
-        return self._pump.count
+        """Frames seen so far (also those not yet drained)."""
+        tap = self._tap
+        return self._pump.count + (tap.pending() if tap is not None else 0)
 
     def on_cycle(self, master: LockstepMaster) -> None:
-        """Drain the sniffer."""
-        self.drain()
+        """Drain the sniffer every :attr:`drain_every` cycles."""
+        self._cycles += 1
+        if self._cycles >= self.drain_every:
+            self._cycles = 0
+            self.drain()
 
     def on_stop(self, master: LockstepMaster | None, error: BaseException | None) -> None:
         """Drain once more and close the trace file (also after an error).

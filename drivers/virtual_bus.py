@@ -58,6 +58,12 @@ class FrameTap:
         self._spare = None
         return log
 
+    def pending(self) -> int:
+        """Frames recorded and not yet taken (whole ones: each frame's end offset is its
+        last field written)."""
+        with self._lock:
+            return len(self._log.ends)
+
     def recycle(self, log: FrameLog) -> None:
         """Give a log :meth:`take` returned back, to be reused (it is emptied)."""
         log.clear()
@@ -158,8 +164,11 @@ class FastVirtualBus(VirtualBus):
         BusABC's timing loop, filter check and debug log: about 1 µs less per call.
         """
         if timeout == 0 and self._filters is None and self._open:
+            rx = self.queue
+            if rx.empty():  # the usual end of a poll: no exception raised and caught
+                return None
             try:
-                return self.queue.get_nowait()
+                return rx.get_nowait()
             except queue.Empty:
                 return None
         return super().recv(timeout)
