@@ -1,18 +1,19 @@
 """Build the plant FMUs: generate, compile with the system C compiler, zip.
 
 Each plant folder ``fmus/<plant>/`` holds ``variables.toml`` and ``model.c``; the shared
-glue and the drive firmware live in ``fmus/common/``. A plant builds as an FMI 2.0
-co-simulation FMU (``fmi_version=2``, the default: ``<plant>.fmu``, glue ``fmi2_glue.c``, the
-FMU the runs load) or as an FMI 3.0 one (``fmi_version=3``: ``<plant>-fmi3.fmu``, glue
-``fmi3_glue.c``, XML from :mod:`fmus.model_description3`), from the same model sources and
-variable table. A build
+glue and the drive firmware live in ``fmus/common/``: the co-simulation core ``cs_core.{c,h}``
+(tick clock, doStep loop with RK4, value access) under the API glue of each FMI version. A
+plant builds as an FMI 2.0 co-simulation FMU (``fmi_version=2``, the default: ``<plant>.fmu``,
+glue ``fmi2_glue.c``, the FMU the runs load) or as an FMI 3.0 one (``fmi_version=3``:
+``<plant>-fmi3.fmu``, glue ``fmi3_glue.c``, XML from :mod:`fmus.model_description3`), from
+the same model sources, core and variable table. A build
 
 1. loads the variable table (:mod:`fmus.variables`) and hashes every input of the build
    (table, C sources, FMI headers, generator code, compiler flags); the GUID is derived from
    that hash, so an unchanged plant always gets the same GUID;
-2. writes ``sources/`` (plant and common C with the glue of its FMI version, the FMI
-   headers shipped in fmpy, the generated ``model_variables.{h,c}``, for FMI 3.0 also
-   ``buildDescription.xml``) and ``modelDescription.xml``;
+2. writes ``sources/`` (plant and common C, the core included, with the glue of its FMI
+   version only; the FMI headers shipped in fmpy, the generated ``model_variables.{h,c}``,
+   for FMI 3.0 also ``buildDescription.xml``) and ``modelDescription.xml``;
 3. compiles ``binaries/<platform>/<modelIdentifier>.so`` (platform ``linux64`` for FMI 2.0,
    the platform tuple ``x86_64-linux`` for FMI 3.0) with
    ``-std=c99 -O2 -fPIC -shared -Wall -Wextra -Werror ... -lm``;
@@ -20,7 +21,9 @@ variable table. A build
 
 The FMI 2.0 build hashes and packs only its own files (never ``fmi3_glue.c``, the FMI 3
 headers or :mod:`fmus.model_description3`), so FMI 3.0 work does not touch the FMI 2.0
-FMUs; the FMI 3.0 hash adds its version, files and generator to the same inputs.
+FMUs; the FMI 3.0 hash adds its version, files and generator to the same inputs. What both
+versions compile or generate from (the core ``cs_core.{c,h}``, the model and firmware
+sources, :mod:`fmus.model_description_common`) is in both hashes.
 
 No built binary is committed or installed: :func:`ensure_fmu` builds on demand into
 
@@ -67,7 +70,7 @@ from fmus.variables import (
 
 #: The ``fmus/`` package folder: one sub-folder per plant, plus ``common/``.
 FMUS_DIR = Path(__file__).resolve().parent
-#: Shared FMI glue and drive firmware.
+#: Shared FMI glue (core and the glue of each FMI version) and drive firmware.
 COMMON_DIR = FMUS_DIR / "common"
 #: Application name of the per-user cache folder (:func:`platformdirs.user_cache_dir`).
 CACHE_APP_NAME = "feeddrive-cosim"
@@ -215,8 +218,9 @@ def find_compiler(cc: str | None = None) -> list[str]:
 
 
 def _source_files(plant_dir: Path, fmi_version: int = 2) -> list[Path]:
-    """C sources and headers that go into the FMU, plant first, then common (with the glue
-    of ``fmi_version`` only)."""
+    """C sources and headers that go into the FMU, plant first, then common: every file there
+    (the core ``cs_core.{c,h}`` and the firmware for both versions) but the glue of the other
+    FMI version."""
     other_glue = {name for v, name in GLUE_SOURCES.items() if v != fmi_version}
     plant_files = sorted(p for p in plant_dir.iterdir() if p.suffix in (".c", ".h"))
     common = sorted(
@@ -243,9 +247,11 @@ def content_hash(plant: str, plants_dir: Path | None = None, *, fmi_version: int
     plants_dir : pathlib.Path, optional
         Folder holding the plant; default ``fmus/``.
     fmi_version : int, optional
-        2 (default) or 3. The FMI 2.0 hash covers the FMI 2.0 inputs only; the FMI 3.0 hash
-        also covers its version, ``fmi3_glue.c`` (instead of ``fmi2_glue.c``), the FMI 3
-        headers and :mod:`fmus.model_description3`.
+        2 (default) or 3. Each version hashes the files it compiles and generates from: the
+        FMI 2.0 hash covers the FMI 2.0 inputs only; the FMI 3.0 hash also covers its
+        version, ``fmi3_glue.c`` (instead of ``fmi2_glue.c``), the FMI 3 headers and
+        :mod:`fmus.model_description3`. The shared core ``cs_core.{c,h}`` and the shared
+        generators are in both.
 
     Returns
     -------

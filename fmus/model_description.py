@@ -2,23 +2,23 @@
 
 The variables appear in table order (:mod:`fmus.variable_table`, firmware blocks expanded),
 with the units they use, their ranges and start values; every output is also an initial
-unknown.
+unknown. The rows and the elements around them are written by
+:mod:`fmus.model_description_common`, shared with the FMI 3.0 writer.
 """
 
 from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 
-from fmus.variable_rows import UNITS
+from fmus.model_description_common import (
+    add_default_experiment,
+    add_log_categories,
+    add_unit_definitions,
+    to_xml,
+    value_attributes,
+    variable_attributes,
+)
 from fmus.variable_table import VariableTable
-
-
-def _fmt_value(value: float | bool) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, int):
-        return str(value)
-    return repr(float(value))
 
 
 def model_description_xml(table: VariableTable, guid: str, source_files: list[str]) -> str:
@@ -72,55 +72,15 @@ def model_description_xml(table: VariableTable, guid: str, source_files: list[st
     for name in source_files:
         ET.SubElement(files, "File", {"name": name})
 
-    used_units = sorted({v.unit for v in table.variables if v.unit is not None})
-    if used_units:
-        units = ET.SubElement(root, "UnitDefinitions")
-        for unit in used_units:
-            el = ET.SubElement(units, "Unit", {"name": unit})
-            ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[unit].items()})
-
-    cats = ET.SubElement(root, "LogCategories")
-    ET.SubElement(
-        cats,
-        "Category",
-        {"name": "logStatusError", "description": "calls that return fmi2Error (always on)"},
-    )
-    ET.SubElement(cats, "Category", {"name": "logAll", "description": "informational messages"})
-    ET.SubElement(
-        root,
-        "DefaultExperiment",
-        {
-            "startTime": "0.0",
-            "stopTime": repr(table.stop_time_s),
-            "stepSize": repr(table.tick_s),
-        },
-    )
+    add_unit_definitions(root, (v.unit for v in table.variables if v.unit is not None))
+    add_log_categories(root, "fmi2Error")
+    add_default_experiment(root, table)
 
     mv = ET.SubElement(root, "ModelVariables")
     outputs: list[int] = []
     for index, var in enumerate(table.variables, start=1):
-        attrs = {
-            "name": var.name,
-            "valueReference": str(var.vr),
-            "description": var.description,
-            "causality": var.causality,
-            "variability": var.variability,
-        }
-        if var.causality != "input":  # FMI 2.0: inputs must not declare initial
-            attrs["initial"] = var.initial
-        if not var.description:
-            del attrs["description"]
-        sv = ET.SubElement(mv, "ScalarVariable", attrs)
-        tattrs: dict[str, str] = {}
-        if var.unit is not None:
-            tattrs["unit"] = var.unit
-        if var.min is not None:
-            tattrs["min"] = _fmt_value(var.min)
-        if var.max is not None:
-            tattrs["max"] = _fmt_value(var.max)
-        if var.start is not None:
-            tattrs["start"] = _fmt_value(var.start)
-        ET.SubElement(sv, var.type, tattrs)
+        sv = ET.SubElement(mv, "ScalarVariable", variable_attributes(var))
+        ET.SubElement(sv, var.type, value_attributes(var))  # unit, range, start on the type
         if var.causality == "output":
             outputs.append(index)
 
@@ -134,5 +94,4 @@ def model_description_xml(table: VariableTable, guid: str, source_files: list[st
             ET.SubElement(out_el, "Unknown", {"index": str(index)})
         for index in outputs:
             ET.SubElement(init_el, "Unknown", {"index": str(index)})
-    ET.indent(root, space="  ")
-    return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
+    return to_xml(root)

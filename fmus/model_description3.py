@@ -7,7 +7,9 @@ types by size (Real is ``Float64``, Integer ``Int32``, Boolean stays ``Boolean``
 exactly one independent variable (``time``, in s, value reference :data:`TIME_VR`, served by
 the glue ``fmus/common/fmi3_glue.c``), and lists unknowns by value reference
 (``<Output>``, ``<InitialUnknown>``). The source files go to ``sources/buildDescription.xml``
-(:func:`build_description_xml`), which replaces FMI 2.0's ``<SourceFiles>``.
+(:func:`build_description_xml`), which replaces FMI 2.0's ``<SourceFiles>``. The rows and the
+elements around them are written by :mod:`fmus.model_description_common`, shared with the
+FMI 2.0 writer.
 """
 
 from __future__ import annotations
@@ -15,8 +17,14 @@ from __future__ import annotations
 import xml.etree.ElementTree as ET
 
 from fmus.errors import FmuBuildError
-from fmus.model_description import _fmt_value
-from fmus.variable_rows import UNITS
+from fmus.model_description_common import (
+    add_default_experiment,
+    add_log_categories,
+    add_unit_definitions,
+    to_xml,
+    value_attributes,
+    variable_attributes,
+)
 from fmus.variable_table import VariableTable
 
 #: Value reference of the independent variable ``time``; the glue (``TIME_VR`` in
@@ -26,8 +34,6 @@ TIME_VR = 0
 TIME_NAME = "time"
 #: FMI 3.0 element of each table type.
 FMI3_TYPES: dict[str, str] = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
-
-_XML_DECLARATION = '<?xml version="1.0" encoding="UTF-8"?>\n'
 
 
 def check_fmi3_table(table: VariableTable) -> None:
@@ -51,11 +57,6 @@ def check_fmi3_table(table: VariableTable) -> None:
                 f"independent variable {TIME_NAME!r} (vr {TIME_VR}): rename it or move it to "
                 "another value reference to build an FMI 3.0 FMU"
             )
-
-
-def _to_xml(root: ET.Element) -> str:
-    ET.indent(root, space="  ")
-    return _XML_DECLARATION + ET.tostring(root, encoding="unicode") + "\n"
 
 
 def model_description3_xml(table: VariableTable, instantiation_token: str) -> str:
@@ -114,28 +115,10 @@ def model_description3_xml(table: VariableTable, instantiation_token: str) -> st
         },
     )
 
-    used_units = sorted({v.unit for v in table.variables if v.unit is not None} | {"s"})
-    units = ET.SubElement(root, "UnitDefinitions")
-    for unit in used_units:
-        el = ET.SubElement(units, "Unit", {"name": unit})
-        ET.SubElement(el, "BaseUnit", {k: str(e) for k, e in UNITS[unit].items()})
-
-    cats = ET.SubElement(root, "LogCategories")
-    ET.SubElement(
-        cats,
-        "Category",
-        {"name": "logStatusError", "description": "calls that return fmi3Error (always on)"},
-    )
-    ET.SubElement(cats, "Category", {"name": "logAll", "description": "informational messages"})
-    ET.SubElement(
-        root,
-        "DefaultExperiment",
-        {
-            "startTime": "0.0",
-            "stopTime": repr(table.stop_time_s),
-            "stepSize": repr(table.tick_s),
-        },
-    )
+    # the unit of time, s, besides the table's units
+    add_unit_definitions(root, {v.unit for v in table.variables if v.unit is not None} | {"s"})
+    add_log_categories(root, "fmi3Error")
+    add_default_experiment(root, table)
 
     mv = ET.SubElement(root, "ModelVariables")
     ET.SubElement(
@@ -152,25 +135,7 @@ def model_description3_xml(table: VariableTable, instantiation_token: str) -> st
     )
     outputs: list[int] = []
     for var in table.variables:
-        attrs = {
-            "name": var.name,
-            "valueReference": str(var.vr),
-            "description": var.description,
-            "causality": var.causality,
-            "variability": var.variability,
-        }
-        if not var.description:
-            del attrs["description"]
-        if var.causality != "input":  # inputs are exact by default, as in the 2.0 XML
-            attrs["initial"] = var.initial
-        if var.unit is not None:
-            attrs["unit"] = var.unit
-        if var.min is not None:
-            attrs["min"] = _fmt_value(var.min)
-        if var.max is not None:
-            attrs["max"] = _fmt_value(var.max)
-        if var.start is not None:
-            attrs["start"] = _fmt_value(var.start)
+        attrs = variable_attributes(var) | value_attributes(var)  # all on the variable
         ET.SubElement(mv, FMI3_TYPES[var.type], attrs)
         if var.causality == "output":
             outputs.append(var.vr)
@@ -182,7 +147,7 @@ def model_description3_xml(table: VariableTable, instantiation_token: str) -> st
         ET.SubElement(ms, "Output", {"valueReference": str(vr)})
     for vr in outputs:
         ET.SubElement(ms, "InitialUnknown", {"valueReference": str(vr)})
-    return _to_xml(root)
+    return to_xml(root)
 
 
 def build_description_xml(table: VariableTable, source_files: list[str]) -> str:
@@ -211,4 +176,4 @@ def build_description_xml(table: VariableTable, source_files: list[str]) -> str:
         "Library",
         {"name": "m", "external": "true", "description": "the C math library (link with -lm)"},
     )
-    return _to_xml(root)
+    return to_xml(root)

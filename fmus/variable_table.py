@@ -51,7 +51,7 @@ from fmus.variable_rows import (
     table_error,
 )
 
-#: Variables the shared glue (fmus/common/fmi2_glue.c) reads by name.
+#: Variables the shared glue core (fmus/common/cs_core.c) reads by name.
 GLUE_PARAMETERS: tuple[str, ...] = ("tick", "max_substep")
 
 _MODEL_KEYS = {"modelIdentifier", "description", "tick_s", "stop_time_s"}

@@ -2,8 +2,8 @@
 
 Each plant folder holds one ``variables.toml``, the single source of truth for the names,
 value references, types, causality, variability, start values, units and descriptions of
-its FMI variables. From it the build generates both the FMI 2.0
-``modelDescription.xml`` and the C sources the shared glue compiles against
+its FMI variables. From it the build generates the ``modelDescription.xml`` of FMI 2.0 and of
+FMI 3.0 and the C sources the shared glue of both versions compiles against
 (``model_variables.h``: value-reference defines, a struct of all variables and the value
 rules of the firmware blocks; ``model_variables.c``: the variable metadata table and the
 start values).
@@ -17,7 +17,10 @@ This module re-exports the parts, each in the module that holds it:
 * :mod:`fmus.firmware_blocks`: a plant's ``[[firmware]]`` declarations expanded per prefix;
 * :mod:`fmus.variable_table`: :func:`load_table`, the table layout (see its docstring),
   firmware blocks merged in by value reference (:class:`VariableTable`);
-* :mod:`fmus.model_description`: :func:`model_description_xml`;
+* :mod:`fmus.model_description`: :func:`model_description_xml` (FMI 2.0; the FMI 3.0 writer is
+  :mod:`fmus.model_description3`, which the FMI 3.0 build alone hashes);
+* :mod:`fmus.model_description_common`: the variable rows and the elements around them, which
+  both writers share;
 * :mod:`fmus.model_variables_c`: :func:`c_header` and :func:`c_source`.
 """
 
@@ -40,6 +43,7 @@ GENERATOR_FILES: tuple[str, ...] = (
     "firmware_blocks.py",
     "firmware_blocks.toml",
     "model_description.py",
+    "model_description_common.py",
     "model_variables_c.py",
 )
 

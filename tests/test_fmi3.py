@@ -124,7 +124,13 @@ def test_archives_hold_only_their_own_version(built: dict[tuple[str, int], Path]
         assert files3[name] == files2[name].replace(guid2.encode(), guid3.encode()), name
     build_xml = ET.fromstring(files3["sources/buildDescription.xml"])
     listed = [f.get("name") for f in build_xml.iter("SourceFile")]
-    assert listed == ["drive_firmware.c", "fmi3_glue.c", "model.c", "model_variables.c"]
+    assert listed == [
+        "cs_core.c",
+        "drive_firmware.c",
+        "fmi3_glue.c",
+        "model.c",
+        "model_variables.c",
+    ]
 
 
 def test_fmi3_binary_rebuilds_from_its_sources(

@@ -89,7 +89,13 @@ def test_source_files_listed_and_rebuildable(built: Path, tmp_path: Path) -> Non
     """Another tool can rebuild the binary from sources/ and the <SourceFiles> list."""
     md = read_model_description(str(built))
     listed = md.buildConfigurations[0].sourceFileSets[0].sourceFiles
-    assert set(listed) == {"model.c", "fmi2_glue.c", "drive_firmware.c", "model_variables.c"}
+    assert set(listed) == {
+        "model.c",
+        "cs_core.c",
+        "fmi2_glue.c",
+        "drive_firmware.c",
+        "model_variables.c",
+    }
     with zipfile.ZipFile(built) as zf:
         zf.extractall(tmp_path)
     src = tmp_path / "sources"

@@ -1,10 +1,13 @@
-/* The model-facing API of the shared FMI 2.0 co-simulation glue (fmi2_glue.c).
+/* The model-facing API of the shared co-simulation glue, for FMI 2.0 (fmi2_glue.c) and
+ * FMI 3.0 (fmi3_glue.c) alike; both glues run the model through the shared core (cs_core.c).
  *
  * Like the modelica Reference-FMUs, every plant is one small C file that implements the
  * handful of callbacks below; all FMI bookkeeping (instance states, the integer tick clock,
- * input checks, logging, the fixed-step RK4 integrator) lives in the glue.
+ * input checks, logging, the fixed-step RK4 integrator) lives in the glue and the core. The
+ * API is written in FMI 2 types (fmi2Real, fmi2Integer, fmi2Boolean members), whatever the
+ * FMI version of the FMU; the FMI 3.0 glue converts at its interface.
  *
- * Lifecycle (the glue calls these, never the importer):
+ * Lifecycle (the glue calls these, never the importer; FMI 2.0 names, FMI 3.0 alike):
  *   fmi2Instantiate / fmi2Reset  -> model_variables_set_start (generated), model_set_defaults
  *   fmi2Get* in initialization   -> model_initialize (so outputs reflect the parameters)
  *   fmi2ExitInitializationMode   -> model_check_parameters, model_initialize
@@ -14,21 +17,22 @@
  *       n_substeps RK4 steps of model_derivatives over the tick
  *       model_outputs(m, k, N)       outputs and trace slot k from the new state
  * A callback that returns false has logged why (model_log_error); the glue then returns
- * fmi2Error and the instance enters the FMI error state. */
+ * its FMI version's error status and the instance enters the error state. */
 #ifndef MODEL_H
 #define MODEL_H
 
 #include <stdbool.h>
 #include <stdint.h>
 
-#include "fmi2Functions.h"
+#include "fmi2TypesPlatform.h"
 #include "model_variables.h"
 
 /* Upper bound on continuous states of any plant. */
 #define MODEL_MAX_STATES 32
 
-/* FMI 2.0 co-simulation instance states (FMI 2.0 §4.2.4), as bits for the allowed-call
- * masks of the glue. */
+/* Co-simulation instance states (FMI 2.0 §4.2.4; FMI 3.0 without event mode enters only
+ * instantiated, initialization mode, step complete = Step Mode, terminated, error and
+ * fatal), as bits for the allowed-call masks of the glue. */
 typedef enum {
     STATE_INSTANTIATED = 1 << 0,
     STATE_INITIALIZATION_MODE = 1 << 1,
@@ -41,6 +45,8 @@ typedef enum {
     STATE_FATAL = 1 << 8
 } ModelState;
 
+/* The model's part of an instance; each glue wraps it (first member) with its FMI version's
+ * logger callback and environment. */
 typedef struct ModelInstance {
     ModelVariables v;              /* all FMI variables, by name */
     double x[MODEL_MAX_STATES];    /* continuous states */
@@ -51,8 +57,6 @@ typedef struct ModelInstance {
     int n_substeps;                /* RK4 sub-steps per tick: ceil(tick / max_substep) */
     ModelState state;
     char *instance_name;
-    fmi2CallbackLogger logger;
-    fmi2ComponentEnvironment environment;
     bool logging_on;
     bool log_all;                  /* category logAll enabled */
     void *data;                    /* model-private data, MODEL_INFO.data_size bytes */
@@ -74,8 +78,9 @@ void model_derivatives(const ModelInstance *m, const double *x, double *dx);
 bool model_tick(ModelInstance *m, int k, int n_ticks);
 bool model_outputs(ModelInstance *m, int k, int n_ticks);
 
-/* Glue services for models: messages go to the importer's logger (FMI 2.0 §2.1.5).
- * Errors are always logged (category logStatusError); info only with logAll enabled. */
+/* Glue services for models: messages go to the importer's logger (FMI 2.0 §2.1.5, the
+ * FMI 3.0 log message callback). Errors are always logged (category logStatusError); info
+ * only with logAll enabled. */
 void model_log_error(const ModelInstance *m, const char *format, ...)
     __attribute__((format(printf, 2, 3)));
 void model_log_info(const ModelInstance *m, const char *format, ...)
