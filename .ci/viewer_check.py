@@ -5,11 +5,14 @@ For each shipped machine it runs the commissioning a user runs (``cosim run MACH
 viewer (``rerun --headless``, bound to 127.0.0.1 only, started and stopped here by its PID) and
 drives it with :class:`rerun.experimental.ViewerClient`:
 
-* the time cursor goes on the move (the first event that names a move or a cycle, else the last
-  third of the timeline), paused;
-* every page of the saved blueprint is shown in turn (each tab, nested tabs included: the
-  blueprint is written back with its ``active_tab`` changed), and a screenshot is taken of the
-  whole viewer and of each view on that page;
+* the time cursor goes on the move, paused: a third into the time panel's selection of the
+  saved blueprint (a complete run's final blueprint selects its moves; rerun 0.41's blueprint
+  cannot place the cursor itself), else a third into the first event that names a move or a
+  cycle, else the last third of the timeline;
+* every page of the saved blueprint is shown in turn (each tab, nested tabs included, the
+  move tabs of the final blueprint among them: the pages are read from the blueprint the
+  viewer loaded, which is written back with its ``active_tab`` changed), and a screenshot is
+  taken of the whole viewer and of each view on that page;
 * each view is screenshot a second time with its contents emptied (the same view, the same
   axes, grid and camera, no data): the pixels that differ between the two are what the recording
   drew. A view whose drawn part is below a minimum, whose screenshot is nearly one colour, that
@@ -451,8 +454,26 @@ def run_commissioning(machine: str, out: Path, logs: Path) -> tuple[int, float]:
     return code, time.monotonic() - start
 
 
-def cursor_seconds(rrd: Path, machine: str, start_s: float, end_s: float) -> tuple[float, str]:
-    """Where to put the time cursor: a third into the move, else the last third's start."""
+def selection_ns(blueprint: dict[str, Any]) -> tuple[int, int] | None:
+    """The time panel's selection of the blueprint (``time_selection``), ns, if any."""
+    value = _entry(blueprint, "time_panel", "TimePanelBlueprint").get("time_selection")
+    if isinstance(value, list) and len(value) == 1:  # a one-element list reads back as it
+        value = value[0]
+    if isinstance(value, dict):
+        value = [value.get("min", value.get("start")), value.get("max", value.get("end"))]
+    if (isinstance(value, (list, tuple)) and len(value) == 2
+            and all(isinstance(v, (int, float)) for v in value) and value[1] > value[0]):
+        return int(value[0]), int(value[1])
+    return None
+
+
+def cursor_seconds(rrd: Path, machine: str, start_s: float, end_s: float,
+                   selection: tuple[int, int] | None = None) -> tuple[float, str]:
+    """Where to put the time cursor: a third into the blueprint's time selection (the
+    moves), else a third into the move named by an event, else the last third's start."""
+    if selection is not None:
+        a, b = selection[0] / 1e9, selection[1] / 1e9
+        return a + (b - a) / 3.0, "a third into the blueprint's time selection"
     with contextlib.suppress(Exception):  # no events: fall back on the timeline
         from cosim.rerun_read import read_text_log
 
@@ -523,7 +544,8 @@ def check_machine(client: Any, machine: str, rrd: Path, out: Path
             client.set_time(timeline.name, sequence=cursor, play_state="paused")
             where = f"{timeline.name} = {cursor}"
         else:
-            seconds, why = cursor_seconds(rrd, machine, start / 1e9, end / 1e9)
+            seconds, why = cursor_seconds(rrd, machine, start / 1e9, end / 1e9,
+                                          selection_ns(blueprint))
             client.set_time(timeline.name, duration=seconds, play_state="paused")
             where = f"{timeline.name} = {seconds:.3f} s ({why})"
         print(f"viewer-check: {machine}: cursor at {where}", flush=True)

@@ -73,6 +73,8 @@ _VIEW_ORIGIN = "ViewBlueprint:space_origin"
 _VIEW_NAME = "ViewBlueprint:display_name"
 _VIEW_QUERY = "ViewContents:query"
 _VIEW_CONTENTS_SUFFIX = "/ViewContents"
+_VIEW_RANGES = "VisibleTimeRanges:ranges"
+_VIEW_RANGES_SUFFIX = "/VisibleTimeRanges"
 _PROPERTIES_PREFIX = "/__properties"
 
 # One path part: letters, digits and ``_ - .``; rerun would escape anything else, and a

@@ -21,7 +21,16 @@ type that declares none. A layout is a :class:`RecordingLayout`:
   (``cia402_state``, a state timeline);
 * the **3D scene** of a machine whose geometry is known (:class:`Scene3D`: the ballscrew,
   the rack and pinion): fixed parts, moving boxes and a fixed camera; its job logs the
-  geometry before the run and the poses, from the recorded signals, after it.
+  geometry before the run and the poses, from the recorded signals, after it;
+* the **move tabs** (:class:`MoveTab`): the segment of the run worth looking at first (the
+  point-to-point move of each servo axis, the press brake's bending cycle, the rack and
+  pinion's shaker test), each on a tab of its own whose plots show only its time span
+  (setpoint and actual, the following error in µm against its window, velocity, torque or
+  force). The span is known once the segment has run, so these tabs are in the **final
+  blueprint** (:func:`final_blueprint`) that replaces the stored one when the run completes
+  (:meth:`cosim.rerun_recorder.RerunRecorder.set_final_blueprint`): the first move tab
+  active, the time panel paused with the moves selected (its loop selection), the limit
+  lines drawn across each move. An interrupted run keeps the blueprint it started with.
 """
 
 from __future__ import annotations
@@ -35,6 +44,8 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 import rerun.blueprint as rrb
+from rerun.blueprint.components import AbsoluteTimeRange
+from rerun.encodings import TimeInt
 
 from cosim.rerun_blueprint import default_blueprint
 from cosim.rerun_conventions import (
@@ -126,6 +137,52 @@ class LimitLine:
 
 
 @dataclass(frozen=True)
+class MovePlot:
+    """One plot of a move tab: a time series of the entities named.
+
+    Attributes
+    ----------
+    name : str
+        The view's name, unique in the blueprint, ending in the unit of every series in it
+        (``"move: X following error [µm]"``).
+    entities : tuple of str
+        The entities drawn (absolute paths).
+    corner : Corner
+        Where the legend sits.
+    """
+
+    name: str
+    entities: tuple[str, ...]
+    corner: Corner = "LeftTop"
+
+    def __post_init__(self) -> None:
+        for e in self.entities:
+            _check_entity(e)
+
+
+@dataclass(frozen=True)
+class MoveTab:
+    """A segment of the run on a tab of its own, its plots limited to its time span.
+
+    Attributes
+    ----------
+    step : str
+        The step of the run that is the segment, as the commissioning session names it
+        (:meth:`cosim.commissioning.session.CommissioningSession.step_done`, e.g.
+        ``"move x"``); its span on ``sim_time`` runs from the first event noted in the step
+        (the session's "move ..." or "bending cycle started") to the step's end.
+    name : str
+        The tab's name.
+    plots : tuple of MovePlot
+        Its plots, on a grid of two columns.
+    """
+
+    step: str
+    name: str
+    plots: tuple[MovePlot, ...]
+
+
+@dataclass(frozen=True)
 class RecordingLayout:
     """What a machine type's recording shows and how (module docstring).
 
@@ -144,6 +201,9 @@ class RecordingLayout:
     tabs : tuple
         The blueprint's tabs (empty where the blueprint is not a row of tabs), for
         :func:`with_tabs`.
+    moves : tuple of MoveTab
+        The segments shown on tabs of their own in the final blueprint
+        (:func:`final_blueprint`), in the order of their tabs.
     """
 
     blueprint: rrb.Blueprint
@@ -152,6 +212,7 @@ class RecordingLayout:
     states: Mapping[str, str] = field(default_factory=dict)
     units: Mapping[str, str] = field(default_factory=dict)
     tabs: tuple[rrb.Container | rrb.View, ...] = ()
+    moves: tuple[MoveTab, ...] = ()
 
 
 def with_tabs(layout: RecordingLayout,
@@ -186,7 +247,8 @@ def recorded_views(layout: RecordingLayout, entities: Collection[str],
     does not fill, a 3D scene it does not log).
 
     For a job that records fewer entities than the machine type's run, e.g. ``cosim cnc``
-    (no plant signals, no acquisitions, no 3D scene). A layout that is no row of tabs
+    (no plant signals, no acquisitions, no 3D scene). The plots of its move tabs are pruned
+    alike (a move tab left without plots is dropped). A layout that is no row of tabs
     (:func:`generic_layout`) is returned unchanged.
 
     Parameters
@@ -243,10 +305,86 @@ def recorded_views(layout: RecordingLayout, entities: Collection[str],
                 box.active_tab = 0
         return box
 
+    def prune_move(move: MoveTab) -> MoveTab | None:
+        plots = []
+        for plot in move.plots:
+            kept = tuple(e for e in plot.entities if e in recorded)
+            if any(e in data for e in kept):
+                plots.append(dataclasses.replace(plot, entities=kept))
+        return dataclasses.replace(move, plots=tuple(plots)) if plots else None
+
     if not layout.tabs:
         return layout
     tabs = tuple(t for t in (prune(t) for t in layout.tabs) if t is not None)
-    return dataclasses.replace(layout, blueprint=_blueprint(tabs), tabs=tabs)
+    moves = tuple(m for m in (prune_move(m) for m in layout.moves) if m is not None)
+    return dataclasses.replace(layout, blueprint=_blueprint(tabs), tabs=tabs, moves=moves)
+
+
+def move_spans(layout: RecordingLayout, steps: Mapping[str, tuple[int, int]]
+               ) -> list[tuple[MoveTab, int, int]]:
+    """The move tabs of ``layout`` whose step ran, with its span, in the layout's order.
+
+    Parameters
+    ----------
+    layout : RecordingLayout
+        The machine type's layout.
+    steps : mapping of str to (int, int)
+        The span ``(start_ns, end_ns)`` on ``sim_time`` of each step of the run
+        (:attr:`cosim.rerun_recorder.RerunRecorder.steps`).
+
+    Returns
+    -------
+    list of (MoveTab, int, int)
+        Each move tab with the start and end of its step, ns; a step of no length is left
+        out.
+    """
+    out = []
+    for move in layout.moves:
+        span = steps.get(move.step)
+        if span is not None and span[1] > span[0]:
+            out.append((move, int(span[0]), int(span[1])))
+    return out
+
+
+def final_blueprint(layout: RecordingLayout, steps: Mapping[str, tuple[int, int]]
+                    ) -> rrb.Blueprint | None:
+    """The blueprint of a complete run: ``layout``'s tabs with its move tabs, now that
+    their spans are known.
+
+    Each move tab whose step ran (:func:`move_spans`) comes after the layout's first tab
+    (the overview), in the layout's order; its plots show only the step's span
+    (``VisibleTimeRanges`` with absolute boundaries on ``sim_time``), their time axes linked
+    to every other plot. The first move tab is the active one; the time panel is collapsed
+    and paused on ``sim_time`` as in the start blueprint, with the span from the first
+    move's start to the last move's end selected (``time_selection``) and the playback
+    looping on that selection (``loop_mode``). Rerun 0.41's time panel blueprint has no
+    time cursor: where the cursor stands when the file is opened is the viewer's choice.
+
+    Parameters
+    ----------
+    layout : RecordingLayout
+        The layout the recording was opened with.
+    steps : mapping of str to (int, int)
+        The span ``(start_ns, end_ns)`` of each step of the run.
+
+    Returns
+    -------
+    rerun.blueprint.Blueprint or None
+        None when no move tab's step ran, or the layout is no row of tabs
+        (:func:`generic_layout`): the start blueprint stays.
+    """
+    spans = move_spans(layout, steps)
+    if not spans or not layout.tabs:
+        return None
+    move_tabs = [
+        rrb.Grid(contents=[_plot(p.name, p.entities, p.corner, (start, end))
+                           for p in move.plots],
+                 grid_columns=2, name=move.name)
+        for move, start, end in spans
+    ]
+    tabs = [layout.tabs[0], *move_tabs, *layout.tabs[1:]]
+    selection = (min(s for _, s, _ in spans), max(e for _, _, e in spans))
+    return _blueprint(tabs, active_tab=1, selection=selection)
 
 
 # ------------------------------------------------------------------------------ choosing
@@ -290,18 +428,25 @@ def _label(axis: str) -> str:
     return axis.rsplit("/", 1)[-1].upper()
 
 
-def _plot(name: str, entities: Sequence[str], corner: Corner = "LeftTop"
-          ) -> rrb.TimeSeriesView:
+def _plot(name: str, entities: Sequence[str], corner: Corner = "LeftTop",
+          span_ns: tuple[int, int] | None = None) -> rrb.TimeSeriesView:
     """A time series view of ``entities`` (absolute paths), its time axis linked to every
-    other plot, its legend in ``corner``."""
+    other plot, its legend in ``corner``; with ``span_ns`` (start, end, ns) it shows only
+    the data of that span of ``sim_time``."""
     for e in entities:
         _check_entity(e)
+    ranges = None
+    if span_ns is not None:
+        ranges = [rrb.VisibleTimeRange(
+            TIMELINE, start=rrb.TimeRangeBoundary.absolute(nanos=int(span_ns[0])),
+            end=rrb.TimeRangeBoundary.absolute(nanos=int(span_ns[1])))]
     return rrb.TimeSeriesView(
         origin="/",
         contents=list(entities),
         name=name,
         axis_x=rrb.TimeAxis(link="LinkToGlobal"),
         plot_legend=rrb.PlotLegend(corner=corner, visible=True),
+        time_ranges=ranges,
     )
 
 
@@ -334,14 +479,23 @@ def _bus_tab(machine: str) -> rrb.Horizontal:
     )
 
 
-def _blueprint(tabs: Sequence[rrb.Container | rrb.View | None]) -> rrb.Blueprint:
-    """Tabs at the root (the first active), side panels collapsed, the time panel collapsed
-    and paused on ``sim_time``."""
+def _blueprint(tabs: Sequence[rrb.Container | rrb.View | None], *, active_tab: int = 0,
+               selection: tuple[int, int] | None = None) -> rrb.Blueprint:
+    """Tabs at the root (tab ``active_tab`` of those given active), side panels collapsed,
+    the time panel collapsed and paused on ``sim_time``; with ``selection`` (start, end,
+    ns) that span selected on the time panel and the playback looping on it."""
+    kept = [t for t in tabs if t is not None]
+    panel = rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="paused")
+    if selection is not None:
+        panel = rrb.TimePanel(
+            state="collapsed", timeline=TIMELINE, play_state="paused", loop_mode="selection",
+            time_selection=AbsoluteTimeRange(TimeInt(nanos=int(selection[0])),
+                                             TimeInt(nanos=int(selection[1]))))
     return rrb.Blueprint(
-        rrb.Tabs(contents=[t for t in tabs if t is not None], active_tab=0),
+        rrb.Tabs(contents=kept, active_tab=min(active_tab, max(len(kept) - 1, 0))),
         rrb.BlueprintPanel(state="collapsed"),
         rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="paused"),
+        panel,
     )
 
 
@@ -434,6 +588,38 @@ def _trace_tab(machine: str, a: str) -> rrb.Grid:
     )
 
 
+def _servo_move_plots(machine: str, a: str, tab: str, position: str = "mm"
+                      ) -> list[MovePlot]:
+    """The plots of axis ``a`` on a move tab named ``tab``: setpoint and actual, following
+    error against its window, velocity, torque against its limit."""
+    unit = DISPLAY_UNITS[position][0]
+    n = _label(a)
+    return [
+        MovePlot(f"{tab}: {n} setpoint and actual [{unit}]",
+                 (display_entity(f"{a}/position_demand", position),
+                  display_entity(f"{a}/position", position))),
+        MovePlot(f"{tab}: {n} following error [µm]",
+                 (_um(f"{a}/following_error"), f"{machine}/limits/following_error_window_um"),
+                 "RightTop"),
+        MovePlot(f"{tab}: {n} velocity [m/s]",
+                 (f"{a}/velocity_command", f"{a}/velocity", f"{a}/plant/table_velocity")),
+        MovePlot(f"{tab}: {n} torque [N m]",
+                 (f"{a}/torque", f"{machine}/limits/torque_limit"), "RightTop"),
+    ]
+
+
+def _servo_moves(machine: str, axes: Sequence[str]) -> tuple[MoveTab, ...]:
+    """A move tab per axis, for the step ``move {axis}`` of the torque-axes commissioning
+    (:mod:`cosim.commissioning.torque_axes`): ``move`` on a machine of one axis, ``move X``,
+    ``move Y``... on one of several."""
+    out = []
+    for a in axes:
+        tab = "move" if len(axes) == 1 else f"move {_label(a)}"
+        out.append(MoveTab(f"move {a.rsplit('/', 1)[-1]}", tab,
+                           tuple(_servo_move_plots(machine, a, tab))))
+    return tuple(out)
+
+
 def _servo_limits(machine: str, scenario: Scenario) -> list[LimitLine]:
     return [
         _window_um(machine, scenario),
@@ -452,7 +638,9 @@ def servo_axes_layout(
     (:func:`ballscrew_scene`; a machine of another type has no 3D view), per axis (position
     in mm, velocity in m/s, torque in N m against the torque limit, motor speed in rad/s,
     the following error on its own scale), per axis the 8 kHz drive trace (torque, motor
-    speed, load velocity, excitation: one view each), the report images, the bus.
+    speed, load velocity, excitation: one view each), the report images, the bus. In the
+    final blueprint, after the overview: a move tab per axis (``move``, or ``move X``...
+    on a machine of several), its plots limited to the axis's point-to-point move.
 
     Parameters
     ----------
@@ -481,6 +669,7 @@ def servo_axes_layout(
         display=tuple(_servo_display(axes)),
         limits=tuple(_servo_limits(machine, scenario)),
         states=_states(axes),
+        moves=_servo_moves(machine, axes),
     )
 
 
@@ -538,7 +727,9 @@ def rackpinion_layout(
     axis tab), the shaker at the tool tip at 8 kHz (tool-tip acceleration, shaker force,
     scale and tool-tip position in µm, motor angles), the axis in 3D with the ram's
     deflection magnified (:func:`rackpinion_scene`), the axis (as a servo axis, positions
-    in µm), the report images, the bus.
+    in µm), the report images, the bus. In the final blueprint, after the overview: the
+    ``shaker test`` tab, its plots limited to the shaker's acquisition (hold position and
+    scale, following error, velocity, both motor torques, the shaker force).
 
     Parameters
     ----------
@@ -582,12 +773,21 @@ def rackpinion_layout(
         _report_tab(images),
         _bus_tab(machine),
     ]
+    tab = "shaker test"
+    plots = [
+        *_servo_move_plots(machine, a, tab, "um")[:3],  # all but the torque, for both's
+        MovePlot(f"{tab}: {n} motor torques: master, slave, ±M_T [N m]",
+                 (f"{a}/torque", f"{a}/torque_slave", f"{machine}/limits/preload_torque"),
+                 "RightTop"),
+        MovePlot(f"{tab}: shaker force [N]", (f"{daq}/F_tool",)),
+    ]
     return RecordingLayout(
         tabs=tuple(t for t in tabs if t is not None),
         blueprint=_blueprint(tabs),
         display=tuple(_servo_display(axes, "um")),
         limits=tuple(limits),
         states=_states(axes),
+        moves=(MoveTab("shaker test", tab, tuple(plots)),),
     )
 
 
@@ -613,7 +813,10 @@ def pressbrake_layout(
     errors in µm against ±0x6065, the drive states), hydraulics (pA/pB of both cylinders
     and the supply in bar against its ±10 % band, cylinder and bending forces in kN against
     the force limit, the ram tilt in degrees, the ram in 3D), per cylinder (stroke in mm,
-    velocity in mm/s, force in kN, following error in µm), the report images, the bus.
+    velocity in mm/s, force in kN, following error in µm), the report images, the bus. In
+    the final blueprint, after the overview: the ``bending cycle`` tab, its plots limited to
+    the cycle (both strokes against their targets and depths, both following errors, the
+    cylinder velocities and forces, the parallelism deviation).
 
     Parameters
     ----------
@@ -720,6 +923,22 @@ def pressbrake_layout(
             name=n,
         ))
     tabs += [_report_tab(images), _bus_tab(machine)]
+    tab = "bending cycle"
+    names = " and ".join(_label(a) for a in axes)
+    move = MoveTab("bending cycle", tab, (
+        MovePlot(f"{tab}: {names} stroke and target [mm]",
+                 (*(e for a in axes for e in (_mm(f"{a}/position_demand"),
+                                              _mm(f"{a}/position"))), f"{lim}/depth_mm")),
+        MovePlot(f"{tab}: following error [µm]",
+                 (*(_um(f"{a}/following_error") for a in axes),
+                  f"{lim}/following_error_window_um"), "RightTop"),
+        MovePlot(f"{tab}: cylinder velocity [mm/s]",
+                 tuple(display_entity(f"{a}/plant/table_velocity", "mm_s") for a in axes)),
+        MovePlot(f"{tab}: cylinder force [kN]",
+                 (*(_kn(f"{a}/torque") for a in axes), f"{lim}/force_limit_kN")),
+        MovePlot(f"{tab}: parallelism deviation [µm]",
+                 (_um(parallelism), f"{lim}/parallelism_tolerance_um"), "RightTop"),
+    ))
     return RecordingLayout(
         tabs=tuple(t for t in tabs if t is not None),
         blueprint=_blueprint(tabs),
@@ -727,6 +946,7 @@ def pressbrake_layout(
         limits=tuple(limits),
         states=_states(axes),
         units=units,
+        moves=(move,),
     )
 
 

@@ -14,21 +14,26 @@ the file on closing (:mod:`cosim.rerun_compact`).
 With a :class:`~cosim.rerun_layouts.RecordingLayout` the observer also logs, block by block,
 its display series (SI signals again in µm, mm, bar, kN) and each axis's ``statusword``
 decoded to its CiA 402 state (state changes only, ``rr.StateChange``); when the run stops,
-its limit lines over the run's time span. Every EMCY telegram on the bus is logged to
-:data:`~cosim.rerun_conventions.EMCY_ENTITY` as an ERROR entry (an error reset as INFO), and
-its frame in the bus log at the same level.
+its limit lines over the run's time span (a point also at the start and the end of each move
+of the layout, so that a plot limited to a move draws them), and, when the run ended without
+an error, the layout's final blueprint with its move tabs
+(:func:`~cosim.rerun_layouts.final_blueprint` from the steps the recorder noted), which the
+recorder writes in place of the start one when it closes. Every EMCY telegram on the bus is
+logged to :data:`~cosim.rerun_conventions.EMCY_ENTITY` as an ERROR entry (an error reset as
+INFO), and its frame in the bus log at the same level.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from cosim.observers import BusTrace, SignalRecorder
 from cosim.rerun_conventions import EMCY_ENTITY
+from cosim.rerun_layouts import final_blueprint, move_spans
 from cosim.rerun_log import BUS_FRAMES_ENTITY, RerunRecorder
 from drivers.cia402 import decode_statusword
 from drivers.emcy import EMCY_BASE, EmcyCode
@@ -90,7 +95,10 @@ class RerunObserver:
         Source of bus frames for ``/bus/frames`` (and EMCY telegrams for ``/bus/emcy``).
     layout : RecordingLayout, optional
         The machine's recording layout: its unit corrections, display series, decoded
-        states and limit lines (module docstring).
+        states, limit lines and move tabs (module docstring).
+    names : mapping of str to str, optional
+        Legend name of a signal (entity path -> name; default: its last path part), looked
+        up when the signal is first logged, i.e. at the end of its first block.
     """
 
     def __init__(
@@ -101,12 +109,14 @@ class RerunObserver:
         bus: BusTrace | None = None,
         *,
         layout: RecordingLayout | None = None,
+        names: Mapping[str, str] | None = None,
     ) -> None:
         self.recorder = recorder
         self.signals = signals
         self.units = units if layout is None else {**units, **layout.units}
         self.bus = bus
         self.layout = layout
+        self.names = names if names is not None else {}
         self._last_frame_ns = 0
         # Blocks handed over and not yet logged (a copy each: the recorder reuses its
         # block), and the next job of the first one to log.
@@ -127,7 +137,7 @@ class RerunObserver:
         def signal(i: int, name: str) -> Callable[[np.ndarray, np.ndarray], None]:
             unit = self.units.get(name)
             return lambda t, v: self.recorder.series(
-                name, t, np.ascontiguousarray(v[:, i]), unit=unit)
+                name, t, np.ascontiguousarray(v[:, i]), unit=unit, name=self.names.get(name))
 
         def display(i: int, entity: str, factor: float, unit: str, name: str | None
                     ) -> Callable[[np.ndarray, np.ndarray], None]:
@@ -173,7 +183,9 @@ class RerunObserver:
     def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
         """Log what is left: the pending blocks, the recorder's partial block, the last
         frames; then flush (the recorder is closed by its owner). After an error the
-        recorder is told so: it keeps the file as streamed, not compacted."""
+        recorder is told so: it keeps the file as streamed, not compacted, with its start
+        blueprint; else it is handed the layout's final blueprint, if the run went through
+        one of its moves."""
         if error is not None:
             self.recorder.note_run_error(error)
         self.signals.flush()  # a no-op when the recorder's own on_stop came first
@@ -181,6 +193,10 @@ class RerunObserver:
             self._log_next(blocking=True)
         self._log_limits()
         self.flush()
+        if error is None and self.layout is not None:
+            final = final_blueprint(self.layout, self.recorder.steps)
+            if final is not None:
+                self.recorder.set_final_blueprint(final)
 
     def _on_block(self, t_ns: np.ndarray, values: np.ndarray) -> None:
         if t_ns.size:
@@ -198,16 +214,19 @@ class RerunObserver:
             self.flush(blocking=blocking)
 
     def _log_limits(self) -> None:
-        """The layout's limit lines, once, from the first to the last recorded sample."""
+        """The layout's limit lines, once, from the first to the last recorded sample, with
+        a point also at the start and the end of each move of the layout that ran."""
         if self.layout is None or self._limits_logged or self._t_span is None:
             return
         t0, t1 = self._t_span
         if t1 <= t0:
             return
         self._limits_logged = True
-        t = np.array([t0, t1], dtype=np.int64)
+        inside = {b for _, start, end in move_spans(self.layout, self.recorder.steps)
+                  for b in (start, end) if t0 < b < t1}
+        t = np.array(sorted({t0, t1, *inside}), dtype=np.int64)
         for lim in self.layout.limits:
-            values = np.tile(np.asarray(lim.values, dtype=np.float64), (2, 1))
+            values = np.tile(np.asarray(lim.values, dtype=np.float64), (t.size, 1))
             self.recorder.series(lim.entity, t, values[:, 0] if values.shape[1] == 1 else values,
                                  name=list(lim.names), unit=lim.unit, color=lim.color)
 

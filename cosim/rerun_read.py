@@ -1,6 +1,7 @@
 """Reading Rerun recordings back (rerun-sdk 0.41): scalar series and their legend names,
 text logs, state changes, images, 3D poses, static 3D boxes and labels, the stored
-blueprint and the cameras of its 3D views; the chunk counts of its stores.
+blueprint (its views and their visible time spans, its root tabs, its time panel) and the
+cameras of its 3D views; the chunk counts of its stores.
 
 Written for tests and for users who post-process a run: ``read_recording`` gives
 ``{entity: (t_ns, values)}`` on the ``sim_time`` timeline, exactly as logged by
@@ -9,6 +10,7 @@ Written for tests and for users who post-process a run: ``read_recording`` gives
 
 from __future__ import annotations
 
+import uuid
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -36,6 +38,8 @@ from cosim.rerun_conventions import (
     _VIEW_NAME,
     _VIEW_ORIGIN,
     _VIEW_QUERY,
+    _VIEW_RANGES,
+    _VIEW_RANGES_SUFFIX,
     TIMELINE,
     RecordingError,
     RecordingNotFoundError,
@@ -104,12 +108,17 @@ class BlueprintView:
         Display name, if one was given.
     contents : tuple of str
         The view's entity-path query, e.g. ``("$origin/velocity_cmd", "$origin/velocity")``.
+    time_range : (int, int) or None
+        The span of ``sim_time`` the view shows, ``(start_ns, end_ns)``, when its visible
+        time range on ``sim_time`` has absolute boundaries (a move tab's plots); None when
+        it shows the view class's default range.
     """
 
     kind: str
     origin: str
     name: str | None
     contents: tuple[str, ...] = ()
+    time_range: tuple[int, int] | None = None
 
     def shows(self, entity: str) -> bool:
         """Whether the view's query takes in ``entity``: ``$origin`` resolved, a trailing
@@ -509,6 +518,27 @@ def list_entities(path: Path) -> dict[str, list[str]]:
     return {e: sorted(c) for e, c in sorted(out.items())}
 
 
+#: Type code of an absolute boundary in rerun's ``TimeRangeBoundary`` union.
+_ABSOLUTE_BOUNDARY = 2
+
+
+def _absolute_span(ranges: pa.Array) -> tuple[int, int] | None:
+    """The ``sim_time`` span of one ``VisibleTimeRanges:ranges`` cell, if both of its
+    boundaries are absolute."""
+    for i in range(len(ranges)):
+        item = ranges[i]
+        if item["timeline"].as_py() != TIMELINE:
+            continue
+        ends = []
+        for key in ("start", "end"):
+            boundary = item["range"][key]
+            if boundary.type_code != _ABSOLUTE_BOUNDARY:
+                return None
+            ends.append(int(boundary.value.as_py()))
+        return ends[0], ends[1]
+    return None
+
+
 def read_blueprint_views(path: Path) -> list[BlueprintView]:
     """The views of the blueprint stored in a recording.
 
@@ -532,18 +562,26 @@ def read_blueprint_views(path: Path) -> list[BlueprintView]:
     reader = _open(path)
     wanted = [_VIEW_CLASS, _VIEW_ORIGIN, _VIEW_NAME, _VIEW_QUERY]
     fields: dict[str, dict[str, Any]] = {}
+    spans: dict[str, tuple[int, int] | None] = {}
     try:
         for entry in reader.blueprints():
-            stream = reader.stream(store=entry).filter(components=wanted)
+            stream = reader.stream(store=entry).filter(components=[*wanted, _VIEW_RANGES])
             for chunk in stream.collect().stream():
                 rb = chunk.to_record_batch()
-                # A view's query lives on its child entity ``/view/<id>/ViewContents``.
-                view = chunk.entity_path.removesuffix(_VIEW_CONTENTS_SUFFIX)
+                # A view's query and visible time range live on its child entities
+                # ``/view/<id>/ViewContents`` and ``/view/<id>/VisibleTimeRanges``.
+                view = chunk.entity_path.removesuffix(_VIEW_CONTENTS_SUFFIX).removesuffix(
+                    _VIEW_RANGES_SUFFIX)
                 for name in wanted:
                     if name in rb.schema.names:
                         cells = [c for c in rb.column(name).to_pylist() if c]
                         if cells:
                             fields.setdefault(view, {})[name] = cells[-1]
+                if _VIEW_RANGES in rb.schema.names:
+                    column = rb.column(_VIEW_RANGES)
+                    valid = [k for k in range(len(column)) if column[k].is_valid]
+                    if valid:
+                        spans[view] = _absolute_span(column[valid[-1]].values)
     except Exception as err:
         raise RecordingError(f"cannot read the blueprint of {str(path)!r}: {err}") from err
     views = [
@@ -552,11 +590,161 @@ def read_blueprint_views(path: Path) -> list[BlueprintView]:
             origin=str(f[_VIEW_ORIGIN][0]) if _VIEW_ORIGIN in f else "/",
             name=str(f[_VIEW_NAME][0]) if _VIEW_NAME in f else None,
             contents=tuple(str(q) for q in f.get(_VIEW_QUERY, ())),
+            time_range=spans.get(view),
         )
-        for f in fields.values()
+        for view, f in fields.items()
         if _VIEW_CLASS in f
     ]
     return sorted(views, key=lambda v: (v.kind, v.origin, v.name or ""))
+
+
+@dataclass(frozen=True)
+class BlueprintTimePanel:
+    """The time panel of the blueprint stored in a recording (``rrb.TimePanel``).
+
+    Attributes
+    ----------
+    state : str or None
+        ``"Expanded"``, ``"Collapsed"`` or ``"Hidden"``; None if not set.
+    timeline : str or None
+        The timeline shown.
+    play_state : str or None
+        ``"Paused"``, ``"Playing"`` or ``"Following"``.
+    loop_mode : str or None
+        ``"Off"``, ``"Selection"`` or ``"All"``.
+    time_selection_ns : (int, int) or None
+        The selected span of the timeline, ``(start, end)``, ns.
+    """
+
+    state: str | None
+    timeline: str | None
+    play_state: str | None
+    loop_mode: str | None
+    time_selection_ns: tuple[int, int] | None
+
+
+@dataclass(frozen=True)
+class BlueprintTabs:
+    """The tabs at the root of the blueprint stored in a recording.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Each tab's name, in order (a view's or container's name; its kind without one).
+    active : str or None
+        The name of the tab shown when the recording is opened (None: the viewer's choice,
+        the first).
+    """
+
+    names: tuple[str, ...]
+    active: str | None
+
+
+def _blueprint_cells(path: Path) -> dict[str, dict[str, Any]]:
+    """Every entity of the stored blueprint(s): entity path -> component -> its last value."""
+    reader = _open(path)
+    out: dict[str, dict[str, Any]] = {}
+    try:
+        for entry in reader.blueprints():
+            for chunk in reader.stream(store=entry).to_chunks():
+                rb = chunk.to_record_batch()
+                for name in rb.schema.names:
+                    if ":" not in name or name.startswith("rerun."):
+                        continue
+                    cells = [c for c in rb.column(name).to_pylist() if c is not None]
+                    if cells:
+                        out.setdefault(chunk.entity_path, {})[name] = cells[-1]
+    except Exception as err:
+        raise RecordingError(f"cannot read the blueprint of {str(path)!r}: {err}") from err
+    return out
+
+
+def read_time_panel(path: Path) -> BlueprintTimePanel:
+    """The time panel of the blueprint stored in a recording.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+
+    Returns
+    -------
+    BlueprintTimePanel
+        Every field None when the blueprint sets none (or there is no blueprint).
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read.
+    """
+    import rerun.blueprint.components as rbc
+
+    cells = _blueprint_cells(path).get("/time_panel", {})
+
+    def one(component: str) -> Any:
+        cell = cells.get(f"TimePanelBlueprint:{component}")
+        return cell[0] if cell else None
+
+    def enum(component: str, kind: Any) -> str | None:
+        value = one(component)
+        return None if value is None else str(kind(value).name)
+
+    selection = one("time_selection")
+    return BlueprintTimePanel(
+        state=enum("state", rbc.PanelState),
+        timeline=one("timeline"),
+        play_state=enum("play_state", rbc.PlayState),
+        loop_mode=enum("loop_mode", rbc.LoopMode),
+        time_selection_ns=(None if selection is None
+                           else (int(selection["min"]), int(selection["max"]))),
+    )
+
+
+def read_blueprint_tabs(path: Path) -> BlueprintTabs:
+    """The tabs at the root of the blueprint stored in a recording, and the active one.
+
+    Parameters
+    ----------
+    path : pathlib.Path
+        The ``.rrd`` file.
+
+    Returns
+    -------
+    BlueprintTabs
+        No names when the root is no tabs container (or there is no blueprint).
+
+    Raises
+    ------
+    RecordingNotFoundError
+        If the file does not exist.
+    RecordingError
+        If the file cannot be read.
+    """
+    cells = _blueprint_cells(path)
+    root = cells.get("/viewport", {}).get("ViewportBlueprint:root_container")
+    if not root:
+        return BlueprintTabs((), None)
+    root_ref = "container/" + str(uuid.UUID(bytes=bytes(root[0])))
+    box = cells.get("/" + root_ref, {})
+    kind = box.get("ContainerBlueprint:container_kind")
+    if not kind or kind[0] != 1:  # rrb.ContainerKind.Tabs
+        return BlueprintTabs((), None)
+
+    def label(ref: str) -> str:
+        entity = cells.get("/" + ref, {})
+        name = (entity.get("ContainerBlueprint:display_name")
+                or entity.get("ViewBlueprint:display_name"))
+        if name:
+            return str(name[0])
+        return ref.split("/", 1)[0]
+
+    contents = [str(c) for c in box.get("ContainerBlueprint:contents", [])]
+    active = box.get("ContainerBlueprint:active_tab")
+    active_ref = str(active[0]) if active else None
+    return BlueprintTabs(tuple(label(c) for c in contents),
+                         label(active_ref) if active_ref in contents else None)
 
 
 _POINTS_LABELS = "Points3D:labels"

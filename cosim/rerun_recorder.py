@@ -14,6 +14,13 @@ chunks logged so far, so a hard crash loses only what came after it.
 When a run completes, :meth:`RerunRecorder.close` compacts the file's chunks as ``rerun rrd
 optimize`` does (:mod:`cosim.rerun_compact`); after an error or an interruption the file is
 kept as it was streamed.
+
+The blueprint a run starts with cannot show what is only known at its end (the time span of
+its move). The recorder keeps the span of each step of the run (:meth:`note_step`, from the
+commissioning session), and its owner may hand it a **final blueprint**
+(:meth:`set_final_blueprint`, e.g. :func:`cosim.rerun_layouts.final_blueprint` from those
+spans): the compaction of a complete run then writes that one in place of the start one, so
+the file holds exactly one blueprint either way.
 """
 
 from __future__ import annotations
@@ -22,12 +29,13 @@ import errno
 import os
 import sys
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 from types import TracebackType
 from typing import Self
 
+import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
@@ -95,8 +103,10 @@ class RerunRecorder(TypedLoggers):
     """A Rerun recording of one run, saved to an ``.rrd`` file with its blueprint inside.
 
     Lifecycle: construct (opens the file and stores the blueprint), call the logging
-    methods any number of times as the run goes, then :meth:`close` (or leave the ``with``
-    block), which also compacts the file's chunks. Leaving the block through an exception
+    methods any number of times as the run goes (and :meth:`note_step` at the end of each
+    step, :meth:`set_final_blueprint` once the final layout is known), then :meth:`close`
+    (or leave the ``with`` block), which also compacts the file's chunks and writes the
+    final blueprint, if any, in place of the start one. Leaving the block through an exception
     also closes the file, so everything logged before the exception stays readable, as it
     was streamed; the exception itself propagates. After :meth:`close`, every logging method
     raises :class:`RecordingError`.
@@ -161,6 +171,9 @@ class RerunRecorder(TypedLoggers):
         self._entities: dict[str, _EntityState] = {}
         self._temporal_chunks: dict[str, int] = {}
         self._run_error: BaseException | None = None
+        self._steps: dict[str, tuple[int, int]] = {}
+        self._last_step = (0, 0)  # (end, events noted) of the step noted last
+        self._final_blueprint: rrb.Blueprint | None = None
         self._closed = False
         self._grpc_uri: str | None = None
         bp = blueprint if blueprint is not None else _generic_blueprint()
@@ -213,6 +226,12 @@ class RerunRecorder(TypedLoggers):
         """True after :meth:`close`."""
         return self._closed
 
+    @property
+    def steps(self) -> dict[str, tuple[int, int]]:
+        """The span ``(start_ns, end_ns)`` on ``sim_time`` of each step noted so far
+        (:meth:`note_step`), by name, in the order noted (a name noted twice: its last)."""
+        return dict(self._steps)
+
     # -- context manager ----------------------------------------------------------------
 
     def __enter__(self) -> Self:
@@ -246,6 +265,55 @@ class RerunRecorder(TypedLoggers):
         with self._write_errors(), _strict_rerun("RerunRecorder.flush"):
             self._rec.flush(**({} if blocking else {"timeout_sec": 0.0}))
 
+    def note_step(self, what: str, end_ns: int, events_ns: Sequence[int] = ()) -> None:
+        """Say that step ``what`` of the run ended at ``end_ns`` on ``sim_time``.
+
+        The step's span starts at the first event noted since the previous step ended (a
+        step that runs a move notes "move ..." as the move starts), else where the previous
+        step ended (0 for the first). Bookkeeping only: nothing is logged, and a step noted
+        after :meth:`close` is of no effect on the file.
+
+        Parameters
+        ----------
+        what : str
+            The step's name (the commissioning session's, e.g. ``"move x"``).
+        end_ns : int
+            Its end, integer ns of simulated time.
+        events_ns : sequence of int
+            The times of the run's events noted so far, ns, in the order noted (the
+            session's :attr:`~cosim.commissioning.session.Events.t_ns`).
+
+        Raises
+        ------
+        RecordingInputError
+            If ``end_ns`` is not an integer.
+        """
+        if isinstance(end_ns, bool) or not isinstance(end_ns, (int, np.integer)):
+            raise RecordingInputError(f"step {what!r}: end_ns={end_ns!r} must be integer ns")
+        previous_end, previous_events = self._last_step
+        later = list(events_ns[previous_events:])
+        start = int(later[0]) if later else previous_end
+        end = int(end_ns)
+        self._steps.pop(what, None)  # a step noted again goes last
+        self._steps[what] = (min(max(start, previous_end), end), end)
+        self._last_step = (end, len(events_ns))
+
+    def set_final_blueprint(self, blueprint: rrb.Blueprint | None) -> None:
+        """The blueprint the file holds once the run completes, in place of the one it was
+        opened with (None: keep that one).
+
+        It is written by the compaction of :meth:`close`
+        (:func:`~cosim.rerun_compact.compact_recording`); a run that ends with an error or an
+        interruption, and a file the compaction leaves as it was (too large, a failure), keep
+        the start blueprint. A live viewer keeps the blueprint it was sent.
+
+        Parameters
+        ----------
+        blueprint : rerun.blueprint.Blueprint or None
+            E.g. :func:`cosim.rerun_layouts.final_blueprint`.
+        """
+        self._final_blueprint = blueprint
+
     def note_run_error(self, error: BaseException) -> None:
         """Say that the run ended with ``error`` (a failure, an interruption): :meth:`close`
         then keeps the file as it was streamed, without compacting it.
@@ -261,11 +329,13 @@ class RerunRecorder(TypedLoggers):
         """Flush, write the file footer and close; idempotent.
 
         A complete run's file is then compacted (:func:`~cosim.rerun_compact.compact_recording`:
-        fewer, bigger chunks, the same data; replaced atomically, left as it was if that
-        fails). It is kept as it was streamed when ``compact`` is False, after
-        :meth:`note_run_error`, when ``close`` is called while an exception is being handled
-        (the ``with`` block or its owner is left through one), or when no entity has more
-        than one chunk of time-indexed data (nothing to merge).
+        fewer, bigger chunks, the same data, and the final blueprint of
+        :meth:`set_final_blueprint` in place of the start one; replaced atomically, left as
+        it was if that fails). It is kept as it was streamed when ``compact`` is False,
+        after :meth:`note_run_error`, when ``close`` is called while an exception is being
+        handled (the ``with`` block or its owner is left through one), or when no entity has
+        more than one chunk of time-indexed data and there is no final blueprint (nothing to
+        do).
 
         Parameters
         ----------
@@ -284,9 +354,11 @@ class RerunRecorder(TypedLoggers):
             self._rec.flush()
             # Closes the file sink (writing the RRD footer) and any loopback server.
             self._rec.disconnect()
-        if (compact and self._run_error is None and sys.exc_info()[1] is None
-                and max(self._temporal_chunks.values(), default=0) > 1):
-            compact_recording(self._path)
+        if not compact or self._run_error is not None or sys.exc_info()[1] is not None:
+            return
+        final = self._final_blueprint
+        if final is not None or max(self._temporal_chunks.values(), default=0) > 1:
+            compact_recording(self._path, blueprint=final)
 
     # -- helpers ------------------------------------------------------------------------
 

@@ -3,10 +3,12 @@
 A short ballscrew commissioning (4 s chirps, ≈ 6 s) is recorded through the project's code;
 the recorder's compaction is wrapped so that the file as streamed is kept beside it. Checked:
 the compacted file has about the chunks ``rerun rrd optimize`` gives for the streamed file
-(and far fewer than streamed); every series, text log, state timeline, image, 3D pose and
-the blueprint read back unchanged. And the file is never lost: a failing, interrupted or
+(and far fewer than streamed); every series, text log, state timeline, image and 3D pose
+reads back unchanged, and the blueprint is the final one: the start blueprint's views and the
+move tab's, in one blueprint store. And the file is never lost: a failing, interrupted or
 impossible compaction leaves the recording as it was streamed (no temporary file left
-behind), as do a run that ended with an error and an exception leaving the ``with`` block.
+behind), as do a run that ended with an error and an exception leaving the ``with`` block,
+which also keep the start blueprint.
 """
 
 from __future__ import annotations
@@ -20,6 +22,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+import rerun as rr
+import rerun.blueprint as rrb
 
 from cosim import rerun_compact, rerun_recorder
 from cosim.clock import TickClock
@@ -31,6 +35,7 @@ from cosim.rerun_log import BUS_FRAMES_ENTITY, RerunRecorder
 from cosim.rerun_observer import RerunObserver
 from cosim.rerun_read import (
     list_entities,
+    read_blueprint_tabs,
     read_blueprint_views,
     read_chunk_counts,
     read_images,
@@ -62,9 +67,9 @@ def ballscrew(tmp_path_factory: pytest.TempPathFactory) -> tuple[CommissioningRe
     streamed = out.parent / "streamed.rrd"
     real = rerun_recorder.compact_recording
 
-    def keep_then_compact(path: Path) -> bool:
+    def keep_then_compact(path: Path, **kw: Any) -> bool:
         shutil.copyfile(path, streamed)
-        return real(path)
+        return real(path, **kw)
 
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(rerun_recorder, "compact_recording", keep_then_compact)
@@ -115,7 +120,8 @@ def test_a_complete_run_is_compacted_as_rerun_rrd_optimize_would(
     written, before, optimized = (read_chunk_counts(p) for p in (path, streamed, reference))
     assert abs(written["recording"] - optimized["recording"]) <= (
         CHUNK_TOLERANCE * optimized["recording"]), (written, optimized)
-    assert written["blueprint"] == optimized["blueprint"]
+    # the final blueprint (the start one and the move tab), in a store of its own
+    assert written["blueprint"] > 0 and len(rr.chunk.RrdReader(path).blueprints()) == 1
     assert written["recording"] < 0.6 * before["recording"], (written, before)
     # Compacting again finds nothing more to merge.
     again = read_chunk_counts(_optimized(path, tmp_path / "again.rrd"))
@@ -134,6 +140,12 @@ def test_the_compacted_recording_reads_back_unchanged(
     for e, (t, v) in series_b.items():
         assert np.array_equal(series_a[e][0], t), e
         assert np.array_equal(bits(series_a[e][1]), bits(v)), e
+    # the final blueprint: the start blueprint's views, and the move tab's limited to the move
+    final, start = compacted.pop("views"), original.pop("views")
+    assert set(start) < set(final)
+    added = set(final) - set(start)
+    assert len(added) == 4 and all(v.name.startswith("move: X ") and v.time_range is not None
+                                   for v in added), added
     assert compacted == original
 
 
@@ -243,7 +255,8 @@ def test_an_interrupted_compaction_keeps_the_file(tmp_path: Path,
 def test_a_recording_with_nothing_to_merge_is_left_alone(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     calls: list[Path] = []
-    monkeypatch.setattr(rerun_recorder, "compact_recording", calls.append)
+    monkeypatch.setattr(rerun_recorder, "compact_recording",
+                        lambda path, blueprint=None: calls.append(path))
     with RerunRecorder(tmp_path / "one.rrd") as rec:
         rec.series("/m/x/a", np.arange(10), np.zeros(10))
         rec.series("/m/x/b", np.arange(10), np.zeros(10))
@@ -252,3 +265,83 @@ def test_a_recording_with_nothing_to_merge_is_left_alone(
         rec.series("/m/x/a", np.arange(10), np.zeros(10))
         rec.series("/m/x/a", np.arange(10, 20), np.zeros(10))
     assert calls == [tmp_path / "two.rrd"]
+
+
+# ------------------------------------------------------------------- the final blueprint
+
+
+def _start_and_final() -> tuple[rrb.Blueprint, rrb.Blueprint]:
+    start = rrb.Blueprint(rrb.Tabs(rrb.TimeSeriesView(origin="/m", name="start view"),
+                                   name="start"))
+    final = rrb.Blueprint(rrb.Tabs(rrb.TimeSeriesView(origin="/m", name="start view"),
+                                   rrb.TimeSeriesView(origin="/m/x", name="final view"),
+                                   active_tab=1))
+    return start, final
+
+
+def _blueprints(path: Path) -> tuple[int, list[str | None], str | None]:
+    """The blueprint stores of a file, its view names and its active root tab."""
+    return (len(rr.chunk.RrdReader(path).blueprints()),
+            sorted(v.name or "" for v in read_blueprint_views(path)),
+            read_blueprint_tabs(path).active)
+
+
+@pytest.mark.parametrize("blocks", [1, 3])
+def test_a_complete_run_holds_its_final_blueprint_only(tmp_path: Path, blocks: int) -> None:
+    """Compacted or with nothing to merge, the file of a complete run holds one blueprint, the
+    final one; the data reads back unchanged (a final blueprint in place of the start one in
+    the same file: ``rerun rrd verify`` accepts it)."""
+    start, final = _start_and_final()
+    path, kept = tmp_path / "recording.rrd", tmp_path / "kept.rrd"
+    for p, close in ((path, True), (kept, False)):
+        with RerunRecorder(p, blueprint=start) as rec:
+            for k in range(blocks):
+                rec.series("/m/x/a", np.arange(k * 10, k * 10 + 10), np.sin(np.arange(10.0)))
+            rec.set_final_blueprint(final)
+            if not close:
+                rec.close(compact=False)
+    assert _blueprints(path) == (1, ["final view", "start view"], "final view")
+    assert _blueprints(kept) == (1, ["start view"], None)  # not compacted: the start one
+    a, b = read_recording(path), read_recording(kept)
+    assert np.array_equal(a["/m/x/a"][0], b["/m/x/a"][0])
+    assert np.array_equal(bits(a["/m/x/a"][1]), bits(b["/m/x/a"][1]))
+    done = subprocess.run([str(rerun_executable()), "rrd", "verify", str(path)],
+                          check=False, capture_output=True,
+                          env={**os.environ, "RUST_LOG": "warn"})
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.rrd", "recording.rrd"]
+
+
+def test_an_interrupted_or_failed_run_keeps_its_start_blueprint(tmp_path: Path) -> None:
+    start, final = _start_and_final()
+    path = tmp_path / "recording.rrd"
+    rec = _streamed_run(path, error=KeyboardInterrupt())
+    rec.set_final_blueprint(final)
+    rec.close()
+    assert _blueprints(path)[0] == 1 and "final view" not in _blueprints(path)[1]
+    with pytest.raises(ZeroDivisionError), RerunRecorder(tmp_path / "exc.rrd",
+                                                         blueprint=start) as r:
+        r.series("/m/x/a", np.arange(10), np.zeros(10))
+        r.set_final_blueprint(final)
+        raise ZeroDivisionError
+    assert _blueprints(tmp_path / "exc.rrd") == (1, ["start view"], None)
+
+
+@pytest.mark.filterwarnings("error::cosim.rerun_compact.RecordingCompactionWarning")
+def test_a_final_blueprint_that_cannot_be_written_keeps_the_file(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    start, final = _start_and_final()
+    path = tmp_path / "recording.rrd"
+    with RerunRecorder(path, blueprint=start) as rec:
+        rec.series("/m/x/a", np.arange(10), np.zeros(10))
+        rec.close(compact=False)
+    original = path.read_bytes()
+
+    def broken(self: rrb.Blueprint, application_id: str, path: object = None) -> None:
+        raise RuntimeError("no blueprint today")
+
+    monkeypatch.setattr(rrb.Blueprint, "save", broken)
+    with pytest.raises(RecordingCompactionWarning, match="no blueprint today"):
+        compact_recording(path, blueprint=final)
+    assert path.read_bytes() == original
+    assert [p.name for p in tmp_path.iterdir()] == ["recording.rrd"]

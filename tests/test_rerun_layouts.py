@@ -1,21 +1,28 @@
 """The recording layout of each machine type, checked on real commissioning recordings.
 
 The ballscrew, the press-brake and (with a 1 s shaker sweep) the rack-and-pinion
-commissionings run once each (module fixtures, ≈ 10 s, 6 s and 5 s); their ``recording.rrd`` is read back with :mod:`cosim.rerun_read`, blueprint
-included. Checked: every view of the stored blueprint shows entities that exist and hold
+commissionings run once each (module fixtures, ≈ 10 s, 6 s and 5 s); their
+``recording.rrd`` is read back with :mod:`cosim.rerun_read`, blueprint included. Checked: every view of the stored blueprint shows entities that exist and hold
 finite data; every series' legend carries the unit of its quantity (the SI series and the
 display series in µm, mm, bar, kN beside them); the display series are the SI ones scaled;
 the limit lines hold the machine file's values; the decoded CiA 402 states; the side panels
-collapsed and the time panel paused. A press-brake run with a following-error window too
-tight faults a drive: its EMCY is in the recording as an ERROR entry, its state as FAULT.
-The rack and pinion's identification (≈ 2 s) and a ``cosim cnc`` run (≈ 4 s) get the views
-of the machine's layout they fill, the identification's 3D view included.
+collapsed and the time panel paused. The final blueprint, written when the run completed:
+one blueprint store, a move tab after the overview (the ballscrew's move, the press brake's
+bending cycle, the rack and pinion's shaker test) whose plots show only the move's span of
+``sim_time``, the span of ``summary.json`` within a cycle, every entity in them with finite
+data inside it; that tab active, the time panel paused with the move selected. A press-brake
+run with a following-error window too tight faults a drive: its EMCY is in the recording as
+an ERROR entry, its state as FAULT. The rack and pinion's identification (≈ 2 s) and a
+``cosim cnc`` run (≈ 4 s) get the views of the machine's layout they fill, the
+identification's 3D view included; a ``cosim cnc`` run of the X–Y table records both axes
+under their names, with a finite velocity, and the bus frames.
 """
 
 from __future__ import annotations
 
 import itertools
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -32,12 +39,14 @@ from cosim.rerun_observer import emcy_text, state_name
 from cosim.rerun_read import (
     BlueprintView,
     list_entities,
+    read_blueprint_tabs,
     read_blueprint_views,
     read_images,
     read_recording,
     read_series_names,
     read_states,
     read_text_log,
+    read_time_panel,
     read_transform_3d,
 )
 from cosim.rerun_recorder import RerunRecorder
@@ -161,8 +170,8 @@ def test_a_cnc_recording_gets_the_views_of_the_machine_layout_it_fills(
         machine: str, tmp_path: Path) -> None:
     """``cosim cnc`` (one move forward and back, in process): the machine type's layout,
     less the views of what the job does not record (plant signals, acquisitions, the 3D
-    scene, the bus frames), plus the other drives of a master-slave axis; every view
-    filled."""
+    scene), plus the other drives of a master-slave axis; every view filled, the bus frames
+    included (a lockstep run)."""
     import time
 
     from cosim.machines import load_machine, run_cnc
@@ -183,14 +192,68 @@ def test_a_cnc_recording_gets_the_views_of_the_machine_layout_it_fills(
 
     full = names(rr.blueprint.Tabs(*recording_layout(sc, [entity], []).tabs))
     assert set(views) - {"position, every drive", "torque, every drive"} <= full
-    assert len(full) > len(views) + 3  # plant, trace (acquisitions), 3D, bus frames
-    assert {"drive states (CiA 402)", "X following error [µm]", "events and EMCY"} <= set(views)
-    assert "bus frames" not in views and not any(v.kind == "3D" for v in views.values())
+    assert len(full) > len(views) + 3  # plant, trace (acquisitions), 3D
+    assert {"drive states (CiA 402)", "X following error [µm]", "events and EMCY",
+            "bus frames"} <= set(views)
+    assert not any(v.kind == "3D" for v in views.values())
+    assert len(rr.chunk.RrdReader(path).blueprints()) == 1  # the start one: no move tab
+    assert read_blueprint_tabs(path).names[0] == "overview"
+    assert not any(v.time_range for v in views.values())
     assert views["X following error [µm]"].contents == (
         f"{entity}/following_error_um", f"/{machine}/limits/following_error_window_um")
     assert ("torque, every drive" in views) == (machine == "rackpinion")
     states = read_states(path, f"{entity}/cia402_state")
     assert "OPERATION_ENABLED" in states.states
+
+
+def test_a_cnc_recording_of_the_xy_table_names_every_axis(tmp_path: Path) -> None:
+    """``cosim cnc xy_table`` (in process): each axis under its machine-file name (not the
+    Y drive as ``/xy_table/x/position_node2``), its velocity finite although the drives do
+    not send 0x606C (the slope of the actual positions, named so), its states decoded; the
+    bus frames and the views of both axes filled. The signals file keeps its columns, and
+    the recording's X signals are the file's, bit for bit, but the velocity."""
+    import time
+
+    from cosim.cnc.job import SIGNALS
+    from cosim.machines import load_machine, run_cnc
+
+    sc = load_machine("xy_table", [f'bus.spec="virtual:xy-{time.monotonic_ns()}"',
+                                   "output.bus_log=false"])
+    result = run_cnc(sc, tmp_path, in_process=True, moves=1)
+    assert result.ok, result.summary["error"]
+    path = tmp_path / "recording.rrd"
+    series = read_recording(path)
+    assert not [e for e in series if "_node" in e]
+    cycles = result.summary["cycles"]
+    v_max = sc.experiments.move.v_max_m_s
+    for axis in ("x", "y"):
+        for q in ("position", "position_motor", "velocity_command", "velocity", "torque",
+                  "statusword"):
+            t, v = series[f"/xy_table/{axis}/{q}"]
+            assert t.size == cycles and np.count_nonzero(~np.isfinite(v)) <= 1, (axis, q)
+        # the moves' top speed, from the positions (±2 %: one cycle's position step)
+        assert np.nanmax(np.abs(series[f"/xy_table/{axis}/velocity"][1])) == pytest.approx(
+            v_max, rel=0.02)
+        assert read_series_names(path)[f"/xy_table/{axis}/velocity"] == [
+            "velocity (Δ actual position / Δt) [m/s]"]
+        assert "OPERATION_ENABLED" in read_states(path, f"/xy_table/{axis}/cia402_state").states
+    # the demand and the following error are the moving axis's only
+    assert "/xy_table/x/following_error_um" in series
+    assert "/xy_table/y/following_error" not in series
+    assert_every_view_has_data(path)
+    views = {v.name for v in read_blueprint_views(path)}
+    assert {"Y position [mm]", "Y velocity [m/s]", "Y torque [N m]", "bus frames"} <= views
+    assert len(read_text_log(path, "/bus/frames").texts) == result.summary["bus_frames"]
+    # the signals file: as before, the further drive as position_node2 and torque_node2
+    assert list(result.signals) == [q for q, _ in SIGNALS] + ["position_node2", "torque_node2"]
+    for q, values in result.signals.items():
+        if "_node" not in q and q != "velocity":
+            t, v = series[f"/xy_table/x/{q}"]
+            assert np.array_equal(t, result.t_ns), q
+            assert np.array_equal(v.view(np.uint64), values.view(np.uint64)), q
+    assert np.isnan(result.signals["velocity"]).all()  # not on the bus
+    np.testing.assert_array_equal(series["/xy_table/y/position_motor"][1],
+                                  result.signals["position_node2"])
 
 
 @pytest.mark.parametrize("job", ["ballscrew", "pressbrake", "rackpinion"])
@@ -253,6 +316,92 @@ def test_panels_collapsed_and_time_paused_on_sim_time(
     assert found[("/time_panel", "TimePanelBlueprint:play_state")] == paused
 
 
+# --------------------------------------------------------------------------- the move tab
+
+#: Per job: the move tab, the event that starts its segment.
+MOVE_TABS = {"ballscrew": ("move", "move 0.05 m from"),
+             "pressbrake": ("bending cycle", "bending cycle started"),
+             "rackpinion": ("shaker test", "shaker ")}
+
+
+def _move_from_summary(job: str, result: CommissioningResult) -> tuple[float, float]:
+    """The move's start and end, s, from ``summary.json``: each job's move is its last
+    experiment, so it ends with the simulated time; it lasts the profile and the dwell (the
+    ballscrew), the shaker's sweeps (the rack and pinion)."""
+    s = _summary(result)
+    end = s["simulated_time_s"]
+    if job == "ballscrew":
+        return end - s["move"]["profile_duration_s"] - s["move"]["dwell_s"], end
+    if job == "rackpinion":
+        sh = load_scenario("rackpinion", SHORT_SHAKER).experiments.shaker
+        return end - sh.duration_s * sh.repeats, end
+    return math.nan, end  # the press brake's summary has no start of its cycle
+
+
+@pytest.mark.parametrize("job", ["ballscrew", "pressbrake", "rackpinion"])
+def test_the_final_blueprint_has_the_move_tab_active_on_the_moves_span(
+        job: str, request: pytest.FixtureRequest) -> None:
+    result: CommissioningResult = request.getfixturevalue(job)
+    path = _rrd(result)
+    tab, starts_with = MOVE_TABS[job]
+    cycle_ns = 1_000_000
+    assert len(rr.chunk.RrdReader(path).blueprints()) == 1  # the final one only
+    tabs = read_blueprint_tabs(path)
+    assert tabs.names[:2] == ("overview", tab) and tabs.active == tab
+    # the move tab's plots, and only they, show a span of sim_time: the move's
+    views = _views(result)
+    moving = {n: v for n, v in views.items() if v.time_range is not None}
+    assert len(moving) >= 4 and all(n.startswith(f"{tab}: ") for n in moving), moving
+    assert all(v.kind == "TimeSeries" for v in moving.values())
+    ((start_ns, end_ns),) = {v.time_range for v in moving.values()}
+    events = read_text_log(path, f"/{job}/events")
+    (t_event,) = [t for t, text in zip(events.t_ns, events.texts, strict=True)
+                  if text.startswith(starts_with)]
+    assert start_ns == t_event  # the segment starts with the event that starts it
+    start_s, end_s = _move_from_summary(job, result)
+    assert abs(end_ns - end_s * 1e9) <= cycle_ns
+    if not math.isnan(start_s):
+        assert abs(start_ns - start_s * 1e9) <= cycle_ns, (start_ns, start_s)
+    # inside the span, every entity of every plot holds finite data (limit lines included)
+    series = read_recording(path)
+    for name, view in moving.items():
+        for e in view.contents:
+            t, v = series[e]
+            inside = (t >= start_ns) & (t <= end_ns)
+            finite = np.isfinite(v[inside]) if v.ndim == 1 else np.isfinite(v[inside]).all(1)
+            assert np.count_nonzero(finite) >= 2, (name, e)
+    # the actual position is in one of them, and it moves there
+    actual = next(e for v in moving.values() for e in v.contents
+                  if e.endswith(("/position_mm", "/position_um")))
+    t, x = series[actual]
+    inside = (t >= start_ns) & (t <= end_ns)
+    assert np.ptp(x[inside]) > 0
+    # the time panel: paused on sim_time, collapsed, the move selected and looped on
+    panel = read_time_panel(path)
+    assert (panel.state, panel.timeline, panel.play_state, panel.loop_mode) == (
+        "Collapsed", "sim_time", "Paused", "Selection")
+    assert panel.time_selection_ns == (start_ns, end_ns)
+
+
+def test_the_move_tabs_of_a_machine_of_several_axes_are_one_per_axis() -> None:
+    """The X–Y table's layout: a move tab per axis, each for the step of its own move; the
+    final blueprint puts them after the overview, the first active, both moves selected."""
+    from cosim.rerun_layouts import final_blueprint
+
+    sc = load_scenario("xy_table")
+    layout = recording_layout(sc, ["/xy_table/x", "/xy_table/y"], [])
+    assert [(m.step, m.name) for m in layout.moves] == [("move x", "move X"),
+                                                         ("move y", "move Y")]
+    assert final_blueprint(layout, {"mechanics FRF x": (0, 5)}) is None  # no move ran
+    bp = final_blueprint(layout, {"move x": (10, 20), "move y": (25, 40)})
+    assert bp is not None
+    root = bp.root_container
+    names = [getattr(c, "name", None) for c in root.contents]
+    assert names[:3] == ["overview", "move X", "move Y"] and root.active_tab == 1
+    assert bp.time_panel.time_selection.min.value == 10
+    assert bp.time_panel.time_selection.max.value == 40
+
+
 # --------------------------------------------------------------------------- ballscrew
 
 
@@ -269,9 +418,11 @@ def test_ballscrew_following_error_in_um_against_its_window(
     peak_um = float(np.nanmax(np.abs(fe_um)))
     assert peak_um == pytest.approx(summary["move"]["max_following_error_m"] * 1e6, rel=1e-12)
     assert 1.0 < peak_um < 20.0
-    _, window = data["/ballscrew/limits/following_error_window_um"]
+    t_window, window = data["/ballscrew/limits/following_error_window_um"]
     w_um = load_scenario("ballscrew").drive.following_error_window_m * 1e6
-    np.testing.assert_array_equal(window, [[w_um, -w_um]] * 2)
+    # constant lines from the first to the last sample, a point also where the move starts
+    np.testing.assert_array_equal(window, [[w_um, -w_um]] * 3)
+    assert [t_window[0], t_window[-1]] == [t_m[0], t_m[-1]]
     _, torque_limit = data["/ballscrew/limits/torque_limit"]
     assert torque_limit[0, 0] == load_scenario("ballscrew").drive.gains.torque_limit_Nm
     # both in the overview's following-error view; positions in mm there

@@ -226,6 +226,27 @@ def test_generic_blueprint_stored_when_none_given(tmp_path: Path) -> None:
     assert kinds == {("TimeSeries", "/"), ("TextLog", BUS_FRAMES_ENTITY)}
 
 
+def test_the_steps_of_a_run_have_their_spans(tmp_path: Path) -> None:
+    """A step's span starts at the first event noted since the previous step (the one that
+    starts its segment, even at the previous step's end: the order of noting decides), else
+    where the previous step ended; noting steps logs nothing."""
+    with RerunRecorder(tmp_path / "steps.rrd") as rec:
+        events: list[int] = [0, 40]  # bring-up messages
+        rec.note_step("bring-up", 40, events)
+        rec.note_step("settle", 90, events)  # no event in it
+        events.append(90)  # "bending cycle started", at the end of the previous step
+        events.append(300)  # "bending cycle done"
+        rec.note_step("bending cycle", 310, events)
+        events.append(320)
+        rec.note_step("analysis", 320, events)
+        with pytest.raises(RecordingInputError, match="integer ns"):
+            rec.note_step("late", 1.5, events)  # type: ignore[arg-type]
+    assert rec.steps == {"bring-up": (0, 40), "settle": (40, 90), "bending cycle": (90, 310),
+                         "analysis": (320, 320)}
+    rec.note_step("report", 320, events)  # after close: bookkeeping only
+    assert list_entities(tmp_path / "steps.rrd") == {}
+
+
 def test_blueprint_rejects_bad_names() -> None:
     with pytest.raises(RecordingInputError, match="x y"):
         default_blueprint("mill", ["x y"], {"pos": ["position"]}, images=[], has_bus=False)

@@ -13,6 +13,15 @@ The job is what a CNC does at a commissioned axis, through the bus only:
    (streamed block by block as the run goes, :mod:`cosim.signals`) and, if enabled,
    ``recording.rrd``.
 
+The Rerun recording has every axis under its machine-file name (``/{machine}/{axis}/...``:
+the signals of the first drive of each ``[[axes]]`` name; the demand and the following error
+of the axis the program moves; the positions and torques of further drives of one axis as
+``position_node<N>``, ``torque_node<N>``). Its ``velocity`` is the drive's 0x606C where the
+drive sends it, else the difference of the actual positions it sent over their latch times
+(named so in the legend). A run in lockstep also records the bus frames and the EMCY
+telegrams, as ``cosim run`` does; a real-time run does not (formatting them would hold a
+cycle up). The signals file keeps its own columns (:data:`SIGNALS`), whatever the recording.
+
 Where the drives are is the caller's choice:
 
 * ``in_process=True``: a :class:`~cosim.machine.VirtualMachine` of the scenario in this
@@ -31,6 +40,7 @@ from __future__ import annotations
 import gc
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Self
@@ -40,6 +50,7 @@ import numpy as np
 from cosim.cnc.axis_node import CncAxisNode
 from cosim.cnc.bus_master import BusMaster
 from cosim.cnc.controller import CncController
+from cosim.cnc.cyclic import AxisActuals
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.plan import CncPlan, CncProgram, ReversingMoves
 from cosim.cnc.position_loop import following_error
@@ -232,8 +243,10 @@ class CncJob:
             self.load = BusLoadMeter(scenario.bus.bitrate)
             out = scenario.output
             trace_file = out_dir / out.trace if out.bus_log else None
+            # The frames are kept for the recording of a lockstep run only (see the module
+            # docstring); the trace sees the same frames either way.
             self.trace = BusTrace(open_bus(self.spec, preserve_timestamps=True), trace_file,
-                                  [self.load], keep_frames=False)
+                                  [self.load], keep_frames=out.rerun and not realtime)
             self._closers.append(self.trace.close)
             self.cnc: CncAxisNode = cnc_node_for(scenario, self.bus, self.configs)
             self.program: CncProgram | None = None
@@ -256,7 +269,7 @@ class CncJob:
             observers: list = [self.signals, self.trace]
             self.recorder: RerunRecorder | None = None
             if out.rerun:
-                observers.append(self._rerun_observer(entity))
+                observers += self._rerun_observers(entity)
             self.pacer = (RealtimePacer(clock.cycle_ns,
                                         spin_ns=scenario.timing.realtime_spin_us * 1000)
                           if realtime else None)
@@ -279,44 +292,139 @@ class CncJob:
             self.close()
             raise
 
-    def _rerun_observer(self, entity: str) -> object:
-        """The Rerun observer of the job: its recording under the machine type's layout,
-        with only the views of what the job records (its signals, their display series,
-        the decoded drive states and the job's events; the limit lines beside them), and a
-        tab of the positions and torques of every drive of the axis when it has several."""
+    def _rerun_observers(self, entity: str) -> list[object]:
+        """The observers of the job's Rerun recording: a sampler of every axis's signals
+        for it (:meth:`_rerun_sampler`) and the Rerun observer that logs them, under the
+        machine type's layout of every axis, with only the views of what the job records
+        (its signals, their display series, the decoded drive states, the job's events and,
+        in lockstep, the bus frames; the limit lines and EMCY beside them), and a tab of the
+        positions and torques of every drive of an axis that has several."""
+        from cosim.rerun_conventions import BUS_FRAMES_ENTITY, EMCY_ENTITY
         from cosim.rerun_layouts import recorded_views, recording_layout, with_tabs
         from cosim.rerun_log import RerunRecorder
         from cosim.rerun_observer import RerunObserver
 
         machine = self.scenario.machine.name
-        layout = recording_layout(self.scenario, [entity], [])
-        names = set(self.names)
+        names, sample, legend = self._rerun_sampler(entity)
+        axes = list(dict.fromkeys(n.rsplit("/", 1)[0] for n in names))
+        si = dict(SIGNALS)
+        units = {n: si[n.rsplit("/", 1)[-1].split("_node")[0]] for n in names}
+        layout = recording_layout(self.scenario, axes, [])
         recorded = {
             *names, f"/{machine}/events",
             *(d.entity for d in layout.display if d.source in names),
             *(state for source, state in layout.states.items() if source in names),
+            *((BUS_FRAMES_ENTITY,) if self.trace.kept is not None else ()),
         }
-        layout = recorded_views(layout, recorded, [lim.entity for lim in layout.limits])
-        others = [c.node_id for c in self.configs[1:]]
-        if others:  # the other drives of the axis: no view of the machine type shows them
+        layout = recorded_views(layout, recorded,
+                                [EMCY_ENTITY, *(lim.entity for lim in layout.limits)])
+        several = {a: [n for n in names if n.startswith(f"{a}/position_node")] for a in axes}
+        several = {a: v for a, v in several.items() if v}
+        if several:  # the other drives of an axis: no view of the machine type shows them
             import rerun.blueprint as rrb
 
-            def plot(title: str, quantity: str) -> rrb.TimeSeriesView:
+            def plot(a: str, title: str, quantity: str) -> rrb.TimeSeriesView:
+                label = "" if len(several) == 1 else f"{a.rsplit('/', 1)[-1].upper()} "
+                nodes = [n.rsplit("_node", 1)[-1] for n in several[a]]
                 return rrb.TimeSeriesView(
-                    origin="/", name=title,
-                    contents=[f"{entity}/{quantity}",
-                              *(f"{entity}/{quantity}_node{n}" for n in others)],
+                    origin="/", name=f"{label}{title}",
+                    contents=[f"{a}/{quantity}", *(f"{a}/{quantity}_node{k}" for k in nodes)],
                     axis_x=rrb.TimeAxis(link="LinkToGlobal"),
                     plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
 
             layout = with_tabs(layout, [rrb.Vertical(
-                plot("position, every drive", "position"),
-                plot("torque, every drive", "torque"), name="drives")])
+                *(p for a in several for p in (plot(a, "position, every drive", "position"),
+                                               plot(a, "torque, every drive", "torque"))),
+                name="drives")])
         recorder = RerunRecorder(self.out_dir / "recording.rrd",
                                  app_id=f"feeddrive-{machine}-cnc", blueprint=layout.blueprint)
         self.recorder = recorder
         self._closers.append(recorder.close)
-        return RerunObserver(recorder, self.signals, self.units, self.trace, layout=layout)
+        signals = SignalRecorder(names, sample, keep=False)
+        return [signals, RerunObserver(recorder, signals, units, self.trace, layout=layout,
+                                       names=legend)]
+
+    def _rerun_sampler(self, entity: str
+                       ) -> tuple[list[str], Callable[[], tuple[float, ...]], dict[str, str]]:
+        """The signals of the Rerun recording, each cycle: per axis (the first drive of each
+        ``[[axes]]`` name, the first axis as ``entity``) its position, motor position,
+        velocity command, velocity, torque and statusword, the first axis also its demand
+        and following error (the values :meth:`_sample` takes, bit for bit); per further
+        drive of an axis its position and torque (``position_node<N>``, ``torque_node<N>``).
+
+        Returns
+        -------
+        names : list of str
+            The entities, in the order of the sampled values.
+        sample : callable
+            ``sample() -> values`` of one cycle.
+        legend : dict of str to str
+            Legend names, filled as the run goes: a ``velocity`` derived from the positions.
+        """
+        machine = self.scenario.machine.name
+        first: dict[str, int] = {}  # axis entity -> its first drive
+        further: list[tuple[str, int]] = []  # (axis entity, drive) of the other drives
+        for i, ax in enumerate(self.scenario.axes[:len(self.configs)]):
+            e = entity if i == 0 else f"/{machine}/{ax.name}"
+            if e in first:
+                further.append((e, i))
+            else:
+                first[e] = i
+        own = ("position", "position_motor", "velocity_command", "velocity", "torque",
+               "statusword")
+        names: list[str] = []
+        for e, i in first.items():
+            names += [f"{e}/{q}" for q in (q for q, _ in SIGNALS)
+                      if i == 0 or q in own]
+        names += [f"{e}/{q}_node{self.configs[i].node_id}"
+                  for e, i in further for q in ("position", "torque")]
+        legend: dict[str, str] = {}
+        derived = {i: f"{e}/velocity" for e, i in first.items()}
+        last = {i: (math.nan, math.nan, math.nan) for i in derived}  # (t, x, v)
+        cnc = self.cnc
+        nan = math.nan
+        csv = self.mode is OperationMode.CSV
+        scale = self._scale_feedback
+
+        def velocity(i: int, a: AxisActuals, x: float) -> float:
+            """The drive's velocity, else the slope of its actual positions over their
+            latch times (the cycle's time where the drive sends none)."""
+            v = a.velocity_m_s
+            if not math.isnan(v) or math.isnan(x):
+                return v
+            t = a.time_s if math.isfinite(a.time_s) else self.master.clock.time_ns * 1e-9
+            t0, x0, v0 = last[i]
+            if t == t0:  # no new position: the last slope
+                return v0
+            v = (x - x0) / (t - t0) if math.isfinite(t0) else nan
+            last[i] = (t, x, v)
+            if not math.isnan(v) and derived[i] not in legend:
+                legend[derived[i]] = "velocity (Δ actual position / Δt)"
+            return v
+
+        def sample() -> tuple[float, ...]:
+            prog = self.program
+            out: list[float] = []
+            for i in first.values():
+                ax = cnc.axes[i]
+                a = ax.actual
+                x = a.feedback_position_m if scale else a.position_m
+                target = cnc.target if i == 0 else cnc.targets[i]
+                v_cmd = target if csv else nan
+                if i == 0:  # as _sample: the demand at the latch instant of the position
+                    demand = prog.demand_at(a.time_s) if prog is not None and \
+                        cnc.program is prog else nan
+                    out += (demand, x, a.position_m, following_error(demand, x), v_cmd,
+                            velocity(i, a, x), a.torque_Nm, float(a.statusword or 0))
+                else:
+                    out += (x, a.position_m, v_cmd, velocity(i, a, x), a.torque_Nm,
+                            float(a.statusword or 0))
+            for _, i in further:
+                a = cnc.axes[i].actual
+                out += (a.position_m, a.torque_Nm)
+            return tuple(out)
+
+        return names, sample, legend
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a job event at the current simulation time."""

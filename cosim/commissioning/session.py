@@ -331,6 +331,8 @@ class CommissioningSession:
 
         self.completed.append(what)
         step_done(self.out_dir, what)
+        if self.recorder is not None:  # its span on sim_time, for the recording's move tabs
+            self.recorder.note_step(what, self.master.clock.time_ns, self.events.t_ns)
 
     def event(self, text: str, level: str = "INFO") -> None:
         """Record a session event at the current simulation time."""
