@@ -68,7 +68,8 @@ def run_ballbar_point(scenario: str, overrides: list[str], point: dict[str, floa
     from cosim.machines import load_machine
 
     sets = [*overrides, *(f"{k}={v!r}" for k, v in point.items() if k not in BALLBAR_PARAMS),
-            "output.rerun=false", "output.bus_log=false", "output.report=false"]
+            "output.rerun=false", "output.bus_log=false", "output.report=false",
+            "output.dcf=false"]
     sc = load_machine(scenario, sets)
     mv = sc.experiments.move
     kv = defaults.kv or (mv.Kv_1_s, mv.Kv_1_s)

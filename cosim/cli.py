@@ -211,15 +211,21 @@ def _with_trace(scenario: Scenario, trace: str) -> Scenario:
 
 def _cmd_dbc(args: argparse.Namespace) -> int:
     from cosim.cnc.dbc import scenario_drive_configs, write_dbc
-    from cosim.machines import load_machine
-    from drivers.cia402 import MODE_NAMES
+    from cosim.machines import load_machine, machine_type
+    from drivers.cia402 import MODE_NAMES, OperationMode
 
     scenario = load_machine(args.scenario, args.set, check_fmu=False)
     out = Path(args.out) if args.out else Path(f"{scenario.machine.name}.dbc")
-    configs = scenario_drive_configs(scenario, MODE_NAMES[args.mode])
+    modes: tuple[OperationMode, ...]
+    if args.mode is not None:
+        modes = (MODE_NAMES[args.mode],)
+    else:  # the modes of the machine's cosim run, as its bring-up enables their RPDOs
+        modes = machine_type(scenario.machine.type).run_modes
+    configs = scenario_drive_configs(scenario, modes[0], modes[1:])
     write_dbc(out, configs)
     nodes = ", ".join(str(c.node_id) for c in configs)
-    print(f"DBC of node(s) {nodes} ({args.mode}) written to {out}")
+    names = ", ".join(m.name for m in configs[0].run_modes) or modes[0].name
+    print(f"DBC of node(s) {nodes} ({names}) written to {out}")
     return EXIT_OK
 
 
@@ -385,6 +391,9 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
     if args.bus:
         overrides.append(f'bus.spec="{args.bus}"')
     scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
+    if args.dcf or args.dcf_dir:  # each drive its DCF, by the node ID the DCF names
+        overrides += _dcf_overrides(scenario, args.dcf, args.dcf_dir)
+        scenario = load_machine(args.scenario, overrides, check_fmu=args.in_process)
     # before the run folder is claimed: the program read and checked, the run's time
     plan = cnc_plan_for(scenario, Path(args.program) if args.program else None)
     if args.program is None:
@@ -401,6 +410,47 @@ def _cmd_cnc(args: argparse.Namespace) -> int:
     if result.ok:
         return _finished(folder, EXIT_OK)
     return _finished(folder, EXIT_RUNTIME if result.stopped_by_error else EXIT_CHECK_FAILED)
+
+
+def _dcf_overrides(scenario: Scenario, files: Sequence[str], folder: str | None
+                   ) -> list[str]:
+    """``axes.<i>.dcf`` items for the DCFs ``files`` and every ``*.dcf`` of ``folder``, each
+    given to the drive of the node ID in its ``[DeviceComissioning]``.
+
+    Raises
+    ------
+    cosim.errors.DcfError
+        For a DCF that cannot be read, names no node ID or a node the machine has no drive
+        for, a node given two DCFs, or a ``--dcf-dir`` without DCFs.
+    """
+    import json
+
+    from cosim.cnc.dcf import read_dcf
+    from cosim.errors import DcfError
+
+    paths = [Path(f) for f in files]
+    if folder is not None:
+        found = sorted(Path(folder).glob("*.dcf"))
+        if not found:
+            raise DcfError(f"--dcf-dir {folder}: no *.dcf file there")
+        paths += found
+    nodes = {ax.node_id: i for i, ax in enumerate(scenario.axes)}
+    given: dict[int, Path] = {}
+    items = []
+    for path in paths:
+        node = read_dcf(path).node_id
+        if node is None:
+            raise DcfError(f"DCF {path}: no [DeviceComissioning] NodeID; a DCF names the node "
+                           "it configures")
+        if node not in nodes:
+            raise DcfError(f"DCF {path}: [DeviceComissioning] NodeID = {node}, but "
+                           f"{scenario.machine.name} has drives of node "
+                           f"{', '.join(str(n) for n in nodes)}")
+        if node in given:
+            raise DcfError(f"DCF {path}: node {node} has a DCF already ({given[node]})")
+        given[node] = path
+        items.append(f"axes.{nodes[node]}.dcf={json.dumps(str(path.resolve()))}")
+    return items
 
 
 def _cmd_tune(args: argparse.Namespace) -> int:
@@ -558,7 +608,8 @@ def build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser(
         "run", help="run the commissioning of a machine", epilog=_EPILOG,
         description="Bring the drive up over the bus, measure FRFs, run a move, "
-        "write summary.json, report.md, recording.rrd and bus.log.",
+        "write summary.json, report.md, recording.rrd, bus.log with the DBC that decodes it "
+        "(bus.dbc) and each drive's DCF (drives/<axis>.dcf, .cdcf).",
     )
     run.add_argument("scenario", help="shipped machine (ballscrew, rackpinion, pressbrake, "
                      "xy_table) or the path of a machine file (TOML)")
@@ -581,13 +632,16 @@ def build_parser() -> argparse.ArgumentParser:
         "dbc", help="write a DBC of the scenario's bus from the effective PDO mapping",
         epilog=_EPILOG,
         description="Write a DBC (cantools) with the scenario's RPDOs and TPDOs as brought up "
-        "for MODE, scaled to SI units, plus NMT, SYNC, EMCY, heartbeat and SDO frames.",
+        "for the modes of its cosim run (the RPDO of each at its own COB-ID; the bus.dbc a "
+        "run writes beside its trace) or for MODE alone, scaled to SI units, plus NMT, SYNC, "
+        "EMCY, heartbeat and SDO frames.",
     )
     dbc.add_argument("scenario", help="shipped scenario name (ballscrew) or a TOML file")
     dbc.add_argument("--out", help="DBC file (default <machine>.dbc)")
-    dbc.add_argument("--mode", choices=["CSP", "CSV", "CST", "IP"], default="CSV",
-                     help="mode whose RPDO is written: CSV, CSP, CST or IP (interpolated "
-                     "position) (default CSV)")
+    dbc.add_argument("--mode", choices=["CSP", "CSV", "CST", "IP"], default=None,
+                     help="the one mode whose RPDO is written, as cosim cnc brings the drives "
+                     "up in it: CSV, CSP, CST or IP (interpolated position) (default: the "
+                     "modes of the machine's cosim run)")
     dbc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value by dotted name (repeatable)")
     dbc.set_defaults(func=_cmd_dbc)
@@ -680,7 +734,8 @@ def build_parser() -> argparse.ArgumentParser:
         description="Bring the scenario's drives up by SDO, enable them (CiA 402) and run "
         "point-to-point moves under the CNC position loop, in lockstep with the drives' "
         "TPDOs or paced to the wall clock (--realtime). Writes summary.json, signals.arrow, "
-        "the bus trace and recording.rrd.",
+        "the bus trace with the DBC that decodes it (bus.dbc), each drive's DCF (drives/) "
+        "and recording.rrd.",
     )
     cnc.add_argument("scenario", help="shipped scenario name (ballscrew, rackpinion) or a TOML "
                      "file")
@@ -699,6 +754,12 @@ def build_parser() -> argparse.ArgumentParser:
                      "on the X and Y axes instead of the moves; checked before anything moves")
     cnc.add_argument("--out", help=_out_help("results/<machine>-cnc"))
     cnc.add_argument("--trace", metavar="FILE", help="bus trace file (.log, .asc, .blf, ...)")
+    cnc.add_argument("--dcf", action="append", default=[], metavar="FILE",
+                     help="bring the drive of the node this DCF names up with exactly its "
+                     "ParameterValues (checked against the drive's EDS) instead of the "
+                     "planned writes (repeatable, one per node; e.g. a run's drives/x.dcf)")
+    cnc.add_argument("--dcf-dir", metavar="DIR",
+                     help="the same for every *.dcf in DIR (e.g. results/ballscrew/drives)")
     cnc.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                      help="override a scenario value (repeatable)")
     cnc.add_argument("--no-progress", action="store_true", help="no progress bar")

@@ -93,10 +93,12 @@ def machine_config(machine: str, overrides: list[str], axis: int, mode: Operatio
                            check_plan=False)
 
 
-def _value_text(index: int, subindex: int, value: float) -> str:
+def _value_text(index: int, subindex: int, value: Value) -> str:
     """COB-IDs and mapping entries in hex, other values as they are."""
     if isinstance(value, float):
         return f"{value:g}"
+    if not isinstance(value, int):  # a DCF's string or bytes
+        return repr(value)
     comm = 0x1400 <= index < 0x1600 or 0x1800 <= index < 0x1A00
     mapping = 0x1600 <= index < 0x1800 or 0x1A00 <= index < 0x1C00
     if (comm and subindex == 1) or (mapping and subindex >= 1) or index == 0x1016:

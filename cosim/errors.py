@@ -19,6 +19,12 @@ class ScenarioError(CosimError, ValueError):
     """A scenario file, key or value is malformed; the message names the offending item."""
 
 
+class DcfError(ScenarioError):
+    """A device configuration file (DCF) does not fit the drive it is given for: another node
+    ID or device, an object its EDS lacks, a read-only object, or a value out of range; the
+    message names the file, the object and the value. Nothing was sent (exit code 2)."""
+
+
 class AnalysisError(CosimError, ValueError):
     """An FRF or modal fit cannot be computed from the given data."""
 

@@ -63,9 +63,11 @@ TOOL_FILES = frozenset({
     SUMMARY, "report.md", "recording.rrd", "signals.arrow", "signals.npz", "bus.log",
     "table.csv", "table.md",
     "P_identified.uff", "replay.json", "points", "signals", RESERVE,
-    "gains.toml", "measurement", "confirmation", "traces.npz",
+    "gains.toml", "measurement", "confirmation", "traces.npz", "drives",
 })
-TOOL_SUFFIXES = (".png", ".nc", ".dcf", ".cdcf")
+TOOL_SUFFIXES = (".png", ".nc", ".dcf", ".cdcf", ".dbc")
+#: The folder of the drives' device configuration files (:mod:`cosim.cnc.bringup_outputs`).
+DRIVES = "drives"
 
 #: The values of ``summary.json``'s ``status``.
 STATUSES = ("running", "complete", "interrupted", "failed")
@@ -189,6 +191,9 @@ def foreign_entries(folder: Path, summary: dict[str, Any] | None = None) -> list
                     out.append(f"points/{point.name}")
                     continue
                 out += [f"points/{point.name}/{n}" for n in foreign_entries(point)]
+        elif name == DRIVES and entry.is_dir() and not entry.is_symlink():
+            out += [f"{DRIVES}/{f.name}" for f in sorted(entry.iterdir())
+                    if not (f.is_file() and f.name.endswith((".dcf", ".cdcf")))]
         elif entry.is_dir() and name != "points":
             out.append(name + "/")
     return out

@@ -189,7 +189,7 @@ def _eds_file(value: str, key: str, path: Path, node_id: int) -> str:
 def _resolve_paths(sc: Scenario, path: Path) -> Scenario:
     """The files a machine file names, taken from its folder and checked to exist: the
     plant FMU (when ``machine.fmu`` is a path), ``drive.eds`` and ``axes[i].eds`` (which
-    must also parse as an EDS)."""
+    must also parse as an EDS), and ``axes[i].dcf``."""
     replace = dataclasses.replace
     if sc.machine.fmu_is_path:
         sc = replace(sc, machine=replace(
@@ -200,6 +200,8 @@ def _resolve_paths(sc: Scenario, path: Path) -> Scenario:
             sc.drive, eds=_eds_file(sc.drive.eds, "drive.eds", path, node)))
     axes = [replace(ax, eds=_eds_file(ax.eds, f"axes[{i}].eds", path, ax.node_id))
             if ax.eds else ax for i, ax in enumerate(sc.axes)]
+    axes = [replace(ax, dcf=_relative_file(ax.dcf, f"axes[{i}].dcf", path))
+            if ax.dcf else ax for i, ax in enumerate(axes)]
     return replace(sc, axes=axes)
 
 

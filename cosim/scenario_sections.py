@@ -460,7 +460,12 @@ class OutputSection:
     Attributes
     ----------
     rerun, bus_log, report : bool
-        Write ``recording.rrd``, the bus trace, ``report.md``.
+        Write ``recording.rrd``, the bus trace (with the DBC that decodes it beside it,
+        ``bus.dbc``), ``report.md``.
+    dcf : bool
+        After each bring-up, write every drive's device configuration file:
+        ``drives/<axis>.dcf`` (CiA 306) and ``drives/<axis>.cdcf`` (concise, CiA 302-3)
+        (:mod:`cosim.cnc.bringup_outputs`).
     trace : str
         Bus trace file. In a machine file a bare file name, written in the output folder (a
         path is refused: a machine file does not write outside its run's folder); an
@@ -480,6 +485,7 @@ class OutputSection:
     rerun: bool = True
     bus_log: bool = True
     report: bool = True
+    dcf: bool = True
     trace: str = "bus.log"
     signal_decimation: int = field(default=1, metadata=_positive(1, math.inf, True))
     ring_buffer_s: float = field(default=0.0, metadata=_positive(0.0, math.inf, True))
@@ -637,6 +643,11 @@ class AxisSection:
         Motor encoder increments per revolution (0x608F); 0: ``drive.encoder_counts``.
     eds : str
         The drive's EDS or DCF; empty: ``drive.eds``.
+    dcf : str
+        A device configuration file (CiA 306) to bring this drive up with: the CNC writes
+        exactly its ``ParameterValue`` entries (checked against the drive's EDS) instead of
+        planning the bring-up, and takes its PDO layout (``cosim cnc --dcf``). Empty: the
+        planned bring-up. A relative path is taken from the machine file's folder.
     rpdo, tpdo : list of list of str
         This drive's PDO mappings (as ``drive.rpdo`` / ``drive.tpdo``); empty: those of
         ``[drive]``. E.g. a slave drive whose velocity and scale the CNC does not read keeps
@@ -657,6 +668,7 @@ class AxisSection:
     gear_ratio: float = field(default=1.0, metadata=_positive())
     encoder_counts: int = field(default=0, metadata=_positive(0, MAX_ENCODER_COUNTS, True))
     eds: str = ""
+    dcf: str = ""
     rpdo: list[list[str]] = field(default_factory=list)
     tpdo: list[list[str]] = field(default_factory=list)
     ports: PortsSection = field(default_factory=PortsSection)

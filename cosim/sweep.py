@@ -407,8 +407,8 @@ def run_sweep(
                 dask_address=dask_address)
     out_dir.mkdir(parents=True, exist_ok=True)
     points = _points(params)
-    summary_only = (["output.rerun=false", "output.bus_log=false", "output.report=false"]
-                    if record == "summary" else [])
+    summary_only = (["output.rerun=false", "output.bus_log=false", "output.report=false",
+                     "output.dcf=false"] if record == "summary" else [])
     tasks = []
     for point in points:
         sets = [*_point_overrides(point, overrides), *summary_only]

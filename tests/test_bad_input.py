@@ -88,7 +88,8 @@ def test_wrong_dlc_and_unknown_cob_id_are_ignored_and_counted(tmp_path: Path) ->
         try:
             counters = s.machine.drive.counters
             short_before, unknown_before = counters.rpdo_too_short, counters.unknown_cob_id
-            rogue.send(can.Message(arbitration_id=0x201, data=b"\x0f", is_extended_id=False))
+            # 1 byte on the CSV RPDO (RPDO2, 0x301: 6 bytes): too short
+            rogue.send(can.Message(arbitration_id=0x301, data=b"\x0f", is_extended_id=False))
             rogue.send(can.Message(arbitration_id=0x17F, data=bytes(8), is_extended_id=False))
             s.run(20)
             assert counters.rpdo_too_short == short_before + 1

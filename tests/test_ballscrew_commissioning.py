@@ -15,17 +15,14 @@ import numpy as np
 import pytest
 
 from cosim.commissioning import CommissioningResult
-from cosim.machines import run_commissioning
 from cosim.rerun_read import list_entities, read_recording, read_text_log
-from cosim.scenario import load_scenario
 
 pytestmark = pytest.mark.slow
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory: pytest.TempPathFactory) -> CommissioningResult:
-    out = tmp_path_factory.mktemp("ballscrew")
-    return run_commissioning(load_scenario("ballscrew"), out, progress=False)
+def run(shipped_run) -> CommissioningResult:
+    return shipped_run("ballscrew")  # shared with the other tests of the session
 
 
 def _rel(measured: float, target: float) -> float:
@@ -123,7 +120,10 @@ def test_bus_log_is_a_python_can_trace_of_the_run(run: CommissioningResult) -> N
     frames = list(can.LogReader(str(run.out_dir / "bus.log")))
     assert len(frames) == run.summary["bus"]["frames"]
     ids = {f.arbitration_id for f in frames}
-    assert {0x000, 0x080, 0x201, 0x181, 0x281, 0x601, 0x581, 0x701} <= ids
+    # the CST RPDO3 of the mechanics FRF and the CSV RPDO2 of the rest, both enabled at
+    # bring-up; the CSP RPDO1 never sent
+    assert {0x000, 0x080, 0x401, 0x301, 0x181, 0x281, 0x601, 0x581, 0x701} <= ids
+    assert 0x201 not in ids
     syncs = [f for f in frames if f.arbitration_id == 0x080]
     # One SYNC per bus cycle of simulated time, timestamps in simulation seconds.
     sim_s = run.summary["simulated_time_s"]

@@ -274,12 +274,15 @@ def test_sdo_session_reuses_one_notifier(machine: Machine) -> None:
 def test_drive_config_defaults_come_from_the_eds() -> None:
     csv = DriveConfig(node_id=NODE)
     assert csv.rpdos == (((0x6040, 0, 16), (0x60FF, 0, 32)),)
+    assert (csv.rpdo_numbers, csv.rpdo_cob_ids) == ((2,), (0x300 + NODE,))  # its own RPDO
     assert csv.tpdos == (
         ((0x6041, 0, 16), (0x6064, 0, 32), (0x6077, 0, 16)),
         ((0x606C, 0, 32), (0x60E4, 1, 32)),
     )
-    assert DriveConfig(node_id=NODE, mode=OperationMode.CSP).rpdos[0][1] == (0x607A, 0, 32)
-    assert DriveConfig(node_id=NODE, mode=OperationMode.CST).rpdos[0][1] == (0x6071, 0, 16)
+    csp = DriveConfig(node_id=NODE, mode=OperationMode.CSP)
+    assert csp.rpdos[0][1] == (0x607A, 0, 32) and csp.rpdo_numbers == (1,)
+    cst = DriveConfig(node_id=NODE, mode=OperationMode.CST)
+    assert cst.rpdos[0][1] == (0x6071, 0, 16) and cst.rpdo_numbers == (3,)
     assert csv.following_error_window_inc == 65_536  # 1.25 mm at 20 mm / 2^20 inc
     assert interpolation_period(1000) == (1, -3)
     assert interpolation_period(500) == (5, -4)
@@ -288,19 +291,47 @@ def test_drive_config_defaults_come_from_the_eds() -> None:
 
 def test_bringup_writes_follow_the_cia301_pdo_procedure() -> None:
     writes = bringup_writes(DriveConfig(node_id=NODE))
-    rpdo1 = [(w.index, w.subindex, w.value) for w in writes[:7]]
-    assert rpdo1 == [
-        (0x1400, 1, 0x80000205),  # disable
-        (0x1400, 2, 1),  # synchronous, every SYNC
-        (0x1600, 0, 0),  # clear the count
-        (0x1600, 1, 0x60400010),
-        (0x1600, 2, 0x60FF0020),
-        (0x1600, 0, 2),  # set the count
-        (0x1400, 1, 0x205),  # enable
+    assert (writes[0].index, writes[0].value) == (0x1400, 0x80000205)  # CSP's RPDO1: off
+    rpdo2 = [(w.index, w.subindex, w.value) for w in writes[1:8]]
+    assert rpdo2 == [
+        (0x1401, 1, 0x80000305),  # disable
+        (0x1401, 2, 1),  # synchronous, every SYNC
+        (0x1601, 0, 0),  # clear the count
+        (0x1601, 1, 0x60400010),
+        (0x1601, 2, 0x60FF0020),
+        (0x1601, 0, 2),  # set the count
+        (0x1401, 1, 0x305),  # enable
     ]
-    assert [(w.index, w.value) for w in writes[7:10]] == [
-        (0x1401, 0x80000305), (0x1402, 0x80000405), (0x1403, 0x80000505),
+    assert [(w.index, w.value) for w in writes[8:10]] == [
+        (0x1402, 0x80000405), (0x1403, 0x80000505),
     ]
+
+
+def test_every_mode_of_the_run_gets_its_own_rpdo() -> None:
+    """CST with CSV to come: RPDO2 (CSV) and RPDO3 (CST) both configured and enabled at
+    their own COB-IDs; the switch to CSV keeps the layout and writes only 0x6060."""
+    cst = DriveConfig(node_id=NODE, mode=OperationMode.CST, modes=(OperationMode.CSV,))
+    assert (cst.rpdo_numbers, cst.rpdo_cob_ids) == ((2, 3), (0x305, 0x405))
+    assert cst.rpdos == (((0x6040, 0, 16), (0x60FF, 0, 32)), ((0x6040, 0, 16), (0x6071, 0, 16)))
+    assert cst.rpdo_modes == ((OperationMode.CSV,), (OperationMode.CST,))
+    assert cst.run_modes == (OperationMode.CSV, OperationMode.CST) and not cst.unmapped_modes
+    writes = [(w.index, w.subindex, w.value) for w in bringup_writes(cst)]
+    assert writes[:15] == [
+        (0x1400, 1, 0x80000205),
+        (0x1401, 1, 0x80000305), (0x1401, 2, 1), (0x1601, 0, 0), (0x1601, 1, 0x60400010),
+        (0x1601, 2, 0x60FF0020), (0x1601, 0, 2), (0x1401, 1, 0x305),
+        (0x1402, 1, 0x80000405), (0x1402, 2, 1), (0x1602, 0, 0), (0x1602, 1, 0x60400010),
+        (0x1602, 2, 0x60710010), (0x1602, 0, 2), (0x1402, 1, 0x405),
+    ]
+    csv = cst.for_mode(OperationMode.CSV)
+    assert csv.mode is OperationMode.CSV and csv.pdo_layout == cst.pdo_layout
+    assert [w for w in bringup_writes(csv) if w.index != 0x6060] == [
+        w for w in bringup_writes(cst) if w.index != 0x6060]
+    # the bus budget counts the RPDO the CNC sends: CST's 4 bytes, then CSV's 6
+    def rpdos(config: DriveConfig) -> list[tuple[str, int]]:
+        return [(f.name, f.n_bytes) for f in config.periodic_frames("x") if ".RPDO" in f.name]
+
+    assert rpdos(cst) == [("x.RPDO3", 4)] and rpdos(csv) == [("x.RPDO2", 6)]
 
 
 @pytest.mark.parametrize(

@@ -283,10 +283,10 @@ def test_shipped_eds_virtual_drive_plan_writes_everything() -> None:
                 (0x6065, 0), (0x6066, 0), (0x1017, 0), (0x2200, 1), (0x2000, 1), (0x6060, 0)]:
         assert obj in written, obj
     needed = {(w.index, w.subindex) for w in plan.writes if w.needed}
-    assert (0x6060, 0) in needed and (0x1600, 1) in needed and (0x1A00, 2) in needed
-    assert (0x6076, 0) not in needed and (0x1401, 1) not in needed  # unused PDO: optional
-    assert [(p.name, p.action) for p in plan.rpdos] == [
-        ("RPDO1", "configured"), ("RPDO2", "disabled"), ("RPDO3", "disabled"),
+    assert (0x6060, 0) in needed and (0x1601, 1) in needed and (0x1A00, 2) in needed
+    assert (0x6076, 0) not in needed and (0x1400, 1) not in needed  # unused PDO: optional
+    assert [(p.name, p.action) for p in plan.rpdos] == [  # CSV in its own RPDO2
+        ("RPDO1", "disabled"), ("RPDO2", "configured"), ("RPDO3", "disabled"),
         ("RPDO4", "disabled")]
     assert [(r.index, r.subindex) for r in plan.reads if not r.after_writes] == [
         (0x1000, 0), (0x1018, 1), (0x1018, 2), (0x1018, 3), (0x1018, 4), (0x6502, 0)]
@@ -330,7 +330,7 @@ def test_three_rpdos_two_tpdos_are_all_the_plan_touches(tmp_path: Path) -> None:
     assert [p.name for p in plan.tpdos] == ["TPDO1", "TPDO2"]
     indices = {w.index for w in plan.writes}
     assert not indices & {0x1403, 0x1603, 0x1802, 0x1803, 0x1A02, 0x1A03}
-    assert {0x1400, 0x1600, 0x1401, 0x1402, 0x1800, 0x1A00, 0x1801, 0x1A01} <= indices
+    assert {0x1400, 0x1401, 0x1601, 0x1402, 0x1800, 0x1A00, 0x1801, 0x1A01} <= indices
     assert config.tpdo_numbers == (1, 2) and config.tpdo_cob_ids == (0x183, 0x283)
     with pytest.raises(ScenarioError, match=r"rpdo: 4 PDOs, must be 1\.\.3 .*three_two\.eds"):
         _real(eds, rpdo=tuple(((0x6040, 0, 16), (0x60FF, 0, 32)) for _ in range(4)))
@@ -453,9 +453,10 @@ def test_mode_in_the_default_rpdo_is_sent_as_the_mode(tmp_path: Path, bench_of) 
     eds = mode_in_default_rpdo(tmp_path)
     config = _real(eds)
     assert config.rpdos == (((0x6040, 0, 16), (0x60FF, 0, 32), (0x6060, 0, 8)),)
+    assert config.rpdo_numbers == (2,)
     plan = plan_bringup(config)
-    assert plan.ok and plan.rpdos[0].action == "configured"
-    assert (0x1600, 3, 0x60600008) in {(w.index, w.subindex, w.value) for w in plan.writes}
+    assert plan.ok and plan.rpdos[1].action == "configured"
+    assert (0x1601, 3, 0x60600008) in {(w.index, w.subindex, w.value) for w in plan.writes}
     bench = bench_of(eds)
     assert bench.drive is not None
     with bench.drive.serving():
@@ -598,9 +599,10 @@ def test_drive_check_offline_prints_the_plan(capsys) -> None:
     assert main(["drive-check", "--eds", str(SERVO_DRIVE_EDS), "--node", "5"]) == EXIT_OK
     out = capsys.readouterr().out
     for line in ("  0x6060    = 9           modes of operation: CSV (needed)",
-                 "  0x1600:01 = 0x60400010  RPDO1 entry 1: 0x6040:00/16 (needed)",
-                 ("  RPDO1  0x205  configured: 0x6040:00/16 Controlword, 0x60FF:00/32 Target "
+                 "  0x1601:01 = 0x60400010  RPDO2 entry 1: 0x6040:00/16 (needed)",
+                 ("  RPDO2  0x305  configured: 0x6040:00/16 Controlword, 0x60FF:00/32 Target "
                   "velocity"),
+                 "  RPDO1  -      disabled",
                  "  TPDO3  -      disabled",
                  ("  0x6076    motor rated torque, mN m: the base of the drive's ‰ torques "
                   "(optional)"),
@@ -616,7 +618,7 @@ def test_drive_check_takes_a_machine_files_drive(capsys) -> None:
     out = capsys.readouterr().out.splitlines()
     assert out[0] == f"drive-check of {SERVO_DRIVE_EDS} for node 9, CSV"
     assert out[1].startswith("configuration: drive 1 of rackpinion, manufacturer_objects = true")
-    assert "  RPDO1  0x209  configured: 0x6040:00/16 Controlword, 0x60FF:00/32 Target " \
+    assert "  RPDO2  0x309  configured: 0x6040:00/16 Controlword, 0x60FF:00/32 Target " \
         "velocity" in out
     # our manufacturer objects are written to our own drive (the machine file says so)
     assert any(line.startswith("  0x2200:02 = ") for line in out)

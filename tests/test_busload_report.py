@@ -45,7 +45,7 @@ from drivers.cia402 import OperationMode
 @pytest.fixture(scope="module")
 def two_drives() -> list[DriveConfig]:
     """The rackpinion pair as its session brings them up: nodes 1 and 2 in CSV, 1 ms,
-    heartbeat 100 ms, the EDS default PDOs (RPDO1 6 B, TPDO1 and TPDO2 8 B)."""
+    heartbeat 100 ms, the EDS default PDOs (the CSV RPDO2 6 B, TPDO1 and TPDO2 8 B)."""
     return [DriveConfig(node_id=1), DriveConfig(node_id=2)]
 
 
@@ -60,8 +60,8 @@ def test_budget_of_two_drives(two_drives: list[DriveConfig]) -> None:
     assert [(f.name, f.n_bytes, f.period_s) for f in b.services] == [
         ("SYNC", 0, 1e-3), ("master.heartbeat", 1, 0.1), ("slave.heartbeat", 1, 0.1)]
     assert [(f.name, f.n_bytes) for f in b.pdos] == [
-        ("master.RPDO1", 6), ("master.TPDO1", 8), ("master.TPDO2", 8),
-        ("slave.RPDO1", 6), ("slave.TPDO1", 8), ("slave.TPDO2", 8)]
+        ("master.RPDO2", 6), ("master.TPDO1", 8), ("master.TPDO2", 8),
+        ("slave.RPDO2", 6), ("slave.TPDO1", 8), ("slave.TPDO2", 8)]
     assert b.pack_groups == (("master.TPDO1", "master.TPDO2"), ("slave.TPDO1", "slave.TPDO2"))
     # the CNC heartbeat only when asked for: one frame for the shared CNC node 0x7F
     with_cnc = cycle_budget(two_drives, cnc_heartbeat_ms=50)

@@ -165,7 +165,8 @@ def test_default_mapping_messages(tmp_path: Path) -> None:
     scale = db.get_message_by_frame_id(0x281).get_signal_by_name(
         "Additional_position_actual_value_1")
     assert scale.scale == SCALE_RES_M and scale.unit == "m" and scale.start == 32
-    rpdo = db.get_message_by_frame_id(0x201)
+    rpdo = db.get_message_by_frame_id(0x301)  # CSV: the EDS's own RPDO2
+    assert rpdo.name == "RPDO2_node1"
     assert [(s.name, s.start, s.length) for s in rpdo.signals] == [
         ("Controlword", 0, 16), ("Target_velocity", 16, 32)]
     assert rpdo.get_signal_by_name("Target_velocity").unit == "m/s"
@@ -179,24 +180,25 @@ def test_default_mapping_messages(tmp_path: Path) -> None:
     assert str(db.decode_message(0x701, b"\x05")["NMT_state"]) == "operational"
 
 
-@pytest.mark.parametrize(("mode", "name", "bits", "unit"), [
-    (OperationMode.CSP, "Target_position", 32, "m"),
-    (OperationMode.CST, "Target_torque", 16, "N m"),
+@pytest.mark.parametrize(("mode", "cob_id", "name", "bits", "unit"), [
+    (OperationMode.CSP, 0x203, "Target_position", 32, "m"),  # RPDO1
+    (OperationMode.CST, 0x403, "Target_torque", 16, "N m"),  # RPDO3
 ])
-def test_rpdo_follows_the_mode(mode: OperationMode, name: str, bits: int, unit: str) -> None:
+def test_rpdo_follows_the_mode(mode: OperationMode, cob_id: int, name: str, bits: int,
+                               unit: str) -> None:
     db = build_database([DriveConfig(3, mode=mode)])
-    target = db.get_message_by_frame_id(0x203).get_signal_by_name(name)
+    target = db.get_message_by_frame_id(cob_id).get_signal_by_name(name)
     assert (target.start, target.length, target.is_signed, target.unit) == (16, bits, True, unit)
     # −1 N m at 10 N m rated is −100 ‰ (DriveConfig default rated torque)
     if mode is OperationMode.CST:
-        data = db.encode_message(0x203, {"Controlword": 0x0F, "Target_torque": -1.0})
+        data = db.encode_message(cob_id, {"Controlword": 0x0F, "Target_torque": -1.0})
         assert data == bytes([0x0F, 0x00]) + (-100).to_bytes(2, "little", signed=True)
 
 
 def test_two_drives_and_bad_node_ids() -> None:
     db = build_database([DriveConfig(1), DriveConfig(2)])
     ids = {m.frame_id for m in db.messages}
-    assert {0x181, 0x182, 0x281, 0x282, 0x201, 0x202, 0x701, 0x702, 0x77F} <= ids
+    assert {0x181, 0x182, 0x281, 0x282, 0x301, 0x302, 0x701, 0x702, 0x77F} <= ids
     assert sum(m.name.startswith("Heartbeat_CNC") for m in db.messages) == 1
     with pytest.raises(ScenarioError, match="node_id=1 is given 2 times"):
         build_database([DriveConfig(1), DriveConfig(1)])
@@ -243,11 +245,11 @@ def test_dbc_decodes_the_trace_like_the_cnc(default_run: Run, tmp_path: Path) ->
     assert pos[times[-1]] - pos[times[0]] == pytest.approx(integral, abs=0.02 * 5e-3)
 
     # the RPDOs carry the program's targets (to one increment per second)
-    rpdo = db.get_message_by_frame_id(0x201)
+    rpdo = db.get_message_by_frame_id(0x301)
     seen = 0
     for frame in frames:
         t = round(frame.timestamp, 6)
-        if frame.arbitration_id == 0x201 and t in default_run.targets_m_s:
+        if frame.arbitration_id == 0x301 and t in default_run.targets_m_s:
             value = rpdo.decode(frame.data)["Target_velocity"]
             expected = default_run.targets_m_s[t]
             assert value == pytest.approx(expected, abs=PITCH_M / COUNTS)
@@ -300,7 +302,7 @@ def test_cli_dbc_writes_the_scenario_mapping(tmp_path: Path, capsys) -> None:
     assert main(["dbc", "ballscrew", "--out", str(out), "--mode", "CST"]) == EXIT_OK
     assert str(out) in capsys.readouterr().out
     db = cantools.database.load_file(str(out))
-    torque = db.get_message_by_frame_id(0x201).get_signal_by_name("Target_torque")
+    torque = db.get_message_by_frame_id(0x401).get_signal_by_name("Target_torque")
     assert torque.scale == pytest.approx(RATED_NM / 1000)  # 5 N m rated: 1 ‰ = 5 mN m
     pos = db.get_message_by_frame_id(0x181).get_signal_by_name("Position_actual_value")
     assert pos.scale == pytest.approx(PITCH_M / COUNTS, rel=1e-12)

@@ -34,7 +34,6 @@ from cosim.commissioning.session import CommissioningSession
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.fmu import FmuSlave
 from cosim.hydraulic_plant import HydraulicChannel
-from cosim.machines import run_commissioning
 from cosim.rerun_read import read_transform_3d
 from cosim.scenario import load_scenario
 from drivers.cia402 import State
@@ -50,9 +49,8 @@ QUIET = ["output.rerun=false", "output.report=false", "output.bus_log=false"]
 
 
 @pytest.fixture(scope="module")
-def bend(tmp_path_factory: pytest.TempPathFactory) -> CommissioningResult:
-    out = tmp_path_factory.mktemp("pressbrake")
-    return run_commissioning(load_scenario("pressbrake"), out, progress=False)
+def bend(shipped_run) -> CommissioningResult:
+    return shipped_run("pressbrake")  # shared with the other tests of the session
 
 
 def test_final_depth_within_10_um_on_both_sides(bend: CommissioningResult) -> None:

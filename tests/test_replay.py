@@ -229,7 +229,7 @@ def test_a_quick_stopped_run_still_replays_bit_identically(tmp_path: Path, balls
     frames = read_trace(trace)
     # the recording holds the CNC's quick stop (controlword 0x0002, CiA 402 transition 11)
     # and the drive's statusword in Quick stop active (xxxx xxxx x00x 0111)
-    assert any(f.cob_id == 0x201 and f.data[:2] == b"\x02\x00" for f in frames)
+    assert any(f.cob_id == 0x301 and f.data[:2] == b"\x02\x00" for f in frames)  # CSV RPDO2
     assert any(f.cob_id == 0x181 and struct.unpack_from("<H", f.data)[0] & 0x6F == 0x07
                for f in frames)
     result = replay_to_machine(ballscrew, trace)

@@ -122,16 +122,18 @@ def test_an_interrupted_run_keeps_its_own_files_only_and_says_so(tmp_path: Path,
     assert f"moved the earlier run in {out} to {out}{PREVIOUS_SUFFIX}" in err
     line = [x for x in err.splitlines() if x.startswith("cosim: interrupted")]
     assert line == [(f"cosim: interrupted ({sig.name}); partial results kept in {out}/ "
-                     "(status interrupted): summary.json, bus.log, recording.rrd")], err
+                     "(status interrupted): summary.json, bus.dbc, bus.log, drives/, "
+                     "recording.rrd")], err
     # the earlier run moved away whole; nothing of it beside the new files
     previous = out.with_name(out.name + PREVIOUS_SUFFIX)
     assert sorted(p.name for p in previous.iterdir()) == [
         "frf_mechanics.png", "report.md", "summary.json"]
-    assert sorted(p.name for p in out.iterdir()) == ["bus.log", "recording.rrd", "summary.json"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "bus.dbc", "bus.log", "drives", "recording.rrd", "summary.json"]
     s = _summary(out)
     assert s["status"] == "interrupted" and s["error"] == f"interrupted by {sig.name}"
     assert s["command"] == "run" and "drive.gains.Kp=600" in s["argv"]
-    assert s["files"] == ["summary.json", "bus.log", "recording.rrd"]
+    assert s["files"] == ["summary.json", "bus.dbc", "bus.log", "drives/", "recording.rrd"]
     assert s["started_at"] < s["ended_at"]
     assert "move x" not in s["completed"]  # it stopped before the move
     # the recording reads back with the project's reader; the trace ends on a whole line
@@ -201,9 +203,10 @@ def test_the_cnc_ending_mid_move_writes_null_with_the_reason_and_names_its_files
     assert s["final_position_error_note"] == "ended mid-move"
     assert "end error n/a (ended mid-move)" in stdout
     listed = stdout.split(f"results written to {out}/ (", 1)[1].split(")", 1)[0].split(", ")
-    assert listed == s["files"] == [p.name for p in sorted(
+    assert listed == s["files"] == [p.name + ("/" if p.is_dir() else "") for p in sorted(
         out.iterdir(), key=lambda p: (p.name != "summary.json", p.name))]
-    assert "bus.log" not in stdout
+    assert "bus.log" not in stdout and "bus.dbc" not in stdout  # no trace, no DBC
+    assert "drives/" in listed  # the drive's DCF is written all the same
 
 
 # ------------------------------------------------------------------------ sweeps

@@ -128,24 +128,26 @@ BRING_UP_CSV = """
     # read 0x6502 supported modes = 0x380 (CSP, CSV, CST)
     603 40 02 65 00 00 00 00 00
     583 43 02 65 00 80 03 00 00
-    # RPDO1: disable (0x80000203), type 1, clear, 0x60400010, 0x60FF0020, count 2, enable
+    # RPDO1 (the EDS's CSP RPDO, unused in CSV): disable, 0x1400:01 = 0x80000203
     603 23 00 14 01 03 02 00 80
     583 60 00 14 01 00 00 00 00
-    603 2F 00 14 02 01 00 00 00
-    583 60 00 14 02 00 00 00 00
-    603 2F 00 16 00 00 00 00 00
-    583 60 00 16 00 00 00 00 00
-    603 23 00 16 01 10 00 40 60
-    583 60 00 16 01 00 00 00 00
-    603 23 00 16 02 20 00 FF 60
-    583 60 00 16 02 00 00 00 00
-    603 2F 00 16 00 02 00 00 00
-    583 60 00 16 00 00 00 00 00
-    603 23 00 14 01 03 02 00 00
-    583 60 00 14 01 00 00 00 00
-    # RPDO2..4: disable
+    # RPDO2, the EDS's CSV RPDO at its own COB-ID 0x303: disable (0x80000303), type 1,
+    # clear 0x1601:00, 0x60400010, 0x60FF0020, count 2, enable (0x00000303)
     603 23 01 14 01 03 03 00 80
     583 60 01 14 01 00 00 00 00
+    603 2F 01 14 02 01 00 00 00
+    583 60 01 14 02 00 00 00 00
+    603 2F 01 16 00 00 00 00 00
+    583 60 01 16 00 00 00 00 00
+    603 23 01 16 01 10 00 40 60
+    583 60 01 16 01 00 00 00 00
+    603 23 01 16 02 20 00 FF 60
+    583 60 01 16 02 00 00 00 00
+    603 2F 01 16 00 02 00 00 00
+    583 60 01 16 00 00 00 00 00
+    603 23 01 14 01 03 03 00 00
+    583 60 01 14 01 00 00 00 00
+    # RPDO3..4: disable
     603 23 02 14 01 03 04 00 80
     583 60 02 14 01 00 00 00 00
     603 23 03 14 01 03 05 00 80
@@ -213,18 +215,18 @@ BRING_UP_CSV = """
     603 2B 17 10 00 64 00 00 00
     583 60 17 10 00 00 00 00 00
     # read-back of every lasting write (expedited upload: 4F 1 byte, 4B 2 bytes, 43 4 bytes)
-    603 40 00 14 02 00 00 00 00
-    583 4F 00 14 02 01 00 00 00
-    603 40 00 16 01 00 00 00 00
-    583 43 00 16 01 10 00 40 60
-    603 40 00 16 02 00 00 00 00
-    583 43 00 16 02 20 00 FF 60
-    603 40 00 16 00 00 00 00 00
-    583 4F 00 16 00 02 00 00 00
     603 40 00 14 01 00 00 00 00
-    583 43 00 14 01 03 02 00 00
+    583 43 00 14 01 03 02 00 80
+    603 40 01 14 02 00 00 00 00
+    583 4F 01 14 02 01 00 00 00
+    603 40 01 16 01 00 00 00 00
+    583 43 01 16 01 10 00 40 60
+    603 40 01 16 02 00 00 00 00
+    583 43 01 16 02 20 00 FF 60
+    603 40 01 16 00 00 00 00 00
+    583 4F 01 16 00 02 00 00 00
     603 40 01 14 01 00 00 00 00
-    583 43 01 14 01 03 03 00 80
+    583 43 01 14 01 03 03 00 00
     603 40 02 14 01 00 00 00 00
     583 43 02 14 01 03 04 00 80
     603 40 03 14 01 00 00 00 00
@@ -306,6 +308,94 @@ def test_bring_up_traffic_is_golden() -> None:
             bus.shutdown()
 
 
+#: The RPDO part of a bring-up of node 3 in CST with CSV to come (the commissioning's
+#: modes): RPDO2 (CSV) and RPDO3 (CST) both configured and enabled at their own COB-IDs.
+BRING_UP_CST_AND_CSV_RPDOS = """
+    # RPDO1 (CSP, not used by the run): disable, 0x1400:01 = 0x80000203
+    603 23 00 14 01 03 02 00 80
+    583 60 00 14 01 00 00 00 00
+    # RPDO2 (CSV): disable 0x80000303, type 1, clear, 0x60400010, 0x60FF0020, count 2,
+    # enable 0x00000303
+    603 23 01 14 01 03 03 00 80
+    583 60 01 14 01 00 00 00 00
+    603 2F 01 14 02 01 00 00 00
+    583 60 01 14 02 00 00 00 00
+    603 2F 01 16 00 00 00 00 00
+    583 60 01 16 00 00 00 00 00
+    603 23 01 16 01 10 00 40 60
+    583 60 01 16 01 00 00 00 00
+    603 23 01 16 02 20 00 FF 60
+    583 60 01 16 02 00 00 00 00
+    603 2F 01 16 00 02 00 00 00
+    583 60 01 16 00 00 00 00 00
+    603 23 01 14 01 03 03 00 00
+    583 60 01 14 01 00 00 00 00
+    # RPDO3 (CST): disable 0x80000403, type 1, clear, 0x60400010, 0x60710010 (target torque,
+    # INTEGER16), count 2, enable 0x00000403
+    603 23 02 14 01 03 04 00 80
+    583 60 02 14 01 00 00 00 00
+    603 2F 02 14 02 01 00 00 00
+    583 60 02 14 02 00 00 00 00
+    603 2F 02 16 00 00 00 00 00
+    583 60 02 16 00 00 00 00 00
+    603 23 02 16 01 10 00 40 60
+    583 60 02 16 01 00 00 00 00
+    603 23 02 16 02 10 00 71 60
+    583 60 02 16 02 00 00 00 00
+    603 2F 02 16 00 02 00 00 00
+    583 60 02 16 00 00 00 00 00
+    603 23 02 14 01 03 04 00 00
+    583 60 02 14 01 00 00 00 00
+    # RPDO4: disable
+    603 23 03 14 01 03 05 00 80
+    583 60 03 14 01 00 00 00 00
+"""
+#: The switch of that drive to CSV: no NMT command, no PDO parameter.
+SWITCH_TO_CSV = """
+    # 0x6060 = 9 (CSV), read back, then 0x6061 modes of operation display = 9
+    603 2F 60 60 00 09 00 00 00
+    583 60 60 60 00 00 00 00 00
+    603 40 60 60 00 00 00 00 00
+    583 4F 60 60 00 09 00 00 00
+    603 40 61 60 00 00 00 00 00
+    583 4F 61 60 00 09 00 00 00
+"""
+
+
+def test_bring_up_for_two_modes_and_the_switch_are_golden() -> None:
+    from cosim.cnc.bringup import switch_mode
+
+    channel = _channel()
+    sniffer = open_bus(f"virtual:{channel}")
+    cnc = open_bus(f"virtual:{channel}", preserve_timestamps=True)
+    drive_bus = open_bus(f"virtual:{channel}", preserve_timestamps=True)
+    try:
+        drive = VirtualServoDrive(drive_bus, NODE, SettableFirmware())
+        config = DriveConfig(node_id=NODE, mode=OperationMode.CST, modes=(OperationMode.CSV,))
+        with drive.serving():
+            report = bring_up(cnc, config, timeout_s=1.0)
+        seen = []
+        while (msg := sniffer.recv(0.0)) is not None:
+            seen.append(frame_text(msg))
+        # boot-up, NMT, the identity reads as in BRING_UP_CSV (14 frames), then the RPDOs
+        assert seen[:14] == parse_golden(BRING_UP_CSV)[:14]
+        assert seen[14:46] == parse_golden(BRING_UP_CST_AND_CSV_RPDOS)
+        assert "603 2F 60 60 00 0A 00 00 00" in seen  # brought up in CST (0x6060 = 10)
+        with drive.serving():
+            switched = switch_mode(cnc, report, config.for_mode(OperationMode.CSV))
+        seen = []
+        while (msg := sniffer.recv(0.0)) is not None:
+            seen.append(frame_text(msg))
+        assert seen == parse_golden(SWITCH_TO_CSV)
+        assert switched.switched and switched.mode_display == 9 and switched.sdo_transfers == 3
+        # the CNC then sends CSV's own RPDO2: 0.01 m/s = 524 288 inc/s
+        axis = CyclicAxis(switched.plan.config if switched.plan else config)
+        assert frame_text(axis.rpdo_frame(0x0F, 0.01)) == "303 0F 00 00 00 08 00"
+    finally:
+        for bus in (sniffer, cnc, drive_bus):
+            bus.shutdown()
+
+
 @pytest.fixture
 def drive():
     bus = open_bus(f"virtual:{_channel()}")
@@ -379,15 +469,16 @@ def test_sdo_segmented_download_and_toggle_error(drive: VirtualServoDrive) -> No
 @pytest.mark.parametrize(
     ("mode", "controlword", "target", "golden"),
     [
-        # CSV: 0.01 m/s = 0.5 rev/s = 524 288 inc/s = 0x00080000
-        (OperationMode.CSV, 0x0F, 0.01, "203 0F 00 00 00 08 00"),
-        (OperationMode.CSV, 0x0F, -0.01, "203 0F 00 00 00 F8 FF"),
+        # each mode in its own RPDO of the EDS: CSP RPDO1 0x203, CSV RPDO2 0x303, CST RPDO3
+        # 0x403 (node 3); CSV: 0.01 m/s = 0.5 rev/s = 524 288 inc/s = 0x00080000
+        (OperationMode.CSV, 0x0F, 0.01, "303 0F 00 00 00 08 00"),
+        (OperationMode.CSV, 0x0F, -0.01, "303 0F 00 00 00 F8 FF"),
         # CSP: 1 mm = 52 428.8 inc -> 52 429 = 0x0000CCCD; -1 mm -> 0xFFFF3333
         (OperationMode.CSP, 0x0F, 0.001, "203 0F 00 CD CC 00 00"),
         (OperationMode.CSP, 0x06, -0.001, "203 06 00 33 33 FF FF"),
         # CST: 1.5 N m = 150 ‰ of 10 N m; -2.5 N m = -250 ‰ = 0xFF06
-        (OperationMode.CST, 0x0F, 1.5, "203 0F 00 96 00"),
-        (OperationMode.CST, 0x07, -2.5, "203 07 00 06 FF"),
+        (OperationMode.CST, 0x0F, 1.5, "403 0F 00 96 00"),
+        (OperationMode.CST, 0x07, -2.5, "403 07 00 06 FF"),
     ],
 )
 def test_rpdo_frames(mode: OperationMode, controlword: int, target: float, golden: str) -> None:

@@ -11,9 +11,15 @@ following error window, the heartbeat and (when given) the gains, as far as the 
 reads every value back, reads the RPDO objects the CNC does not drive (sent with the drive's
 own value) and the factor group its EDS has (0x608F encoder increments, 0x6091 gear ratio,
 0x6092 feed constant, 0x6076 rated torque: the drive's units,
-:attr:`BringUpReport.units`), and starts the node. canopen swallows exceptions raised in its callbacks and its
-``op_mode`` setter does not raise, so only its plain SDO client is used and
-every answer is checked here.
+:attr:`BringUpReport.units`), and starts the node. A drive given a DCF gets exactly the
+DCF's values instead of the planned writes (same procedure, same reads).
+
+:func:`switch_mode` takes a drive brought up with the RPDO of every mode of its run to
+another of those modes: it writes only 0x6060 (and whatever else differs from the last
+configuration), reads it back and reads the mode display; no NMT command, no PDO parameter.
+
+canopen swallows exceptions raised in its callbacks and its ``op_mode`` setter does not
+raise, so only its plain SDO client is used and every answer is checked here.
 
 canopen's :class:`canopen.Network` runs a python-can Notifier thread on the bus. The CNC
 keeps the bus for its raw-frame cyclic exchange afterwards, so the session stops the notifier
@@ -25,6 +31,7 @@ calls: the SDO client blocks until the drive answers.
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import time
 from collections.abc import Callable
@@ -105,7 +112,11 @@ class BringUpReport:
         drive lacks): what :class:`~cosim.cnc.cyclic.CyclicAxis` scales with. None until the
         bring-up has read them.
     plan : BringUpPlan or None
-        The plan the bring-up followed.
+        The plan the bring-up followed (after a mode switch: the plan of the new mode,
+        whose writes are what the drive holds).
+    switched : bool
+        This is a mode switch (:func:`switch_mode`), not a bring-up: :attr:`writes` are
+        the switch's only.
     sdo_transfers : int
         SDO uploads + downloads.
     wall_time_s : float
@@ -128,6 +139,7 @@ class BringUpReport:
     scaling_values: dict[tuple[int, int], Value] = field(default_factory=dict)
     units: DriveUnits | None = None
     plan: BringUpPlan | None = None
+    switched: bool = False
     sdo_transfers: int = 0
     wall_time_s: float = 0.0
 
@@ -381,9 +393,10 @@ def bring_up(bus: can.BusABC, config: DriveConfig, *, timeout_s: float = 1.0) ->
         for w in writes:
             sdo.write(w.index, w.subindex, w.value)
             report.writes.append(w)
-        for w in writes:
-            if not w.verify:
-                continue
+        last = {(w.index, w.subindex): n for n, w in enumerate(writes)}
+        for n, w in enumerate(writes):
+            if not w.verify or last[(w.index, w.subindex)] != n:
+                continue  # a transient write, or one a later write replaced
             value = sdo.read(w.index, w.subindex)
             report.read_back[(w.index, w.subindex)] = value
             data_type = sdo.types.entry(w.index, w.subindex).data_type
@@ -405,6 +418,86 @@ def bring_up(bus: can.BusABC, config: DriveConfig, *, timeout_s: float = 1.0) ->
                 f"node {node}: the drive's scaling objects give no valid unit: {err}"
             ) from err
         sdo.nmt(NmtCommand.START)
+        report.sdo_transfers = sdo.transfers
+    report.wall_time_s = time.perf_counter() - t0
+    return report
+
+
+def final_values(writes: list[SdoWrite], read_back: dict[tuple[int, int], Value] | None = None
+                 ) -> dict[tuple[int, int], Value]:
+    """What each object written holds after ``writes``: the last value written (a transient
+    write, such as disabling a PDO before its mapping changes, is overwritten by the later
+    one), or its read-back where ``read_back`` has it (a REAL32 as the drive stores it)."""
+    out: dict[tuple[int, int], Value] = {}
+    for w in writes:
+        out[(w.index, w.subindex)] = w.value
+    if read_back:
+        out.update({key: value for key, value in read_back.items() if key in out})
+    return out
+
+
+def switch_mode(bus: can.BusABC, previous: BringUpReport, config: DriveConfig, *,
+                timeout_s: float = 1.0) -> BringUpReport:
+    """Switch a drive that :func:`bring_up` configured to ``config`` (the same PDO layout,
+    another mode of its run): write only what differs from the last configuration (0x6060,
+    and any parameter that changed), read it back, read the mode display 0x6061 and the
+    RPDO objects the CNC does not drive. No NMT command: the drive stays operational.
+
+    Parameters
+    ----------
+    bus : can.BusABC
+        The CNC's bus.
+    previous : BringUpReport
+        The report of the drive's last bring-up or switch (its plan is what the drive has).
+    config : DriveConfig
+        The drive in its new mode; ``config.pdo_layout`` must be the previous one's.
+    timeout_s : float
+        SDO response timeout, s.
+
+    Returns
+    -------
+    BringUpReport
+        The previous report with this switch's writes, read-backs, mode display and RPDO
+        values (``switched`` set).
+
+    Raises
+    ------
+    cosim.cnc.bringup_plan.BringUpRefusedError
+        If the plan of ``config`` is refused (nothing is sent).
+    cosim.errors.CommissioningError
+        If the layouts differ, on an SDO abort, or when a read-back or the mode display
+        differs from what was written.
+    """
+    t0 = time.perf_counter()
+    old_plan = previous.plan
+    if old_plan is None or old_plan.config.pdo_layout != config.pdo_layout:
+        raise CommissioningError(f"node {config.node_id}: a mode switch keeps the PDO layout; "
+                                 "this one needs a bring-up")
+    plan = plan_bringup(config, rated_torque_mNm=previous.rated_torque_mNm)
+    plan.raise_if_refused()
+    had = final_values(old_plan.writes)
+    last = {(w.index, w.subindex): w for w in plan.writes if w.verify
+            and not 0x1400 <= w.index < 0x1C00}  # no PDO parameter: the layout is the same
+    changed = [w for key, w in last.items() if key not in had or had[key] != w.value]
+    report = dataclasses.replace(
+        previous, plan=plan, writes=[], read_back={}, skipped=[], switched=True,
+        rpdo_values=dict(previous.rpdo_values), sdo_transfers=0)
+    node = config.node_id
+    with SdoSession(bus, node, eds_path=config.eds_path, timeout_s=timeout_s) as sdo:
+        for w in changed:
+            sdo.write(w.index, w.subindex, w.value)
+            report.writes.append(w)
+        for w in changed:
+            value = sdo.read(w.index, w.subindex)
+            report.read_back[(w.index, w.subindex)] = value
+            if not _same(w.value, value, sdo.types.entry(w.index, w.subindex).data_type):
+                raise CommissioningError(
+                    f"node {node}: read-back of 0x{w.index:04X}:{w.subindex:02X} "
+                    f"({w.purpose}) is {value!r}, wrote {w.value!r}")
+        for r in plan.reads:
+            if r.after_writes and ((r.index, r.subindex) == (0x6061, 0)
+                                   or (r.index, r.subindex) in plan.rpdo_values):
+                _take(report, r, _read(sdo, r, report), config)
         report.sdo_transfers = sdo.transfers
     report.wall_time_s = time.perf_counter() - t0
     return report
@@ -543,6 +636,8 @@ __all__ = [
     "SdoWrite",
     "bring_up",
     "bringup_writes",
+    "final_values",
     "read_sdo",
+    "switch_mode",
     "write_sdo",
 ]

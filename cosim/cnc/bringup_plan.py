@@ -8,7 +8,8 @@ LowLimit/HighLimit and its type?
 *Needed* — the cyclic exchange fails without it:
 
 * the PDO parameters the CNC configures: the communication parameter (COB-ID, transmission
-  type) and the mapping of the RPDO it sends and of every TPDO it decodes; with a fixed mapping
+  type) and the mapping of the RPDO of each mode of the run (every one enabled at its own
+  COB-ID, :mod:`cosim.cnc.drive_config`) and of every TPDO it decodes; with a fixed mapping
   (entries read-only in the EDS) or ``keep_mapping``, the mapping it decodes through, which
   must carry what the CNC needs;
 * 0x6060 modes of operation (written by SDO, and sent cyclically where an RPDO maps it);
@@ -31,6 +32,14 @@ range is skipped with a line in :attr:`BringUpPlan.skipped`; what is needed and 
 done is refused: :meth:`BringUpPlan.raise_if_refused` raises one
 :class:`BringUpRefusedError` that lists every such object and names the EDS file. The
 command line maps it to exit code 2, as nothing was sent.
+
+A drive given a DCF (:attr:`DriveConfig.dcf <cosim.cnc.drive_config.DriveConfig.dcf>`) is not
+planned: the writes are exactly the DCF's ``ParameterValue`` entries (checked against the EDS
+before, :func:`cosim.cnc.dcf.check_dcf`), the PDO parameters PDO by PDO in the order CiA 301
+asks (COB-ID invalid while the mapping changes, the count cleared before the entries and
+set after them), then the other values in :data:`PARAMETER_ORDER`, which is the order of the
+planned writes: the DCF a bring-up writes brings the drive up again with the same SDO
+downloads. The reads are the planned ones.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from cosim.cnc.drive_config import (
+    PDO_PARAMETERS,
     DriveConfig,
     EdsPdo,
     Mapping,
@@ -59,6 +69,7 @@ from drivers.pdo import (
     MAX_PDO_BITS,
     TRANSMISSION_SYNC_MAX,
     MappingEntry,
+    cob_id_valid,
 )
 from drivers.unit_scaling import SCALING_OBJECTS, DriveUnits
 
@@ -150,6 +161,15 @@ OBJECT_NAMES: dict[tuple[int, int], str] = {
 IDENTITY_SUBINDICES = (1, 2, 3, 4)
 #: The manufacturer-specific profile area (CiA 301 §7.4.1).
 MANUFACTURER_AREA = range(0x2000, 0x6000)
+#: The order the plan writes the drive's parameters in, after its PDOs; a DCF's values are
+#: written in the same order (the others after them, by index), so that the DCF of a
+#: bring-up brings the drive up with the same SDO downloads.
+PARAMETER_ORDER: tuple[tuple[int, int], ...] = (
+    (0x60C0, 0), (0x60C2, 1), (0x60C2, 2), (0x1006, 0), (0x6060, 0), (0x608F, 1),
+    (0x2200, 1), (0x2200, 2), (0x6076, 0), (0x6065, 0), (0x6066, 0), (0x6085, 0),
+    (0x1017, 0), (0x1016, 1), *((0x2000, sub) for sub in GAIN_SUBINDEX.values()),
+    (0x6072, 0),
+)
 
 
 class BringUpRefusedError(CommissioningError, ScenarioError):
@@ -181,8 +201,8 @@ class SdoWrite:
     ----------
     index, subindex : int
         Object.
-    value : int | float
-        Value written.
+    value : int | float | str | bytes
+        Value written (a number, except a DCF's string or byte object).
     purpose : str
         What the write does (for the report).
     verify : bool
@@ -193,7 +213,7 @@ class SdoWrite:
 
     index: int
     subindex: int
-    value: int | float
+    value: Value
     purpose: str
     verify: bool = True
     needed: bool = False
@@ -381,7 +401,7 @@ class _Planner:
     def label(self, index: int, subindex: int) -> str:
         return f"{where(index, subindex)} {self.name(index, subindex)}"
 
-    def write(self, index: int, subindex: int, value: float, purpose: str, *,
+    def write(self, index: int, subindex: int, value: Value, purpose: str, *,
               needed: bool, verify: bool = True, consequence: str = "") -> bool:
         """Plan a write after checking it against the EDS; False when it is not planned."""
         label = self.label(index, subindex)
@@ -437,12 +457,23 @@ class _Planner:
         plan.rated_torque_Nm = self._rated_torque_Nm()
         plan.own_objects = has_own_objects(od)
         self.identity()
-        self.pdos(eds_pdos(od, rx=True), c.rpdos, c.rpdo_numbers, c.rpdo_cob_ids,
-                  from_eds=c.rpdo_from_eds)
-        self.pdos(eds_pdos(od, rx=False), c.tpdos, c.tpdo_numbers, c.tpdo_cob_ids,
-                  from_eds=c.tpdo_from_eds)
+        if c.dcf is not None:
+            self.dcf_pdos()
+        else:
+            self.pdos(eds_pdos(od, rx=True), c.rpdos, c.rpdo_numbers, c.rpdo_cob_ids,
+                      from_eds=c.rpdo_from_eds)
+            self.pdos(eds_pdos(od, rx=False), c.tpdos, c.tpdo_numbers, c.tpdo_cob_ids,
+                      from_eds=c.tpdo_from_eds)
         self.needed_mapped()
-        self.parameters()
+        for mode in c.unmapped_modes:
+            plan.skipped.append(
+                f"{mode.name}: the drive has no RPDO left for it beside "
+                f"{', '.join(m.name for m in c.run_modes)}; switching to it re-maps the RPDOs "
+                "(a full bring-up, and a new phase of the bus trace)")
+        if c.dcf is not None:
+            self.dcf_parameters()
+        else:
+            self.parameters()
         self.undriven_rpdo_objects()
         self.scaling_reads()
         plan.units = self.units()
@@ -504,12 +535,14 @@ class _Planner:
         if self.read(0x6502, 0, f"supported drive modes: {c.mode.name} among them",
                      consequence=OPTIONAL_OBJECTS[(0x6502, 0)]):
             bits = od.get(0x6502, 0)
-            if isinstance(bits, int) and bits and c.mode not in modes_from_bits(bits):
-                names = ", ".join(m.name for m in modes_from_bits(bits)) or "none"
-                plan.refused.append(
-                    f"0x6502 supported drive modes: {c.mode.name} is not among the drive's "
-                    f"modes in {self.eds} (0x{bits:08X}: {names})"
-                )
+            for mode in dict.fromkeys((c.mode, *c.run_modes, *c.unmapped_modes)):
+                if isinstance(bits, int) and bits and mode not in modes_from_bits(bits):
+                    names = ", ".join(m.name for m in modes_from_bits(bits)) or "none"
+                    which = "" if mode is c.mode else " (a mode the run switches to)"
+                    plan.refused.append(
+                        f"0x6502 supported drive modes: {mode.name}{which} is not among the "
+                        f"drive's modes in {self.eds} (0x{bits:08X}: {names})"
+                    )
         if not c.manufacturer_objects and self.read(
                 0x6076, 0, "motor rated torque, mN m: the base of the drive's ‰ torques",
                 consequence=self._no_rated_torque()):
@@ -597,6 +630,99 @@ class _Planner:
                 "at SYNC"
             )
 
+    # -- a DCF's configuration
+
+    def dcf_pdos(self) -> None:
+        """The PDO parameters of the DCF, PDO by PDO as CiA 301 has them written (the COB-ID
+        invalid while the mapping changes, the count cleared before the entries); the
+        layout the CNC takes from it is the configuration's."""
+        c = self.c
+        values = {(i, s): v for i, s, v in c.dcf_values}
+        for rx in (True, False):
+            numbers, mappings = ((c.rpdo_numbers, c.rpdos) if rx
+                                 else (c.tpdo_numbers, c.tpdos))
+            cob_ids = c.rpdo_cob_ids if rx else c.tpdo_cob_ids
+            used = {n: (m, cob) for n, m, cob in zip(numbers, mappings, cob_ids, strict=True)}
+            for pdo in eds_pdos(self.od, rx=rx):
+                self.dcf_pdo(pdo, values, used.get(pdo.number))
+
+    def dcf_pdo(self, pdo: EdsPdo, values: dict[tuple[int, int], Value],
+                used: tuple[Mapping, int] | None) -> None:
+        """The writes of one PDO's DCF values, and its layout."""
+        c, plan, name = self.c, self.plan, pdo.name
+        source = c.dcf.name if c.dcf is not None else "the DCF"
+        comm, mapping = pdo.comm_index, pdo.map_index
+        cob = values.get((comm, 1))
+        kind = values.get((comm, 2))
+        entries = sorted((sub, v) for (index, sub), v in values.items()
+                         if index == mapping and sub >= 1)
+        count = values.get((mapping, 0))
+        remap = bool(entries) or count is not None
+        current = pdo.can_id | pdo.cob_flags | (0 if pdo.enabled else COB_ID_INVALID)
+        final = int(cob) if isinstance(cob, int) else current
+        if remap or kind is not None:
+            if cob_id_valid(final):
+                self.write(comm, 1, final | COB_ID_INVALID, f"{name} disable", needed=True,
+                           verify=False)
+            else:
+                self.write(comm, 1, final, f"{name} COB-ID (disabled)", needed=True)
+            if kind is not None:
+                self.write(comm, 2, kind, f"{name} transmission type", needed=True)
+            if remap:
+                self.write(mapping, 0, 0, f"{name} clear mapping", needed=True, verify=False)
+                for sub, raw in entries:
+                    self.write(mapping, sub, raw, f"{name} entry {sub}: {_entry_text(raw)}",
+                               needed=True)
+                self.write(mapping, 0, len(pdo.mapping) if count is None else count,
+                           f"{name} mapping count", needed=True)
+            if cob_id_valid(final):
+                self.write(comm, 1, final, f"{name} enable", needed=True)
+        elif cob is not None:
+            self.write(comm, 1, final, f"{name} COB-ID", needed=True)
+        layouts = plan.rpdos if pdo.kind == "RPDO" else plan.tpdos
+        if used is None:
+            action = "left" if cob_id_valid(final) else "disabled"
+            note = f"enabled but empty in {source}" if action == "left" else ""
+            layouts.append(PdoLayout(pdo.kind, pdo.number, comm, mapping, None, (), action,
+                                     note))
+            return
+        mapped, can_id = used
+        self.check_entries(pdo, mapped, configured=remap)
+        transmission = kind if kind is not None else pdo.transmission_type
+        if pdo.kind == "TPDO" and transmission != SYNC_EVERY_CYCLE:
+            plan.refused.append(
+                f"{name}: transmission type {transmission!r} in {source}; the CNC decodes "
+                f"TPDOs sent at every SYNC ({SYNC_EVERY_CYCLE})")
+        layouts.append(PdoLayout(pdo.kind, pdo.number, comm, mapping, can_id, mapped,
+                                 "configured" if remap else "kept", f"from {source}"))
+
+    def dcf_parameters(self) -> None:
+        """The DCF's other values in :data:`PARAMETER_ORDER` (then by index); 0x6060 once
+        more when the CNC runs another mode than the DCF brings the drive up in (an RPDO
+        of the DCF carries it, or the plan refuses the mode)."""
+        c, od = self.c, self.od
+        source = c.dcf.name if c.dcf is not None else "the DCF"
+        rank = {key: n for n, key in enumerate(PARAMETER_ORDER)}
+        rest = sorted(((i, s, v) for i, s, v in c.dcf_values if i not in PDO_PARAMETERS),
+                      key=lambda e: (rank.get((e[0], e[1]), len(rank)), e[0], e[1]))
+        for index, subindex, value in rest:
+            self.write(index, subindex, value, f"{self.name(index, subindex)} ({source})",
+                       needed=True)
+        mode = next((v for i, s, v in rest if (i, s) == (0x6060, 0)),
+                    od.get(0x6060) if (0x6060, 0) in od else None)
+        bits = od.get(0x6502) if (0x6502, 0) in od else 0
+        if (isinstance(mode, int) and isinstance(bits, int) and bits
+                and mode not in [int(m) for m in modes_from_bits(bits)]):
+            names = ", ".join(m.name for m in modes_from_bits(bits)) or "none"
+            self.plan.refused.append(
+                f"0x6060 modes of operation = {mode} in {source}: not among the drive's modes "
+                f"in {self.eds} (0x6502 = 0x{bits:08X}: {names})")
+        if mode != int(c.mode):
+            had = mode_name(mode) if isinstance(mode, int) else repr(mode)
+            self.write(0x6060, 0, int(c.mode),
+                       f"modes of operation: {c.mode.name} (the CNC's; {source} has {had})",
+                       needed=True)
+
     def check_entries(self, pdo: EdsPdo, entries: Mapping, *, configured: bool) -> None:
         """Refuse a used PDO the CNC cannot code or configure (each problem one line)."""
         od, plan, name = self.od, self.plan, pdo.name
@@ -664,12 +790,21 @@ class _Planner:
 
     def needed_mapped(self) -> None:
         """The controlword and the target in the CNC's RPDO, the statusword and the position
-        in a TPDO (each missing one a line of the refusal)."""
+        in a TPDO (each missing one a line of the refusal); the targets of the other modes
+        of the run in the EDS (their RPDOs are checked like this one's when the switch
+        needs a bring-up)."""
         c, od, plan = self.c, self.od, self.plan
+        for mode in dict.fromkeys((*c.run_modes, *c.unmapped_modes)):
+            target = MODE_TARGET[mode]
+            if mode is not c.mode and target not in od:
+                plan.refused.append(
+                    f"{self.label(*target)}: not in {self.eds} (needed: the {mode.name} target "
+                    "in the RPDO, a mode the run switches to)")
         target = MODE_TARGET[c.mode]
-        rpdo = c.rpdos[0] if c.rpdos else ()
-        rx_layout = next((p for p in plan.rpdos if c.rpdo_numbers
-                          and p.number == c.rpdo_numbers[0]), None)
+        active = c.rpdo_index()
+        rpdo = c.rpdos[active] if active is not None else ()
+        rx_layout = next((p for p in plan.rpdos if active is not None
+                          and p.number == c.rpdo_numbers[active]), None)
         tx_objects = {e[:2] for pdo in c.tpdos for e in pdo}
         checks = [((0x6040, 0), {e[:2] for e in rpdo}, "RPDO"),
                   (target, {e[:2] for e in rpdo}, "RPDO"),
@@ -791,21 +926,31 @@ class _Planner:
                    consequence=consequence)
 
     def undriven_rpdo_objects(self) -> None:
-        """The RPDO objects the CNC does not drive: sent with the drive's value, read after
-        the writes (0x6060 then reads the chosen mode)."""
+        """The objects of the modes' RPDOs the CNC does not drive (neither the controlword
+        nor the target of a mode the RPDO is sent in): sent with the drive's value, read
+        after the writes (0x6060 then reads the chosen mode)."""
         c, od, plan = self.c, self.od, self.plan
-        if not c.rpdos:
-            return
-        driven = {(0x6040, 0), MODE_TARGET[c.mode]}
-        for index, subindex, _ in c.rpdos[0]:
-            if (index, subindex) in driven:
-                continue
-            plan.rpdo_values[(index, subindex)] = initial_rpdo_value(od, c.mode, index,
-                                                                     subindex)
-            if (index, subindex) in od and od.entry(index, subindex).readable:
-                plan.reads.append(SdoRead(
-                    index, subindex, "RPDO object the CNC does not drive: sent with this value",
-                    needed=True, after_writes=True))
+        for mapping, served in zip(c.rpdos, c.rpdo_modes, strict=True):
+            if not served:
+                continue  # never sent
+            driven = {(0x6040, 0), *(MODE_TARGET[m] for m in served)}
+            for index, subindex, _ in mapping:
+                key = (index, subindex)
+                if key in driven or key in plan.rpdo_values:
+                    continue
+                plan.rpdo_values[key] = initial_rpdo_value(od, c.mode, index, subindex)
+                if key in od and od.entry(index, subindex).readable:
+                    plan.reads.append(SdoRead(
+                        index, subindex,
+                        "RPDO object the CNC does not drive: sent with this value",
+                        needed=True, after_writes=True))
+
+
+def _entry_text(raw: Value) -> str:
+    """``0x6040:00/16`` of a raw mapping entry."""
+    if not isinstance(raw, int):
+        return repr(raw)
+    return f"0x{raw >> 16 & 0xFFFF:04X}:{raw >> 8 & 0xFF:02X}/{raw & 0xFF}"
 
 
 def _coded(cycle_us: int, index: int) -> int | None:
@@ -854,6 +999,7 @@ __all__ = [
     "GAIN_SUBINDEX",
     "NEEDED_OBJECTS",
     "OPTIONAL_OBJECTS",
+    "PARAMETER_ORDER",
     "SYNC_EVERY_CYCLE",
     "BringUpPlan",
     "BringUpRefusedError",

@@ -3,7 +3,10 @@
 :class:`CncController` does what the CNC does to its drives, through CAN frames only:
 
 * :meth:`CncController.configure` — SDO bring-up of every drive (PDO mapping, cycle,
-  mode, scaling, gains, heartbeats) and NMT start (:func:`cosim.cnc.bringup.bring_up`);
+  mode, scaling, gains, heartbeats) and NMT start (:func:`cosim.cnc.bringup.bring_up`); a
+  drive already brought up with an RPDO for the new mode is only switched to it (0x6060,
+  :func:`cosim.cnc.bringup.switch_mode`), and after each bring-up the run's outputs write
+  the DBC of its trace and the drives' DCFs (:mod:`cosim.cnc.bringup_outputs`);
 * :meth:`CncController.enable` — walk CiA 402 to Operation enabled with cyclic controlwords;
 * :meth:`CncController.sdo_write` — expedited SDO writes inside the cyclic exchange;
 * :meth:`CncController.run` — run a setpoint program for a number of cycles, and stop the
@@ -18,23 +21,31 @@ which is what makes an in-process run and a two-process run of the same job iden
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from contextlib import AbstractContextManager
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import can
 
 from cosim.clock import TickClock
 from cosim.cnc.axis_node import CncAxisNode, Program
-from cosim.cnc.bringup import BringUpReport, bring_up
+from cosim.cnc.bringup import BringUpReport, bring_up, switch_mode
 from cosim.cnc.cyclic import CyclicAxis
 from cosim.cnc.drive_config import DriveConfig
-from cosim.errors import CommissioningError
+from cosim.errors import CommissioningError, CosimError, OutputWriteError
 from drivers.cia402 import State
+from drivers.nmt import NmtState
+
+if TYPE_CHECKING:
+    from cosim.cnc.bringup_outputs import BringUpOutputs
 
 #: Cycles the controller lets a quick stop or fault reaction run before it reports.
 STOP_CYCLES = 2000
+#: What a drive switched to another mode keeps: the same node, EDS, DCF and mapping rules.
+_SAME_DRIVE = ("node_id", "eds_path", "dcf", "rpdo", "tpdo", "keep_mapping",
+               "manufacturer_objects", "cycle_us")
 
 
 def state_name(state: State | int | None) -> str:
@@ -79,6 +90,8 @@ class CncController:
     drive_faulted : callable, optional
         ``drive_faulted(i)`` is True when drive ``i`` is faulted by its own account (an
         in-process drive, seen before its next TPDO); default: its last statusword.
+    outputs : BringUpOutputs, optional
+        Writes the DBC of the run's trace and the drives' DCFs around each bring-up.
     """
 
     def __init__(
@@ -91,6 +104,7 @@ class CncController:
         event: Callable[[str, str], None] | None = None,
         fault_text: Callable[[int], str] | None = None,
         drive_faulted: Callable[[int], bool] | None = None,
+        outputs: BringUpOutputs | None = None,
     ) -> None:
         self.cnc = cnc
         self.master = master
@@ -99,6 +113,7 @@ class CncController:
         self._event = event or (lambda text, level: None)
         self._fault_text = fault_text
         self._drive_faulted = drive_faulted
+        self.outputs = outputs
         self.wall_s = 0.0
         self.sim_s = 0.0
         #: The bring-up report of every drive of the last :meth:`configure`, by node-ID.
@@ -112,11 +127,24 @@ class CncController:
                   ) -> BringUpReport:
         """Bring every drive up by SDO (disabling the axis first if it runs).
 
+        A drive this controller brought up before, whose layout has an RPDO for the new
+        mode (a mode of the run it was brought up for) and which is still operational (no
+        heartbeat says otherwise), is only switched to the mode: 0x6060 and whatever else
+        differs is written (:func:`cosim.cnc.bringup.switch_mode`), no NMT command, no PDO
+        parameter. Every other drive gets a full bring-up (:func:`cosim.cnc.bringup.bring_up`).
+
+        Returns
+        -------
+        BringUpReport
+            The last drive's report (all of them: :attr:`reports`).
+
         Raises
         ------
         CommissioningError
             On an SDO abort (naming object and abort code), a drive that does not answer,
             or a state that will not leave.
+        cosim.errors.OutputWriteError
+            When the trace's DBC or a DCF cannot be written (a full disk).
         """
         if not configs:
             raise CommissioningError("no drive to configure")
@@ -128,28 +156,79 @@ class CncController:
         if not all_disabled():
             cnc.goal = State.SWITCH_ON_DISABLED
             self.master.run_cycles(50, all_disabled)
+        targets = [self._switch_target(i, config) for i, config in enumerate(configs)]
+        final = [t if t is not None else c for t, c in zip(targets, configs, strict=True)]
+        if self.outputs is not None and any(t is None for t in targets):
+            note = self.outputs.before_bringup(final)
+            if note:
+                self.event(note)
         axes: list[CyclicAxis] = []
         report: BringUpReport | None = None
-        self.reports.clear()
-        for i, config in enumerate(configs):
+        reports: list[BringUpReport] = []
+        for i, config in enumerate(final):
             serving = self._serving(i) if self._serving else contextlib.nullcontext()
+            previous = self.reports.get(config.node_id)
             with serving:
-                report = bring_up(self.bus, config, timeout_s=timeout_s)
+                if targets[i] is not None and previous is not None:
+                    report = switch_mode(self.bus, previous, config, timeout_s=timeout_s)
+                else:
+                    report = bring_up(self.bus, config, timeout_s=timeout_s)
             while self.bus.recv(0.0) is not None:  # SDO answers canopen already consumed
                 pass
             self.reports[config.node_id] = report
+            reports.append(report)
             axes.append(CyclicAxis(config, rpdo_values=report.rpdo_values,
                                    units=report.units))
+            if report.switched:
+                objects = ", ".join(f"0x{w.index:04X}" + (f":{w.subindex:02X}" if w.subindex
+                                                          else "") for w in report.writes)
+                self.event(
+                    f"mode switch node {config.node_id}: {config.mode.name} "
+                    f"({objects or 'nothing'} written; {report.sdo_transfers} SDO transfers, "
+                    f"RPDO{config.rpdo_numbers[config.rpdo_index() or 0]})")
+                continue
+            modes = ", ".join(m.name for m in config.run_modes) or config.mode.name
+            source = f" from {config.dcf.name}" if config.dcf is not None else ""
             self.event(
-                f"bring-up node {config.node_id}: {report.sdo_transfers} SDO transfers, "
-                f"mode {config.mode.name}, NMT operational"
+                f"bring-up node {config.node_id}{source}: {report.sdo_transfers} SDO "
+                f"transfers, mode {config.mode.name} (RPDOs for {modes}), NMT operational"
             )
             for text in report.skipped:
                 self.event(f"bring-up node {config.node_id}: {text}", "WARN")
         cnc.set_axes(axes)
         cnc.goal = State.OPERATION_ENABLED
+        if self.outputs is not None:
+            try:
+                written = self.outputs.after_bringup(final, reports)
+            except OutputWriteError:
+                raise
+            except CosimError as err:  # the run goes on without that file
+                self.event(f"bring-up files not written: {err}", "WARN")
+            else:
+                if written:
+                    self.event(f"bring-up files: {', '.join(written)}")
         assert report is not None
         return report
+
+    def _switch_target(self, i: int, config: DriveConfig) -> DriveConfig | None:
+        """``config`` with the modes of drive ``i``'s current layout when a mode switch
+        takes the drive there (see :meth:`configure`); None when it needs a bring-up."""
+        previous = self.reports.get(config.node_id)
+        if previous is None or previous.plan is None or i >= len(self.cnc.axes):
+            return None
+        if self.cnc.axes[i].nmt_state not in (None, NmtState.OPERATIONAL):
+            return None  # reset or stopped since: its configuration is gone
+        current = previous.plan.config
+        if not {config.mode, *config.modes} <= set(current.run_modes) or any(
+                getattr(config, name) != getattr(current, name) for name in _SAME_DRIVE):
+            return None
+        others = tuple(m for m in (*current.run_modes, *current.unmapped_modes)
+                       if m != config.mode)
+        try:
+            candidate = dataclasses.replace(config, modes=others)
+        except CosimError:
+            return None
+        return candidate if candidate.pdo_layout == current.pdo_layout else None
 
     def enable(self, max_cycles: int = 100) -> int:
         """Walk every drive to Operation enabled with cyclic controlwords.
@@ -265,3 +344,4 @@ class CncController:
                 raise CommissioningError(
                     f"drive node {axis.node_id} faulted: {text} (EMCY {codes})"
                 )
+

@@ -12,9 +12,10 @@ controlwords. One cycle of the lockstep loop (docs/architecture.md "One bus cycl
     while (msg := bus.recv(0)) is not None:
         axis.on_frame(msg)
 
-The RPDO is the one the configuration puts first (its number and CAN-ID from the EDS
-layout, RPDO1 by default). Objects mapped in it that the CNC does not drive (0x6060 in many
-vendors' default RPDO, a velocity offset) are sent with the drive's own value, read at
+The RPDO is the one the configuration gives its mode (its number and CAN-ID from the EDS
+layout: on our drive RPDO1 in CSP, RPDO2 in CSV, RPDO3 in CST; the other modes' RPDOs of the
+run stay enabled and unsent). Objects mapped in it that the CNC does not drive (0x6060 in
+many vendors' default RPDO, a velocity offset) are sent with the drive's own value, read at
 bring-up (:attr:`cosim.cnc.bringup.BringUpReport.rpdo_values`), or before that with the
 chosen mode for 0x6060 and the EDS default for the others: never a 0 the drive did not ask
 for.
@@ -173,7 +174,8 @@ class CyclicAxis:
         self._types = ObjectDictionary.from_eds(config.eds_path, node)
         type_of = self._type_of
         target_index = MODE_TARGET[config.mode]
-        rpdo = config.rpdos[0] if config.rpdos else ()
+        active = config.rpdo_index()
+        rpdo = config.rpdos[active] if active is not None else ()
         objects = [e[:2] for e in rpdo]
         for needed in ((0x6040, 0), target_index):
             if needed not in objects:
@@ -181,7 +183,9 @@ class CyclicAxis:
                     f"axis node {node}: the RPDO ({config.eds_path.name}) lacks "
                     f"0x{needed[0]:04X}.{needed[1]}, needed for {config.mode.name}"
                 )
-        self._rpdo_cob_id = config.rpdo_cob_ids[0]
+        assert active is not None  # the RPDO carries the controlword and the target
+        self._rpdo_index = active
+        self._rpdo_cob_id = config.rpdo_cob_ids[active]
         self._rpdo_codec = build_codec(rpdo, type_of)
         self._cw_slot = objects.index((0x6040, 0))
         self._target_slot = objects.index(target_index)
@@ -324,7 +328,7 @@ class CyclicAxis:
         cosim.errors.CommissioningError
             If the object is not mapped, is the controlword/target, or the value does not fit.
         """
-        objects = [e[:2] for e in self.config.rpdos[0]]
+        objects = [e[:2] for e in self.config.rpdos[self._rpdo_index]]
         if (index, subindex) not in objects:
             raise CommissioningError(
                 f"axis node {self.node_id}: 0x{index:04X}:{subindex:02X} is not in the RPDO"

@@ -24,9 +24,15 @@ objects                                      factor                             
 0x60E4.n (additional position, the scale)    scale resolution (0x2200.1)           m
 ==========================================  ====================================  ======
 
+The RPDO of every mode of the run is a message of its own (each at its own COB-ID, see
+:mod:`cosim.cnc.drive_config`), so one DBC decodes a run that switches modes.
+
 The bus's other fixed-layout frames are added too: NMT (0x000), SYNC (0x080, no counter),
 per drive EMCY (0x080 + node, CiA 301 §7.2.7), heartbeat (0x700 + node, with the NMT state
-as choices), expedited SDO request/response (0x600/0x580 + node), and the CNC's heartbeat.
+as choices), SDO request/response (0x600/0x580 + node, CiA 301 §7.2.4.3: multiplexed by the
+command specifier, bits 5..7 of the first byte, into initiate and abort frames with index,
+sub-index and data or abort code, segments with their toggle bit and 7 data bytes, and
+block transfer frames as raw bytes), and the CNC's heartbeat.
 """
 
 from __future__ import annotations
@@ -184,13 +190,16 @@ def _drive_messages(config: DriveConfig, units: DriveUnits | None = None) -> lis
     if units is None:
         units = offline_units(config)
     messages: list[Message] = []
-    for n, cob_id, mapping in zip(config.rpdo_numbers, config.rpdo_cob_ids, config.rpdos,
-                                  strict=True):
+    for n, cob_id, mapping, served in zip(config.rpdo_numbers, config.rpdo_cob_ids,
+                                          config.rpdos, config.rpdo_modes, strict=True):
+        what = (f"{'/'.join(m.name for m in served)} setpoints (sent in "
+                f"{' and '.join(m.name for m in served)})" if served
+                else "not sent by the CNC (it carries no mode's target)")
         messages.append(Message(
             frame_id=cob_id, name=f"RPDO{n}_node{node}",
             length=sum(e[2] for e in mapping) // 8,
             signals=pdo_signals(config, mapping, od, units),
-            senders=[CNC_NODE], cycle_time=cycle, comment=f"{config.mode.name} setpoints",
+            senders=[CNC_NODE], cycle_time=cycle, comment=what,
         ))
     for n, cob_id, mapping in zip(config.tpdo_numbers, config.tpdo_cob_ids, config.tpdos,
                                   strict=True):
@@ -212,19 +221,55 @@ def _drive_messages(config: DriveConfig, units: DriveUnits | None = None) -> lis
     messages.append(_heartbeat(node, f"Heartbeat_node{node}", drive, config.heartbeat_ms))
     messages.append(Message(
         frame_id=SDO_RX_BASE + node, name=f"SDO_request_node{node}", length=8,
-        signals=_sdo_signals(), senders=[CNC_NODE],
+        signals=_sdo_signals(request=True), senders=[CNC_NODE],
+        comment="CiA 301 7.2.4 SDO client -> server (ccs in bits 5..7 of byte 0)",
     ))
     messages.append(Message(
         frame_id=SDO_TX_BASE + node, name=f"SDO_response_node{node}", length=8,
-        signals=_sdo_signals(), senders=[drive],
+        signals=_sdo_signals(request=False), senders=[drive],
+        comment="CiA 301 7.2.4 SDO server -> client (scs in bits 5..7 of byte 0)",
     ))
     return messages
 
 
-def _sdo_signals() -> list[Signal]:
-    # CiA 301 §7.2.4.3: command byte, multiplexer (index, sub-index), 4 data bytes
-    return [Signal("Command", 0, 8), Signal("Index", 8, 16), Signal("Subindex", 24, 8),
-            Signal("Data", 32, 32, comment="expedited data or abort code")]
+#: CiA 301 §7.2.4.3 command specifiers of an SDO request (ccs) and response (scs).
+SDO_REQUEST_SPECIFIERS = {0: "download_segment", 1: "initiate_download",
+                          2: "initiate_upload", 3: "upload_segment", 4: "abort",
+                          5: "block_upload", 6: "block_download", 7: "reserved"}
+SDO_RESPONSE_SPECIFIERS = {0: "upload_segment", 1: "download_segment",
+                           2: "initiate_upload", 3: "initiate_download", 4: "abort",
+                           5: "block_download", 6: "block_upload", 7: "reserved"}
+
+
+def _sdo_signals(*, request: bool) -> list[Signal]:
+    """The SDO frame multiplexed by its command specifier (module docstring)."""
+    mux = "Command_specifier"
+    initiate = [1, 2] if request else [2, 3]
+    segment = [0, 3] if request else [0, 1]
+    specifiers = SDO_REQUEST_SPECIFIERS if request else SDO_RESPONSE_SPECIFIERS
+
+    def muxed(name: str, start: int, length: int, ids: list[int], comment: str) -> Signal:
+        return Signal(name, start, length, multiplexer_ids=ids, multiplexer_signal=mux,
+                      comment=comment)
+
+    return [
+        Signal(mux, 5, 3, is_multiplexer=True, conversion=BaseConversion.factory(
+            scale=1, offset=0, choices=OrderedDict(specifiers))),
+        muxed("Size_indicated", 0, 1, initiate, "s: the data size is indicated"),
+        muxed("Expedited", 1, 1, initiate, "e: the data is in this frame"),
+        muxed("Unused_bytes", 2, 2, initiate, "n: bytes of Data that carry nothing"),
+        muxed("Index", 8, 16, [*initiate, 4], "object index"),
+        muxed("Subindex", 24, 8, [*initiate, 4], "object sub-index"),
+        muxed("Data", 32, 32, initiate, "expedited data, or the size of a segmented "
+              "transfer"),
+        muxed("Abort_code", 32, 32, [4], "SDO abort code (CiA 301 table 22)"),
+        muxed("Last_segment", 0, 1, segment, "c: no more segments"),
+        muxed("Segment_unused_bytes", 1, 3, segment, "n: bytes of Segment_data that carry "
+              "nothing"),
+        muxed("Toggle", 4, 1, segment, "t: alternates from segment to segment"),
+        muxed("Segment_data", 8, 56, segment, "7 data bytes of a segment, little endian"),
+        muxed("Block_payload", 8, 56, [5, 6, 7], "block transfer frame, raw"),
+    ]
 
 
 def _heartbeat(node_id: int, name: str, sender: str, period_ms: int) -> Message:
@@ -284,8 +329,9 @@ def build_database(configs: Sequence[DriveConfig],
     cnc_ids: set[int] = set()
     for config, drive_units in zip(configs, given, strict=True):
         messages += _drive_messages(config, drive_units)
+        modes = ", ".join(m.name for m in config.run_modes) or config.mode.name
         nodes.append(Node(drive_node(config.node_id), comment=f"CiA 402 drive, node "
-                          f"{config.node_id}, {config.mode.name}"))
+                          f"{config.node_id}, {modes}"))
         cnc_ids.add(config.cnc_node_id)
     for cnc_id in sorted(cnc_ids):
         messages.append(_heartbeat(cnc_id, f"Heartbeat_CNC_node{cnc_id}", CNC_NODE, 0))
@@ -322,17 +368,20 @@ def write_dbc(path: Path | str, configs: Sequence[DriveConfig],
 
 
 def scenario_drive_configs(
-    scenario: Scenario, mode: OperationMode = OperationMode.CSV
+    scenario: Scenario, mode: OperationMode = OperationMode.CSV,
+    modes: Sequence[OperationMode] = (),
 ) -> list[DriveConfig]:
     """The DriveConfig of each of the machine's drives, as the CNC brings them up for
-    ``mode`` (the effective mapping, node IDs and scaling of that run; nothing is simulated).
+    ``mode`` with an RPDO for each of ``modes`` too (the modes a run switches to; the
+    effective mapping, node IDs and scaling of that run; nothing is simulated).
     ``scenario`` is the machine as it runs (:func:`cosim.machines.load_machine`).
 
     Raises
     ------
     cosim.errors.ScenarioError
-        If ``mode`` is not CSP, CSV or CST, or the scenario does not give a feed constant.
+        If a mode is not CSP, CSV, CST or interpolated position, or the scenario does not
+        give a feed constant.
     """
     feeds = feed_constants_of(scenario)
-    return [drive_config_of(scenario, mode, i, feed_m_per_rev=feed)
+    return [drive_config_of(scenario, mode, i, feed_m_per_rev=feed, modes=tuple(modes))
             for i, feed in enumerate(feeds)]

@@ -3,13 +3,28 @@
 The PDO layout comes from the drive's EDS (the single source of truth, :func:`eds_pdos`):
 the number of RPDOs and TPDOs is what the EDS has (0x1400../0x1600.., 0x1800../0x1A00..), and
 a mapping whose entries are read-only there (a fixed mapping) is kept and decoded through.
-By default the CNC's RPDO is the EDS default RPDO that carries the controlword and the
-mode's target (CSP 0x607A, CSV 0x60FF, CST 0x6071), configured into the first RPDO whose
-mapping is writable (RPDO1, COB-ID 0x200 + node), or a fixed RPDO that carries both at its own
-number; the TPDOs are the EDS default TPDOs that are enabled and not empty. With
-``keep_mapping`` the drive's own default mapping is used as it is, at its own PDO numbers.
-What the EDS lacks for the mode is not raised here: :func:`cosim.cnc.bringup_plan.plan_bringup`
-lists every missing object in one refusal.
+
+**One RPDO per cyclic mode.** A run may switch its drives between cyclic modes (the
+commissioning measures the mechanics in CST, then the velocity loop in CSV). Each mode the
+run uses (:attr:`DriveConfig.mode` and :attr:`DriveConfig.modes`) gets an RPDO of its own,
+all enabled at bring-up at their own COB-IDs, so that a mode switch writes only 0x6060 and
+the CNC then sends the mode's own RPDO; the layout, and with it the DBC of the traffic, stays
+the same for the whole run. By default a mode's RPDO is the EDS default RPDO that maps the
+controlword and the mode's target (CSP 0x607A, CSV 0x60FF, CST 0x6071, interpolated position
+0x60C1.1), at its own number (on our drive RPDO1 CSP, COB-ID 0x200 + node, RPDO2 CSV 0x300 +
+node, RPDO3 CST 0x400 + node); a mode that no default RPDO carries gets the controlword and
+its target mapped into the first writable RPDO that no other mode of the run takes. A drive
+with too few RPDOs for every mode of the run gives the modes it can (``mode`` first) and lists
+the others in :attr:`DriveConfig.unmapped_modes`: switching to one of those re-maps the
+RPDOs (a full bring-up).
+
+A machine file's own mapping (``rpdo``) numbers its RPDOs 1.. in its order; the CNC sends,
+in each mode, the first of them that maps the controlword and the mode's target. The TPDOs
+are the EDS default TPDOs that are enabled and not empty, or the machine file's
+(``tpdo``), the same in every mode. With ``keep_mapping`` the drive's own default mapping
+is used as it is, at its own PDO numbers; with ``dcf`` the layout a device configuration
+file gives (:mod:`cosim.cnc.dcf`). What the EDS lacks for the mode is not raised here:
+:func:`cosim.cnc.bringup_plan.plan_bringup` lists every missing object in one refusal.
 
 Scaling follows the drive's units: position in motor encoder increments (0x608F), the
 feed constant (0x2200.2, nm/rev) converts increments to metres of table travel, the linear
@@ -18,13 +33,14 @@ scale reads in increments of 0x2200.1 nm, torque in ‰ of the rated torque 0x60
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping as AbcMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
 
-from cosim.errors import ScenarioError
+from cosim.errors import DcfError, ScenarioError
 from drivers.busload import PeriodicFrame
 from drivers.cia402 import MODE_TARGET, OperationMode
 from drivers.firmware_api import FirmwareGains
@@ -221,6 +237,11 @@ def _carries(mapping: Mapping, *objects: tuple[int, int]) -> bool:
     return all(o in mapped for o in objects)
 
 
+def _carries_mode(mapping: Mapping, mode: OperationMode) -> bool:
+    """The mapping carries the controlword and ``mode``'s target."""
+    return _carries(mapping, (0x6040, 0), MODE_TARGET[mode])
+
+
 def _own_tpdos(od: ObjectDictionary) -> tuple[Mapping, Mapping]:
     """The CNC's own TPDO layout from the objects the EDS has: TPDO1 statusword, position
     actual value (and torque actual value), TPDO2 velocity actual value."""
@@ -236,6 +257,29 @@ def _own_tpdos(od: ObjectDictionary) -> tuple[Mapping, Mapping]:
     return tuple(first), tuple(second)
 
 
+#: The PDO parameter objects (communication and mapping, CiA 301 0x1400..0x1BFF).
+PDO_PARAMETERS = range(0x1400, 0x1C00)
+
+
+def overlay_values(od: ObjectDictionary, values: AbcMapping[tuple[int, int], Value]) -> None:
+    """Make ``values`` (e.g. a DCF's ParameterValues) the defaults and values of their
+    objects in ``od``, so that :func:`eds_pdos` and the EDS defaults read what a device
+    configuration holds. Objects ``od`` lacks are left out (the DCF check names them)."""
+    for (index, subindex), value in values.items():
+        if (index, subindex) in od:
+            entry = od.entry(index, subindex)
+            entry.default = value
+            entry.value = value
+
+
+@dataclass
+class _Assignment:
+    """The RPDO one or more modes of the run are sent in (see :func:`_allocate`)."""
+
+    mapping: Mapping
+    modes: list[OperationMode]
+
+
 @dataclass(frozen=True)
 class DriveConfig:
     """Bring-up configuration of one drive.
@@ -245,11 +289,14 @@ class DriveConfig:
     node_id : int
         CANopen node-ID, 1..127.
     mode : OperationMode
-        CSP, CSV or CST (0x6060).
+        CSP, CSV, CST or interpolated position (0x6060): the mode the drive is brought up
+        and runs in.
     rpdo : tuple of mappings, optional
-        RPDO1.. mappings (tuples of (index, sub, bits)); default from the EDS for ``mode``.
+        RPDO1.. mappings (tuples of (index, sub, bits)), as the machine file gives them; None:
+        from the EDS, one RPDO per mode of the run (module docstring). The resolved layout is
+        :attr:`rpdos`.
     tpdo : tuple of mappings, optional
-        TPDO1.. mappings; default: the EDS's enabled TPDOs.
+        TPDO1.. mappings; None: the EDS's enabled TPDOs (resolved: :attr:`tpdos`).
     cycle_us : int
         Bus cycle, µs (0x1006, 0x60C2); a multiple of the 125 µs drive tick.
     heartbeat_ms : int
@@ -287,20 +334,42 @@ class DriveConfig:
     quick_stop_decel_m_s2 : float
         Quick-stop deceleration written to 0x6085 (in the drive's position units/s²), m/s²
         of table travel; 0: not written (the drive keeps its own).
+    modes : tuple of OperationMode
+        The other cyclic modes the run switches the drive to: each gets an RPDO of its own
+        at bring-up (module docstring), so that a switch writes only 0x6060
+        (:meth:`for_mode`). Empty: ``mode`` only.
+    dcf : Path, optional
+        A device configuration file (CiA 306) of this drive: the bring-up writes exactly
+        its ``ParameterValue`` entries instead of planning its own writes, and the PDO
+        layout is the one it gives (its enabled PDOs at their numbers and CAN-IDs). It is
+        checked against ``eds_path`` (:func:`cosim.cnc.dcf.check_dcf`). ``rpdo``, ``tpdo``
+        and ``keep_mapping`` must then be unset.
 
     Attributes
     ----------
+    rpdos, tpdos : tuple of mappings
+        The resolved PDO mappings the CNC sends and decodes.
     rpdo_numbers, tpdo_numbers : tuple of int
-        The PDO number of each resolved mapping (``rpdos[0]`` is the RPDO the CNC sends).
+        The PDO number of each resolved mapping.
     rpdo_cob_ids, tpdo_cob_ids : tuple of int
         Their CAN-IDs.
+    rpdo_modes : tuple of tuple of OperationMode
+        For each of :attr:`rpdos`, the modes it is sent in (empty: an RPDO of the machine
+        file's or of the DCF that carries no mode's target; the CNC never sends it).
+    run_modes : tuple of OperationMode
+        The modes with an RPDO in this layout, in ascending 0x6060 value.
+    unmapped_modes : tuple of OperationMode
+        The modes of :attr:`modes` the drive has no RPDO left for: a switch to one re-maps.
+    dcf_values : tuple of (index, sub-index, value)
+        The DCF's checked ``ParameterValue`` entries (with ``dcf``), in index order.
     rpdo_from_eds, tpdo_from_eds : bool
         The mappings come from the EDS (not from ``rpdo`` / ``tpdo``).
 
     Raises
     ------
     cosim.errors.ScenarioError
-        On any invalid field; the message names it and its value.
+        On any invalid field; the message names it and its value
+        (:class:`cosim.errors.DcfError` for a DCF that does not fit the drive).
     """
 
     node_id: int
@@ -322,10 +391,19 @@ class DriveConfig:
     manufacturer_objects: bool = True
     keep_mapping: bool = False
     quick_stop_decel_m_s2: float = 0.0
+    modes: tuple[OperationMode, ...] = ()
+    dcf: Path | None = None
+    rpdos: tuple[Mapping, ...] = field(init=False, default=())
+    tpdos: tuple[Mapping, ...] = field(init=False, default=())
     rpdo_numbers: tuple[int, ...] = field(init=False, default=())
     tpdo_numbers: tuple[int, ...] = field(init=False, default=())
     rpdo_cob_ids: tuple[int, ...] = field(init=False, default=())
     tpdo_cob_ids: tuple[int, ...] = field(init=False, default=())
+    rpdo_modes: tuple[tuple[OperationMode, ...], ...] = field(init=False, default=())
+    run_modes: tuple[OperationMode, ...] = field(init=False, default=())
+    unmapped_modes: tuple[OperationMode, ...] = field(init=False, default=())
+    dcf_values: tuple[tuple[int, int, Value], ...] = field(init=False, default=(),
+                                                         repr=False)
     rpdo_from_eds: bool = field(init=False, default=True)
     tpdo_from_eds: bool = field(init=False, default=True)
 
@@ -336,15 +414,10 @@ class DriveConfig:
             raise ScenarioError(
                 f"cnc_node_id={self.cnc_node_id!r} must be in 1..127 and differ from node_id"
             )
-        try:
-            mode = OperationMode(self.mode)
-        except ValueError as err:
-            raise ScenarioError(f"mode={self.mode!r} is not a CiA 402 mode") from err
-        if mode not in MODE_TARGET:
-            raise ScenarioError(
-                f"mode={mode.name} is not a mode the CNC runs (CSP, CSV, CST, "
-                "INTERPOLATED_POSITION)")
+        mode = _cyclic_mode(self.mode, "mode")
         object.__setattr__(self, "mode", mode)
+        modes = tuple(_cyclic_mode(m, "modes") for m in self.modes)
+        object.__setattr__(self, "modes", modes)
         object.__setattr__(self, "eds_path", Path(self.eds_path))
         if not self.eds_path.is_file():
             raise ScenarioError(f"eds_path={str(self.eds_path)!r} does not exist")
@@ -359,40 +432,55 @@ class DriveConfig:
                 "keep_mapping=True keeps the drive's own PDO mapping: rpdo and tpdo must be "
                 f"empty (rpdo={self.rpdo}, tpdo={self.tpdo})"
             )
+        if self.dcf is not None:
+            self._take_dcf(od)
         rx_pdos, tx_pdos = eds_pdos(od, rx=True), eds_pdos(od, rx=False)
-        user_rpdo, user_tpdo = self.rpdo, self.tpdo
+        wanted = sorted({mode, *modes})
         if self.rpdo is not None:
             rpdo = self._normalise("rpdo", self.rpdo, od, rx=True, limit=len(rx_pdos))
-            rx_numbers = tuple(p.number for p in rx_pdos[:len(rpdo)])
+            numbers = [p.number for p in rx_pdos[:len(rpdo)]]
+            assigned = self._modes_of(dict(zip(numbers, rpdo, strict=True)), wanted)
+            if mode not in {m for a in assigned.values() for m in a.modes}:
+                missing = next((o for o in ((0x6040, 0), MODE_TARGET[mode])
+                                if not any(_carries(m, o) for m in rpdo)), MODE_TARGET[mode])
+                raise ScenarioError(
+                    f"rpdo mapping {self.rpdo} lacks 0x{missing[0]:04X} needed for {mode.name}"
+                )
+        elif self.dcf is not None:  # every mode its RPDOs carry: switches stay within them
+            assigned = self._own_rpdos(rx_pdos, sorted(MODE_TARGET))
+        elif self.keep_mapping:
+            assigned = self._own_rpdos(rx_pdos, wanted)
         else:
-            rpdo, rx_numbers = self._default_rpdo(od, rx_pdos, mode)
+            assigned = self._default_rpdos(od, rx_pdos, wanted, mode)
         if self.tpdo is not None:
             tpdo = self._normalise("tpdo", self.tpdo, od, rx=False, limit=len(tx_pdos))
             tx_numbers = tuple(p.number for p in tx_pdos[:len(tpdo)])
         else:
             tpdo, tx_numbers = self._default_tpdo(od, tx_pdos)
-        object.__setattr__(self, "rpdo", rpdo)
-        object.__setattr__(self, "tpdo", tpdo)
-        object.__setattr__(self, "rpdo_numbers", rx_numbers)
-        object.__setattr__(self, "tpdo_numbers", tx_numbers)
+        rx_numbers = tuple(sorted(assigned))
+        rpdo_modes = tuple(tuple(sorted(assigned[n].modes)) for n in rx_numbers)
+        set_ = object.__setattr__
+        set_(self, "rpdos", tuple(assigned[n].mapping for n in rx_numbers))
+        set_(self, "tpdos", tpdo)
+        set_(self, "rpdo_numbers", rx_numbers)
+        set_(self, "tpdo_numbers", tx_numbers)
+        set_(self, "rpdo_modes", rpdo_modes)
+        run_modes = tuple(sorted({m for ms in rpdo_modes for m in ms}))
+        set_(self, "run_modes", run_modes)
+        set_(self, "unmapped_modes", tuple(m for m in wanted if m not in run_modes))
+        own_ids = self.dcf is not None  # a DCF's COB-IDs are what the drive is given
         rx_ids = {p.number: p.can_id for p in rx_pdos}
         tx_ids = {p.number: p.can_id for p in tx_pdos}
-        object.__setattr__(self, "rpdo_cob_ids", tuple(
-            pdo_can_id("RPDO", n, self.node_id, rx_ids[n]) for n in rx_numbers))
-        object.__setattr__(self, "tpdo_cob_ids", tuple(
-            pdo_can_id("TPDO", n, self.node_id, tx_ids[n]) for n in tx_numbers))
-        object.__setattr__(self, "rpdo_from_eds", user_rpdo is None)
-        object.__setattr__(self, "tpdo_from_eds", user_tpdo is None)
-        # A machine file's own mapping must carry what the CNC drives and reads; what the
-        # EDS defaults lack is refused by the bring-up plan (every object in one message).
-        if not self.rpdo_from_eds:
-            rx_objects = {e[:2] for e in self.rpdos[0]}
-            for needed in (CONTROLWORD, (*MODE_TARGET[mode], 0)):
-                if needed[:2] not in rx_objects:
-                    raise ScenarioError(
-                        f"rpdo mapping {self.rpdo} lacks 0x{needed[0]:04X} needed for "
-                        f"{mode.name}"
-                    )
+        set_(self, "rpdo_cob_ids", tuple(
+            rx_ids[n] if own_ids else pdo_can_id("RPDO", n, self.node_id, rx_ids[n])
+            for n in rx_numbers))
+        set_(self, "tpdo_cob_ids", tuple(
+            tx_ids[n] if own_ids else pdo_can_id("TPDO", n, self.node_id, tx_ids[n])
+            for n in tx_numbers))
+        set_(self, "rpdo_from_eds", self.rpdo is None)
+        set_(self, "tpdo_from_eds", self.tpdo is None)
+        # A machine file's own TPDOs must carry what the CNC reads; what the EDS defaults
+        # lack is refused by the bring-up plan (every object in one message).
         if not self.tpdo_from_eds:
             tx_objects = {e[:2] for pdo in self.tpdos for e in pdo}
             for needed in (STATUSWORD, POSITION_ACTUAL):
@@ -400,6 +488,94 @@ class DriveConfig:
                     raise ScenarioError(f"tpdo mapping {self.tpdo} lacks 0x{needed[0]:04X}")
         if self.gains is not None:
             self._check_gains(self.gains)
+
+    def _take_dcf(self, od: ObjectDictionary) -> None:
+        """Check the DCF against the drive's EDS and overlay its values onto ``od``."""
+        from cosim.cnc.dcf import check_dcf, read_dcf
+
+        if self.rpdo is not None or self.tpdo is not None or self.keep_mapping:
+            raise DcfError(
+                f"dcf={str(self.dcf)!r}: the DCF gives the PDO layout; rpdo, tpdo and "
+                "keep_mapping must be unset")
+        path = Path(str(self.dcf))
+        object.__setattr__(self, "dcf", path)
+        values = check_dcf(read_dcf(path), od, node_id=self.node_id, eds_path=self.eds_path)
+        object.__setattr__(self, "dcf_values", values)
+        overlay_values(od, {(i, s): v for i, s, v in values if i in PDO_PARAMETERS})
+
+    # -- the RPDO of each mode
+
+    @staticmethod
+    def _modes_of(mappings: dict[int, Mapping], wanted: list[OperationMode]
+                  ) -> dict[int, _Assignment]:
+        """Every RPDO of ``mappings`` (number -> mapping), each with the modes of ``wanted``
+        it is the first to carry."""
+        assigned = {n: _Assignment(m, []) for n, m in mappings.items()}
+        for mode in wanted:
+            first = next((n for n in sorted(assigned)
+                          if _carries_mode(assigned[n].mapping, mode)), None)
+            if first is not None:
+                assigned[first].modes.append(mode)
+        return assigned
+
+    def _own_rpdos(self, pdos: tuple[EdsPdo, ...], wanted: list[OperationMode]
+                   ) -> dict[int, _Assignment]:
+        """``keep_mapping``: the first default RPDO that carries each mode, at its own
+        number. With a DCF: every RPDO the DCF enables (non-empty), with the modes each is
+        the first to carry. A mode none carries gets no RPDO (the plan refuses it)."""
+        if self.dcf is not None:
+            return self._modes_of({p.number: p.mapping for p in pdos
+                                   if p.enabled and p.mapping}, wanted)
+        assigned: dict[int, _Assignment] = {}
+        for mode in wanted:
+            first = next((p for p in pdos if _carries_mode(p.mapping, mode)), None)
+            if first is not None:
+                assigned.setdefault(first.number, _Assignment(first.mapping, [])
+                                    ).modes.append(mode)
+        return assigned
+
+    def _default_rpdos(self, od: ObjectDictionary, pdos: tuple[EdsPdo, ...],
+                       wanted: list[OperationMode], mode: OperationMode
+                       ) -> dict[int, _Assignment]:
+        """Each mode of ``wanted`` in its own RPDO from the EDS (module docstring); when the
+        drive has too few, ``mode`` first. Empty when the EDS has no RPDO."""
+        assigned, left = _allocate(od, pdos, wanted)
+        if mode in left:
+            assigned, left = _allocate(od, pdos, [mode, *(m for m in wanted if m != mode)])
+        if mode in left and pdos:
+            # No RPDO can carry it (every mapping fixed without its target): the first RPDO,
+            # so that the plan names what its fixed mapping lacks.
+            first = pdos[0]
+            assigned.setdefault(first.number, _Assignment(first.mapping, [])).modes.append(mode)
+        return assigned
+
+    def rpdo_index(self, mode: OperationMode | None = None) -> int | None:
+        """Index in :attr:`rpdos` of the RPDO sent in ``mode`` (default :attr:`mode`);
+        None when the layout has none for it."""
+        wanted = self.mode if mode is None else OperationMode(mode)
+        return next((i for i, ms in enumerate(self.rpdo_modes) if wanted in ms), None)
+
+    @property
+    def pdo_layout(self) -> tuple[object, ...]:
+        """What the drive's PDO configuration is: every resolved mapping, number, CAN-ID and
+        the modes each RPDO serves. Two configurations with the same layout differ at most
+        in parameters a running drive takes by SDO (0x6060, gains, limits)."""
+        return (self.rpdos, self.rpdo_numbers, self.rpdo_cob_ids, self.rpdo_modes,
+                self.tpdos, self.tpdo_numbers, self.tpdo_cob_ids)
+
+    def for_mode(self, mode: OperationMode) -> DriveConfig:
+        """This drive in ``mode`` with the same modes of the run: when ``mode`` has an RPDO
+        in this layout the layout is the same (:attr:`pdo_layout`), and switching to it
+        writes only 0x6060.
+
+        Raises
+        ------
+        cosim.errors.ScenarioError
+            If ``mode`` is not a mode the CNC runs.
+        """
+        new = _cyclic_mode(mode, "mode")
+        others = tuple(m for m in (self.mode, *self.modes) if m != new)
+        return dataclasses.replace(self, mode=new, modes=tuple(dict.fromkeys(others)))
 
     # -- validation helpers
 
@@ -469,35 +645,15 @@ class DriveConfig:
                 f"rated_torque_Nm={self.rated_torque_Nm}, outside 1..65535 ‰"
             )
 
-    def _default_rpdo(
-        self, od: ObjectDictionary, pdos: tuple[EdsPdo, ...], mode: OperationMode
-    ) -> tuple[tuple[Mapping, ...], tuple[int, ...]]:
-        """The CNC's RPDO from the EDS, and its number (see the module docstring); empty when
-        no RPDO can carry the controlword and the target (the plan refuses it)."""
-        target = MODE_TARGET[mode]
-        carrying = [p for p in pdos if _carries(p.mapping, (0x6040, 0), target)]
-        if self.keep_mapping:
-            return ((carrying[0].mapping,), (carrying[0].number,)) if carrying else ((), ())
-        writable = [p for p in pdos if not p.fixed]
-        if carrying and (carrying[0].fixed or not writable):
-            return (carrying[0].mapping,), (carrying[0].number,)
-        if writable:
-            if carrying:
-                return (carrying[0].mapping,), (writable[0].number,)
-            synthesised = tuple((index, sub, bits) for index, sub in ((0x6040, 0), target)
-                                if (bits := object_bits(od, index, sub)) is not None)
-            return (synthesised,), (writable[0].number,)
-        return ((pdos[0].mapping,), (pdos[0].number,)) if pdos else ((), ())
-
     def _default_tpdo(
         self, od: ObjectDictionary, pdos: tuple[EdsPdo, ...]
     ) -> tuple[tuple[Mapping, ...], tuple[int, ...]]:
         """The TPDOs from the EDS: its enabled, non-empty default TPDOs, renumbered into the
-        first writable TPDOs unless one is fixed or the mapping is kept. When they lack the
-        statusword or the position and the TPDOs are writable: the CNC's own layout, TPDO1
-        statusword, position (and torque), TPDO2 velocity."""
+        first writable TPDOs unless one is fixed or the mapping is kept (or a DCF's). When
+        they lack the statusword or the position and the TPDOs are writable: the CNC's own
+        layout, TPDO1 statusword, position (and torque), TPDO2 velocity."""
         enabled = [p for p in pdos if p.enabled and p.mapping]
-        if self.keep_mapping or any(p.fixed for p in enabled):
+        if self.keep_mapping or self.dcf is not None or any(p.fixed for p in enabled):
             return tuple(p.mapping for p in enabled), tuple(p.number for p in enabled)
         writable = [p for p in pdos if not p.fixed]
         carried = {e[:2] for p in enabled for e in p.mapping}
@@ -544,18 +700,6 @@ class DriveConfig:
         return tuple(result)
 
     # -- derived values
-
-    @property
-    def rpdos(self) -> tuple[Mapping, ...]:
-        """RPDO mappings (resolved)."""
-        assert self.rpdo is not None
-        return self.rpdo
-
-    @property
-    def tpdos(self) -> tuple[Mapping, ...]:
-        """TPDO mappings (resolved)."""
-        assert self.tpdo is not None
-        return self.tpdo
 
     @property
     def m_per_inc(self) -> float:
@@ -638,15 +782,71 @@ class DriveConfig:
         return self.cycle_us * 1e-6
 
     def periodic_frames(self, name: str | None = None) -> list[PeriodicFrame]:
-        """The cyclic frames of this axis (RPDOs and TPDOs), for the bus-load budget; the SYNC
-        is shared by all axes and not included."""
+        """The cyclic frames of this axis (RPDOs and TPDOs), for the bus-load budget: the
+        RPDO of :attr:`mode` (the other modes' RPDOs are enabled but not sent), any RPDO
+        that serves no mode, and the TPDOs. The SYNC is shared by all axes and not
+        included."""
         label = name or f"node{self.node_id}"
+        active = self.rpdo_index()
         frames = [
             PeriodicFrame(f"{label}.RPDO{n}", sum(e[2] for e in pdo) // 8, self.cycle_s)
-            for n, pdo in zip(self.rpdo_numbers, self.rpdos, strict=True)
+            for i, (n, pdo, served) in enumerate(zip(self.rpdo_numbers, self.rpdos,
+                                                      self.rpdo_modes, strict=True))
+            if i == active or not served
         ]
         frames += [
             PeriodicFrame(f"{label}.TPDO{n}", sum(e[2] for e in pdo) // 8, self.cycle_s)
             for n, pdo in zip(self.tpdo_numbers, self.tpdos, strict=True)
         ]
         return frames
+
+
+def _cyclic_mode(value: object, name: str) -> OperationMode:
+    """``value`` as a mode the CNC runs cyclically (a key of :data:`MODE_TARGET`).
+
+    Raises
+    ------
+    cosim.errors.ScenarioError
+        Naming ``name`` and the value.
+    """
+    try:
+        mode = value if isinstance(value, OperationMode) else OperationMode(
+            value if isinstance(value, int) else int(str(value)))
+    except (ValueError, TypeError) as err:
+        raise ScenarioError(f"{name}={value!r} is not a CiA 402 mode") from err
+    if mode not in MODE_TARGET:
+        raise ScenarioError(
+            f"{name}={mode.name} is not a mode the CNC runs (CSP, CSV, CST, "
+            "INTERPOLATED_POSITION)")
+    return mode
+
+
+def _allocate(od: ObjectDictionary, pdos: tuple[EdsPdo, ...], order: list[OperationMode]
+              ) -> tuple[dict[int, _Assignment], list[OperationMode]]:
+    """Each mode of ``order`` in an RPDO of ``pdos``: one already given to a mode of the run
+    that carries it too, else the first default RPDO that carries it, else the controlword
+    and its target mapped into the first writable RPDO left. Returns the RPDOs by number and
+    the modes left without one (the drive has too few)."""
+    assigned: dict[int, _Assignment] = {}
+    pending: list[OperationMode] = []
+    for mode in order:
+        shared = next((n for n, a in assigned.items() if _carries_mode(a.mapping, mode)), None)
+        if shared is not None:
+            assigned[shared].modes.append(mode)
+            continue
+        own = next((p for p in pdos if p.number not in assigned
+                    and _carries_mode(p.mapping, mode)), None)
+        if own is not None:
+            assigned[own.number] = _Assignment(own.mapping, [mode])
+        else:
+            pending.append(mode)
+    left: list[OperationMode] = []
+    for mode in pending:
+        free = next((p for p in pdos if not p.fixed and p.number not in assigned), None)
+        if free is None:
+            left.append(mode)
+            continue
+        synthesised = tuple((index, sub, bits) for index, sub in ((0x6040, 0), MODE_TARGET[mode])
+                            if (bits := object_bits(od, index, sub)) is not None)
+        assigned[free.number] = _Assignment(synthesised, [mode])
+    return assigned, left

@@ -11,7 +11,9 @@ The job is what a CNC does at a commissioned axis, through the bus only:
 4. record what the CNC sees (demand, actual positions, following error, velocity, torque,
    statusword; per cycle), the bus trace, and write ``summary.json``, ``signals.arrow``
    (streamed block by block as the run goes, :mod:`cosim.signals`) and, if enabled,
-   ``recording.rrd``.
+   ``recording.rrd``; after the bring-up the DBC of the trace (``bus.dbc``) and each
+   drive's DCF (``drives/``, :mod:`cosim.cnc.bringup_outputs`). A drive given a DCF
+   (``axes[i].dcf``, ``cosim cnc --dcf``) is brought up with exactly its values.
 
 The Rerun recording has every axis under its machine-file name (``/{machine}/{axis}/...``:
 the signals of the first drive of each ``[[axes]]`` name; the demand and the following error
@@ -48,6 +50,7 @@ from typing import TYPE_CHECKING, Any, Self
 import numpy as np
 
 from cosim.cnc.axis_node import CncAxisNode
+from cosim.cnc.bringup_outputs import BringUpOutputs
 from cosim.cnc.bus_master import BusMaster
 from cosim.cnc.controller import CncController
 from cosim.cnc.cyclic import AxisActuals
@@ -285,8 +288,9 @@ class CncJob:
                 self.master = BusMaster(clock, self.cnc, self.bus, observers, pacer=self.pacer,
                                         tpdo_timeout_s=scenario.cnc.tpdo_timeout_ms * 1e-3)
                 serving = None
-            self.controller = CncController(self.cnc, self.master, self.bus, serving=serving,
-                                            event=self.event)
+            self.controller = CncController(
+                self.cnc, self.master, self.bus, serving=serving, event=self.event,
+                outputs=BringUpOutputs.of(scenario, out_dir, self.trace))
             self.trace.on_start(None)
         except BaseException:
             self.close()

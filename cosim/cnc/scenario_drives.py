@@ -66,6 +66,7 @@ def drive_config_of(
     feed_m_per_rev: float,
     acc_gain_s: float = 0.0,
     check_plan: bool = True,
+    modes: tuple[OperationMode, ...] = (),
 ) -> DriveConfig:
     """The bring-up configuration of drive number ``axis`` of ``scenario``, checked against
     the drive's EDS (:func:`cosim.cnc.bringup_plan.plan_bringup`) before any bus is opened.
@@ -85,11 +86,21 @@ def drive_config_of(
     check_plan : bool
         Refuse a drive the CNC cannot bring up from its EDS (False: leave that to the
         caller, e.g. ``cosim drive-check``, which prints the whole plan).
+    modes : tuple of OperationMode
+        The other cyclic modes the run switches the drive to (each gets its own RPDO).
+
+    Notes
+    -----
+    ``axes[axis].dcf`` (``cosim cnc --dcf``) brings the drive up from that device
+    configuration file: its values are written instead of the planned ones
+    (:attr:`DriveConfig.dcf`), after checking that its bit rate is the bus's.
 
     Raises
     ------
     ScenarioError
         On an invalid combination (the message names the field and value).
+    cosim.errors.DcfError
+        For a DCF that does not fit the drive or the bus (a ScenarioError too).
     cosim.cnc.bringup_plan.BringUpRefusedError
         With ``check_plan``, if needed objects are missing from the drive's EDS (a
         ScenarioError too: every missing object and the EDS file named).
@@ -108,6 +119,12 @@ def drive_config_of(
             else parse_pdo_mappings(d.rpdo, "drive.rpdo")) or None
     tpdo = (parse_pdo_mappings(ax.tpdo, f"axes[{axis}].tpdo") if ax.tpdo
             else parse_pdo_mappings(d.tpdo, "drive.tpdo")) or None
+    dcf = Path(ax.dcf) if ax.dcf else None
+    keep = d.keep_mapping
+    if dcf is not None:  # the DCF gives the layout: the machine file's mapping rules yield
+        rpdo = tpdo = None
+        keep = False
+        _check_dcf_bitrate(dcf, scenario.bus.bitrate, axis)
     config = DriveConfig(
         node_id=ax.node_id,
         mode=mode,
@@ -126,12 +143,32 @@ def drive_config_of(
         heartbeat_consumer_ms=d.heartbeat_consumer_ms,
         eds_path=eds_path_of(scenario, axis),
         manufacturer_objects=d.manufacturer_objects,
-        keep_mapping=d.keep_mapping,
+        keep_mapping=keep,
         quick_stop_decel_m_s2=d.quick_stop_decel_m_s2,
+        modes=modes,
+        dcf=dcf,
     )
     if check_plan:
         plan_bringup(config).raise_if_refused()
     return config
+
+
+def _check_dcf_bitrate(dcf: Path, bitrate: int, axis: int) -> None:
+    """Refuse a DCF made for another bit rate than the bus's.
+
+    Raises
+    ------
+    cosim.errors.DcfError
+        Naming both bit rates.
+    """
+    from cosim.cnc.dcf import read_dcf
+    from cosim.errors import DcfError
+
+    given = read_dcf(dcf).bitrate
+    if given is not None and given != int(bitrate):
+        raise DcfError(f"axes[{axis}].dcf = {str(dcf)!r}: [DeviceComissioning] Baudrate = "
+                       f"{given // 1000} kbit/s, the bus runs at {int(bitrate) // 1000} kbit/s "
+                       "(bus.bitrate)")
 
 
 def cnc_node_for(scenario: Scenario, bus: can.BusABC, configs: list[DriveConfig]

@@ -13,13 +13,15 @@ The session does what a commissioning engineer does at a real axis, through the 
 * :meth:`CommissioningSession.run` — run a setpoint program for a number of cycles.
 
 Everything that happens is recorded: per-cycle signals, the bus trace (``bus.log`` by
-python-can's logger) and the Rerun recording, which are flushed in chunks and closed also
-when a step fails, so the recording keeps everything up to the fault.
+python-can's logger, with ``bus.dbc`` beside it and each drive's DCF in ``drives/``,
+:mod:`cosim.cnc.bringup_outputs`) and the Rerun recording, which are flushed in chunks and
+closed also when a step fails, so the recording keeps everything up to the fault.
 """
 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
@@ -31,6 +33,7 @@ import numpy as np
 
 from cosim.cnc.axis_node import Program
 from cosim.cnc.bringup import BringUpReport
+from cosim.cnc.bringup_outputs import BringUpOutputs
 from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
 from cosim.cnc.position_loop import following_error
@@ -225,6 +228,7 @@ class CommissioningSession:
                                       else "no fault message"),
                 drive_faulted=lambda i: drives[i].state in (State.FAULT,
                                                             State.FAULT_REACTION_ACTIVE),
+                outputs=BringUpOutputs.of(scenario, out_dir, self.bus_trace),
             )
             self.master.start()
         except BaseException:
@@ -368,8 +372,13 @@ class CommissioningSession:
             acc_gain_s=acc_gain_s,
         )
 
-    def configure(self, mode: OperationMode, acc_gain_s: float = 0.0) -> BringUpReport:
-        """Bring the drives up for ``mode`` by SDO (disabling them first if they run).
+    def configure(self, mode: OperationMode, acc_gain_s: float = 0.0,
+                  modes: Sequence[OperationMode] = ()) -> BringUpReport:
+        """Bring the drives up for ``mode`` by SDO (disabling them first if they run), with
+        an RPDO for each of ``modes`` too: the other modes the job switches to later. A
+        later call in one of them only switches the drives (0x6060,
+        :meth:`cosim.cnc.controller.CncController.configure`), and the trace keeps one
+        layout (its ``bus.dbc`` decodes all of it).
 
         Raises
         ------
@@ -378,6 +387,8 @@ class CommissioningSession:
         """
         configs = [self.drive_config(mode, acc_gain_s, axis=i)
                    for i in range(len(self.machine.drives))]
+        if modes:
+            configs = [dataclasses.replace(c, modes=tuple(modes)) for c in configs]
         return self.controller.configure(configs)
 
     def enable(self, max_cycles: int = 100) -> int:

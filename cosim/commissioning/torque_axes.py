@@ -114,6 +114,11 @@ class AxisRun:
         return self.feed_m / (2.0 * math.pi)
 
 
+#: The cyclic modes of the commissioning: the mechanics FRF in CST, the rest in CSV. Both
+#: RPDOs are enabled at bring-up (:class:`cosim.cnc.drive_config.DriveConfig` ``modes``); the
+#: machine types of this job declare the same (``MachineType.run_modes``).
+RUN_MODES = (OperationMode.CST, OperationMode.CSV)
+
 #: A machine type's analytic model: (scenario, session, runs, measured sections per axis)
 #: -> the ``analytic`` section of the summary (with deviations), or None without a model.
 AnalyticModel = Callable[[Scenario, CommissioningSession, list[AxisRun],
@@ -344,14 +349,16 @@ def _run_experiments(session: CommissioningSession, sc: Scenario) -> list[AxisRu
     ex = sc.experiments
     runs = axis_runs(session, sc)
     session.cnc.per_drive_hold = len(runs) > 1
-    # 1-2: bring-up in CST, mechanics FRF with a torque chirp, axis by axis.
-    session.configure(OperationMode.CST)
+    # 1-2: bring-up in CST, with the CSV RPDO enabled too (the switch to CSV writes 0x6060
+    # only, and one DBC decodes the whole trace); mechanics FRF with a torque chirp.
+    session.configure(OperationMode.CST, modes=RUN_MODES)
     session.enable()
     session.step_done("bring-up (CST)")
     for r in runs:
         r.mechanics = _measure(session, ExcitationPoint.TORQUE, ex.mechanics, r.index)
         session.step_done(f"mechanics FRF {r.name}")
-    # 3: closed velocity loop, then with acceleration feedback s/ω0 (0x2000.5 = 1/ω0).
+    # 3: closed velocity loop (a mode switch to CSV), then with acceleration feedback s/ω0
+    # (0x2000.5 = 1/ω0).
     session.configure(OperationMode.CSV)
     session.enable()
     session.step_done("bring-up (CSV)")

@@ -10,6 +10,9 @@
   then per entry index, sub-index, size and data, little-endian), as a CANopen master's
   configuration manager downloads them at boot.
 
+Both are written by :mod:`cosim.cnc.dcf`, as the DCFs every run writes of its drives after
+bring-up (``drives/``, :mod:`cosim.cnc.bringup_outputs`).
+
 The CNC's position gain is the CNC's own setting, not a drive object: it is in
 ``gains.toml`` only.
 """
@@ -17,15 +20,14 @@ The CNC's position gain is the CNC's own setting, not a drive object: it is in
 from __future__ import annotations
 
 import math
-import struct
-from collections.abc import Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from cosim.cnc.dcf import concise_dcf, write_concise_dcf, write_dcf
 from cosim.cnc.scenario_drives import eds_path_of
 from cosim.errors import OutputWriteError
 from cosim.scenario import Scenario
-from drivers.od import DataType, ObjectDictionary
+from drivers.od import ObjectDictionary
 from drivers.unit_scaling import GAIN_SUBINDEX
 
 if TYPE_CHECKING:
@@ -36,29 +38,6 @@ GAINS_TOML = "gains.toml"
 #: The drive objects a proposal writes: (index, sub-index, gain name).
 TUNED_OBJECTS = tuple((0x2000, GAIN_SUBINDEX[name], name) for name in ("Kp", "Ki", "acc_gain_s"))
 
-_PACK = {DataType.REAL32: "<f", DataType.REAL64: "<d", DataType.UNSIGNED8: "<B",
-         DataType.UNSIGNED16: "<H", DataType.UNSIGNED32: "<I", DataType.INTEGER8: "<b",
-         DataType.INTEGER16: "<h", DataType.INTEGER32: "<i"}
-
-
-def concise_dcf(entries: Sequence[tuple[int, int, DataType, float | int]]) -> bytes:
-    """A concise DCF (CiA 302-3) of ``(index, subindex, data type, value)`` writes.
-
-    Raises
-    ------
-    ValueError
-        For a data type it cannot encode, or a value that does not fit it.
-    """
-    out = [struct.pack("<I", len(entries))]
-    for index, sub, dtype, value in entries:
-        fmt = _PACK.get(dtype)
-        if fmt is None:
-            raise ValueError(f"0x{index:04X}:{sub:02X}: data type {dtype!r} is not encoded "
-                             "in a concise DCF here")
-        data = struct.pack(fmt, value)
-        out.append(struct.pack("<HBI", index, sub, len(data)) + data)
-    return b"".join(out)
-
 
 def proposal_values(t: AxisTuning) -> dict[str, float]:
     """The tuned drive objects' values by gain name."""
@@ -68,17 +47,10 @@ def proposal_values(t: AxisTuning) -> dict[str, float]:
 
 
 def _dcf(eds: Path, node_id: int, bitrate: int, values: dict[str, float], dest: Path) -> None:
-    import canopen
-    from canopen.objectdictionary import export_od
-
-    od = canopen.import_od(str(eds), node_id)
-    od.node_id = node_id
-    od.bitrate = bitrate
-    for index, sub, name in TUNED_OBJECTS:
-        record = od[index]
-        assert isinstance(record, canopen.objectdictionary.ODRecord)
-        record[sub].value = values[name]  # type: ignore[assignment]  # canopen: int only
-    export_od(od, str(dest), doc_type="dcf")
+    """The drive's DCF with the proposal on the tuned objects (:func:`cosim.cnc.dcf.write_dcf`,
+    canopen's exporter, as the bring-up's DCFs)."""
+    write_dcf(eds, node_id, bitrate, {(index, sub): values[name]
+                                      for index, sub, name in TUNED_OBJECTS}, dest)
 
 
 def _toml_fragment(sc: Scenario, tunings: list[AxisTuning]) -> str:
@@ -134,11 +106,13 @@ def write_gains_files(result: CommissioningResult, sc: Scenario,
             od = ObjectDictionary.from_eds(eds, ax.node_id)
             entries = [(i, s, od.entry(i, s).data_type, values[name])
                        for i, s, name in TUNED_OBJECTS]
-            cdcf = out / f"{ax.name}.cdcf"
-            cdcf.write_bytes(concise_dcf(entries))
+            cdcf = write_concise_dcf(entries, out / f"{ax.name}.cdcf")
             files[f"{ax.name}.dcf"] = dcf.name
             files[f"{ax.name}.cdcf"] = cdcf.name
-    except OSError as err:
+    except OSError as err:  # the TOML fragment (the DCFs raise OutputWriteError themselves)
         raise OutputWriteError(f"the gains files in {out}: {err.strerror or err}",
                                err.errno, err.filename) from err
     return files
+
+
+__all__ = ["GAINS_TOML", "TUNED_OBJECTS", "concise_dcf", "proposal_values", "write_gains_files"]

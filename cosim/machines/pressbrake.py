@@ -155,6 +155,7 @@ MACHINE_TYPE = register(MachineType(
     planned_time_s=_planned_time_s,
     cnc_move_s=_planned_time_s,  # one bending cycle
     layout=_layout,
+    run_modes=(OperationMode.CSP,),  # the bending cycle
     derived={
         "drive.gains.torque_limit_Nm": "from pressbrake.force_limit_N",
         "drive.rated_torque_Nm": "1.25 × pressbrake.force_limit_N",

@@ -79,6 +79,7 @@ MACHINE_TYPE = register(MachineType(
     planned_time_s=_planned_time_s,
     layout=_layout,
     tune=_tune,
+    run_modes=(OperationMode.CSV,),  # the shaker test and the identification, in CSV
     derived={
         "drive.gains.Kp": "rackpinion.Kp_Nms_rad / plant.r_pinion",
         "drive.gains.Ki": "rackpinion.Kp_Nms_rad / (rackpinion.Ti_s × plant.r_pinion)",

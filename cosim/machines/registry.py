@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from cosim.cnc.plan import CncPlan
 from cosim.errors import ScenarioError
 from cosim.scenario import Scenario
+from drivers.cia402 import OperationMode
 
 if TYPE_CHECKING:
     from cosim.commissioning.result import CommissioningResult
@@ -104,6 +105,10 @@ class MachineType:
         ``cosim tune``: ``tune(scenario, out_dir, options, progress)`` measures its loops,
         proposes gains and confirms them (None: the type has no tuner, and ``cosim tune``
         says so).
+    run_modes : tuple of OperationMode
+        The cyclic modes its commissioning runs the drives in (the default: the torque-axes
+        job's CST and CSV). Its bring-up gives each an RPDO of its own; ``cosim dbc`` writes
+        the DBC of these unless ``--mode`` picks one.
     layout : callable, optional
         ``layout(scenario, axes, images)``: the layout of its commissioning recording
         (blueprint, display series in engineering units, limit lines,
@@ -126,6 +131,7 @@ class MachineType:
     derived: Mapping[str, str] = field(default_factory=dict)
     layout: LayoutHook | None = None
     tune: TuneJob | None = None
+    run_modes: tuple[OperationMode, ...] = (OperationMode.CST, OperationMode.CSV)
 
 
 _REGISTRY: dict[str, MachineType] = {}
