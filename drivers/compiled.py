@@ -38,6 +38,7 @@ from types import ModuleType
 
 #: The modules that run every bus cycle, compiled by ``cosim build-compiled``.
 MODULES = (
+    "drivers.actuals",
     "drivers.bus_load_meter",
     "drivers.cia402",
     "drivers.frame_log",

@@ -160,10 +160,20 @@ def parse_emcy(msg: can.Message, node_id: int | None = None) -> EmcyMessage:
     drivers.errors.ProtocolError
         If the frame does not have 8 data bytes.
     """
-    if len(msg.data) != 8:
-        raise ProtocolError(
-            f"EMCY frame 0x{msg.arbitration_id:03X} has {len(msg.data)} bytes, needs 8"
-        )
-    code, register, manufacturer = _EMCY.unpack(bytes(msg.data))
-    node = msg.arbitration_id - EMCY_BASE if node_id is None else node_id
-    return EmcyMessage(node, code, register, manufacturer, msg.timestamp)
+    return parse_emcy_data(msg.arbitration_id, msg.data, msg.timestamp, node_id)
+
+
+def parse_emcy_data(can_id: int, data: bytes | bytearray, timestamp_s: float,
+                    node_id: int | None = None) -> EmcyMessage:
+    """:func:`parse_emcy` of a frame given by its CAN-ID, payload and time (s).
+
+    Raises
+    ------
+    drivers.errors.ProtocolError
+        If ``data`` is not 8 bytes long.
+    """
+    if len(data) != 8:
+        raise ProtocolError(f"EMCY frame 0x{can_id:03X} has {len(data)} bytes, needs 8")
+    code, register, manufacturer = _EMCY.unpack(bytes(data))
+    node = can_id - EMCY_BASE if node_id is None else node_id
+    return EmcyMessage(node, code, register, manufacturer, timestamp_s)

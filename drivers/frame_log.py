@@ -114,6 +114,19 @@ class FrameLog:
         self.data += msg.data
         self.ends.append(len(self.data))
 
+    def add_data(self, can_id: int, data: bytes, timestamp_s: float, channel: Any,
+                 is_rx: bool) -> None:
+        """Append a classic data frame (11-bit ``can_id``, ``data`` of up to 8 bytes) as
+        the receiver on ``channel`` got it at ``timestamp_s`` (s): the same entry as
+        :meth:`add` makes for the :class:`can.Message` of that frame."""
+        self.timestamps.append(timestamp_s)
+        self.ids.append(can_id)
+        self.flags.append(FLAG_RX if is_rx else 0)
+        self.dlcs.append(len(data))
+        self.channels.append(channel)
+        self.data += data
+        self.ends.append(len(self.data))
+
     def add_received(self, msg: can.Message) -> None:
         """Append a frame as :meth:`can.BusABC.recv` returned it."""
         self.add(msg, msg.timestamp, msg.channel, msg.is_rx)

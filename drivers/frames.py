@@ -14,20 +14,23 @@ import can
 _new_message = can.Message.__new__
 
 
-def data_frame(can_id: int, data: bytes | bytearray, timestamp_s: float = 0.0) -> can.Message:
+def data_frame(can_id: int, data: bytes | bytearray, timestamp_s: float = 0.0,
+               channel: can.typechecking.Channel | None = None,
+               is_rx: bool = True) -> can.Message:
     """A classic CAN data frame with an 11-bit ``can_id`` (not checked: the caller's ids are
-    valid by construction) and up to 8 bytes of ``data`` (copied)."""
+    valid by construction) and up to 8 bytes of ``data`` (copied), at ``timestamp_s`` (s),
+    as a receiver on ``channel`` gets it (``is_rx``)."""
     msg = _new_message(can.Message)
     msg.timestamp = timestamp_s
     msg.arbitration_id = can_id
     msg.is_extended_id = False
     msg.is_remote_frame = False
     msg.is_error_frame = False
-    msg.channel = None
+    msg.channel = channel
     msg.data = bytearray(data)
     msg.dlc = len(data)
     msg.is_fd = False
-    msg.is_rx = True
+    msg.is_rx = is_rx
     msg.bitrate_switch = False
     msg.error_state_indicator = False
     return msg

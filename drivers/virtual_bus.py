@@ -2,9 +2,13 @@
 :func:`drivers.bus.open_bus` for ``virtual`` specs; see there).
 
 It is a :class:`~can.interfaces.virtual.VirtualBus` that shares python-can's channel
-registry, with a slot-wise copy of each frame per receiver instead of ``copy.deepcopy`` and a
-:class:`queue.SimpleQueue` as receive queue. It runs every bus cycle, so it is one of the
-modules :mod:`drivers.compiled` compiles.
+registry. Between two fast buses a frame travels as a :data:`~drivers.frame_records.FrameRecord`
+(one shared tuple instead of a :class:`can.Message` per receiver, see
+:mod:`drivers.frame_records`): the project's nodes send with :meth:`FastVirtualBus.send_record`
+and receive with :meth:`FastVirtualBus.recv_record`. python-can's own virtual buses on the
+channel, and any caller of :meth:`~FastVirtualBus.recv`, get :class:`can.Message` objects (a
+slot-wise copy per receiver instead of python-can's ``copy.deepcopy``). It runs every bus
+cycle, so it is one of the modules :mod:`drivers.compiled` compiles.
 """
 
 from __future__ import annotations
@@ -17,8 +21,9 @@ from typing import Any
 import can
 from can.interfaces.virtual import VirtualBus, channels, channels_lock
 
-from drivers.frame_log import FrameLog
-from drivers.frames import copy_frame
+from drivers.frame_log import FLAG_RX, FrameLog, frame_flags
+from drivers.frame_records import FrameRecord, RecordQueue
+from drivers.frames import copy_frame, data_frame
 
 #: Channel of the embedded default bus ("virtual" without a channel name).
 DEFAULT_VIRTUAL_CHANNEL = "cosim"
@@ -43,6 +48,13 @@ class FrameTap:
         """Record ``msg`` as a receiver on ``channel`` gets it at ``timestamp_s`` (s)."""
         with self._lock:
             self._log.add(msg, timestamp_s, channel, is_rx)
+
+    def add_data(self, can_id: int, data: bytes, timestamp_s: float, channel: Any,
+                 is_rx: bool) -> None:
+        """Record a classic data frame as a receiver on ``channel`` gets it at
+        ``timestamp_s`` (s)."""
+        with self._lock:
+            self._log.add_data(can_id, data, timestamp_s, channel, is_rx)
 
     def put(self, msg: can.Message, block: bool = True, timeout: float | None = None) -> None:
         """Record a peer's copy of a frame (its timestamp and channel as the peer set them)."""
@@ -99,8 +111,9 @@ class FastVirtualBus(VirtualBus):
     receive_own_messages : bool
         Also deliver sent frames to this bus's own queue.
     rx_queue_size : int
-        0 for an unbounded queue (a :class:`queue.SimpleQueue`); otherwise a bounded
-        :class:`queue.Queue` (python-can semantics: a full queue raises on send).
+        0 for an unbounded queue (a :class:`~drivers.frame_records.RecordQueue`, which
+        takes frame records); otherwise a bounded :class:`queue.Queue` of
+        :class:`can.Message` (python-can semantics: a full queue raises on send).
     preserve_timestamps : bool
         Keep the sender's :attr:`can.Message.timestamp` (simulation time in lockstep)
         instead of stamping the wall clock.
@@ -129,8 +142,8 @@ class FastVirtualBus(VirtualBus):
         self.receive_own_messages = receive_own_messages
         self.preserve_timestamps = preserve_timestamps
         self._open = True
-        rx: queue.SimpleQueue[can.Message] | queue.Queue[can.Message]
-        rx = queue.SimpleQueue() if rx_queue_size == 0 else queue.Queue(rx_queue_size)
+        rx: RecordQueue | queue.Queue[can.Message]
+        rx = RecordQueue() if rx_queue_size == 0 else queue.Queue(rx_queue_size)
         with channels_lock:
             self.channel = channels.setdefault(self.channel_id, [])
             self.queue = rx  # type: ignore[assignment]
@@ -150,11 +163,33 @@ class FastVirtualBus(VirtualBus):
             self.queue = tap  # type: ignore[assignment]
         while True:
             try:
-                msg = old.get_nowait()
+                item = old.get_nowait()
             except queue.Empty:
                 break
-            tap.add(msg, msg.timestamp, msg.channel, msg.is_rx)
+            if isinstance(item, tuple):
+                can_id, data, t, flags = item
+                tap.add_data(can_id, data, t, self.channel_id, bool(flags & FLAG_RX))
+            else:
+                tap.add(item, item.timestamp, item.channel, item.is_rx)
         return tap
+
+    def _message(self, item: Any) -> can.Message:
+        """A queue item as :class:`can.Message` (a record becomes a new one)."""
+        if isinstance(item, tuple):
+            can_id, data, t, flags = item
+            return data_frame(can_id, data, t, self.channel_id, bool(flags & FLAG_RX))
+        msg: can.Message = item
+        return msg
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        """python-can's receive hook (:meth:`can.BusABC.recv`): one queue item as a
+        :class:`can.Message`."""
+        self._check_if_open()
+        try:
+            item = self.queue.get(True, timeout)
+        except queue.Empty:
+            return None, False
+        return self._message(item), False
 
     def recv(self, timeout: float | None = None) -> can.Message | None:
         """Receive a frame; ``timeout=0`` is the lockstep poll.
@@ -168,35 +203,115 @@ class FastVirtualBus(VirtualBus):
             if rx.empty():  # the usual end of a poll: no exception raised and caught
                 return None
             try:
-                return rx.get_nowait()
+                return self._message(rx.get_nowait())
             except queue.Empty:
                 return None
         return super().recv(timeout)
 
+    def recv_record(self, timeout: float | None = None) -> FrameRecord | None:
+        """Receive a frame as a :data:`~drivers.frame_records.FrameRecord`; ``timeout=0``
+        is the lockstep poll.
+
+        The same frames in the same order as :meth:`recv` (filters and timeout alike); a
+        frame from python-can's own virtual bus is turned into a record.
+        """
+        if timeout == 0 and self._filters is None and self._open:
+            rx = self.queue
+            if rx.empty():
+                return None
+            try:
+                item: Any = rx.get_nowait()
+            except queue.Empty:
+                return None
+        else:
+            item = self.recv(timeout)
+            if item is None:
+                return None
+        if isinstance(item, tuple):
+            record: FrameRecord = item
+            return record
+        msg: can.Message = item
+        return (msg.arbitration_id, bytes(msg.data), msg.timestamp, frame_flags(msg, msg.is_rx))
+
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Deliver ``msg`` to every other bus on the channel (and to this one when
         ``receive_own_messages``).
+
+        A fast bus gets a record of a classic data frame (an 11-bit data frame whose DLC is
+        its length), every other receiver its own copy of ``msg``; the sender may reuse
+        ``msg`` afterwards.
 
         Raises
         ------
         can.CanOperationError
             If the bus is closed or a bounded receive queue is full.
         """
-        self._check_if_open()
+        if not self._open:
+            self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         own = self.queue
         all_sent = True
-        # A slot-wise copy per receiver (python-can's VirtualBus deep-copies): each node owns
-        # the frame it received, and the sender may reuse its Message.
+        record: FrameRecord | None = None
+        plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
+                     or msg.is_fd) and msg.dlc == len(msg.data)
         for bus_queue in self.channel:
             if bus_queue is own and not self.receive_own_messages:
                 continue
+            is_rx = bus_queue is not own
             if isinstance(bus_queue, FrameTap):  # a recorder: the fields, not a copy
-                bus_queue.add(msg, timestamp, self.channel_id, bus_queue is not own)
+                bus_queue.add(msg, timestamp, self.channel_id, is_rx)
                 continue
-            target = copy_frame(msg, timestamp, self.channel_id, bus_queue is not own)
+            item: Any
+            if plain and isinstance(bus_queue, RecordQueue):
+                if not is_rx:
+                    item = (msg.arbitration_id, bytes(msg.data), timestamp, 0)
+                else:
+                    if record is None:
+                        record = (msg.arbitration_id, bytes(msg.data), timestamp, FLAG_RX)
+                    item = record
+            else:
+                item = copy_frame(msg, timestamp, self.channel_id, is_rx)
             try:
-                bus_queue.put(target, True, timeout)
+                bus_queue.put(item, True, timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
+
+    def send_record(self, can_id: int, data: bytes, timestamp_s: float) -> None:
+        """Send a classic data frame: 11-bit ``can_id`` and ``data`` (up to 8 bytes), stamped
+        ``timestamp_s`` (s) when the bus preserves timestamps.
+
+        The same frame on the channel as :meth:`send` of the :class:`can.Message` with these
+        fields: fast buses share one record of it, python-can's virtual buses each get a
+        :class:`can.Message`, a recorder its fields.
+
+        Raises
+        ------
+        can.CanOperationError
+            If the bus is closed or a bounded receive queue is full.
+        """
+        if not self._open:
+            self._check_if_open()
+        timestamp = timestamp_s if self.preserve_timestamps else time.time()
+        own = self.queue
+        all_sent = True
+        record: FrameRecord = (can_id, data, timestamp, FLAG_RX)
+        channel_id = self.channel_id
+        for bus_queue in self.channel:
+            if bus_queue is own and not self.receive_own_messages:
+                continue
+            is_rx = bus_queue is not own
+            if isinstance(bus_queue, FrameTap):
+                bus_queue.add_data(can_id, data, timestamp, channel_id, is_rx)
+                continue
+            item: Any
+            if isinstance(bus_queue, RecordQueue):
+                item = record if is_rx else (can_id, data, timestamp, 0)
+            else:
+                item = data_frame(can_id, data, timestamp, channel_id, is_rx)
+            try:
+                bus_queue.put(item, True, None)
             except queue.Full:
                 all_sent = False
         if not all_sent:

@@ -151,6 +151,8 @@ from drivers.cia402 import (
 from drivers.emcy import EmcyCode
 from drivers.errors import DriversError, FirmwareError, ProtocolError
 from drivers.firmware_api import Actuals, FirmwareChannel, FirmwareMode
+from drivers.frame_log import FLAG_ERROR, FLAG_EXTENDED, FLAG_REMOTE
+from drivers.frame_records import FrameRecord
 from drivers.measuring import Measurement, MeasuringFunction
 from drivers.monitoring import DriveMonitor, FaultRecord, StopRamp
 from drivers.nmt import (
@@ -179,6 +181,11 @@ from drivers.pdo_engine import PdoEngine, RxPdo
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoServer
 from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
 from drivers.unit_scaling import GAIN_SUBINDEX, DriveTwin, UnitScaling, UnitsError, wrap_int32
+from drivers.virtual_bus import FastVirtualBus
+
+#: Flags of a frame that is not a classic data frame with an 11-bit ID (the drive counts it
+#: malformed).
+_NOT_A_DATA_FRAME = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR
 
 _NS_PER_MS = 1_000_000
 #: Our manufacturer objects (drivers/eds/servo_drive.eds): 0x2000 firmware gains, 0x2001
@@ -404,8 +411,10 @@ class VirtualServoDrive:
         self._halted = False  # halted at standstill: statusword bit 10
         self._prev_position_target: int | None = None
         self._mf = MeasuringFunction(tick_ns, firmware.ticks_per_cycle)
-        self._dispatch: dict[int, Callable[[can.Message], bool]] = {}
+        self._dispatch: dict[int, Callable[[bytes | bytearray], bool]] = {}
         self._tx = can.Message(arbitration_id=0, is_extended_id=False, data=b"")
+        # On the in-process bus the frames go as records (drivers.frame_records).
+        self._fast_bus = bus if isinstance(bus, FastVirtualBus) else None
         self._cache_entries()
         self._install_hooks()
         self._apply_configuration()
@@ -599,8 +608,18 @@ class VirtualServoDrive:
             )
         self._now_ns = time_ns
         self._produce_heartbeat(time_ns)
-        recv = self.bus.recv
         timeout = wait_s
+        fast = self._fast_bus
+        if fast is not None and fast is self.bus:
+            recv_record = fast.recv_record
+            while True:
+                record = recv_record(timeout)
+                timeout = 0.0
+                if record is None:
+                    return False
+                if self._handle_record(record):
+                    return True
+        recv = self.bus.recv
         while True:
             msg = recv(timeout)
             timeout = 0.0
@@ -752,6 +771,10 @@ class VirtualServoDrive:
         self.counters.emcy_sent += 1
 
     def _send(self, can_id: int, data: bytes) -> None:
+        fast = self._fast_bus
+        if fast is not None and fast is self.bus:
+            fast.send_record(can_id, bytes(data), self._now_ns * 1e-9)
+            return
         # One reusable frame: every python-can backend copies or serialises the frame inside
         # send(), so refilling it saves building a Message (validation included) per TPDO.
         msg = self._tx
@@ -767,14 +790,26 @@ class VirtualServoDrive:
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             self.counters.malformed += 1
             return False
-        handler = self._dispatch.get(msg.arbitration_id)
+        return self._dispatch_data(msg.arbitration_id, msg.data)
+
+    def _handle_record(self, record: FrameRecord) -> bool:
+        """:meth:`_handle` of a frame that came as a record."""
+        can_id, data, _, flags = record
+        self.counters.frames += 1
+        if flags & _NOT_A_DATA_FRAME:
+            self.counters.malformed += 1
+            return False
+        return self._dispatch_data(can_id, data)
+
+    def _dispatch_data(self, can_id: int, data: bytes | bytearray) -> bool:
+        handler = self._dispatch.get(can_id)
         if handler is None:
             self.counters.unknown_cob_id += 1
             return False
-        return handler(msg)
+        return handler(data)
 
     def _rebuild_dispatch(self) -> None:
-        table: dict[int, Callable[[can.Message], bool]] = {
+        table: dict[int, Callable[[bytes | bytearray], bool]] = {
             NMT_COB_ID: self._on_nmt,
             SDO_RX_BASE + self.node_id: self._on_sdo,
             can_id_of(int(self.od.get(0x1005)) if (0x1005, 0) in self.od else 0x80):
@@ -787,11 +822,11 @@ class VirtualServoDrive:
             table[HEARTBEAT_BASE + node] = functools.partial(self._on_heartbeat, node)
         self._dispatch = table
 
-    def _on_nmt(self, msg: can.Message) -> bool:
+    def _on_nmt(self, data: bytes | bytearray) -> bool:
         self.counters.nmt_commands += 1
         before = self.nmt.state
         try:
-            command = self.nmt.on_command(msg.data)
+            command = self.nmt.on_command(data)
         except ProtocolError:
             self.counters.malformed += 1
             return False
@@ -872,27 +907,27 @@ class VirtualServoDrive:
         period_ns = value * 10**exponent if exponent >= 0 else None
         return period_ns == self.cycle_ns
 
-    def _on_sdo(self, msg: can.Message) -> bool:
+    def _on_sdo(self, data: bytes | bytearray) -> bool:
         self.counters.sdo_requests += 1
-        response = self.sdo.handle(msg.data)
+        response = self.sdo.handle(data)
         if response is not None:
             self._send(SDO_TX_BASE + self.node_id, response)
         return False
 
-    def _on_heartbeat(self, node: int, msg: can.Message) -> bool:
-        if len(msg.data) != 1:  # CiA 301 heartbeat: exactly the NMT state byte
+    def _on_heartbeat(self, node: int, data: bytes | bytearray) -> bool:
+        if len(data) != 1:  # CiA 301 heartbeat: exactly the NMT state byte
             self.counters.malformed += 1
             return False
         self.monitor.consumer.on_heartbeat(node, self._now_ns)
         return False
 
-    def _on_rpdo(self, pdo: RxPdo, msg: can.Message) -> bool:
+    def _on_rpdo(self, pdo: RxPdo, data: bytes | bytearray) -> bool:
         if self.nmt.state is not NmtState.OPERATIONAL:
             self.counters.rpdo_not_operational += 1
             return False
         monitor = self.monitor
         size = pdo.size
-        n = len(msg.data)
+        n = len(data)
         if n < size:
             self.counters.rpdo_too_short += 1
             if not monitor.has_error(EmcyCode.PDO_LENGTH):
@@ -903,11 +938,11 @@ class VirtualServoDrive:
         self.counters.rpdos += 1
         if monitor.has_error(EmcyCode.PDO_LENGTH):
             monitor.clear_error(EmcyCode.PDO_LENGTH)
-        if self.pdos.receive(pdo, msg.data) and self._e_controlword in pdo.entries:
+        if self.pdos.receive(pdo, data) and self._e_controlword in pdo.entries:
             self._process_controlword(int(self._e_controlword.value))
         return False
 
-    def _on_sync(self, msg: can.Message) -> bool:
+    def _on_sync(self, data: bytes | bytearray) -> bool:
         """One SYNC: TPDOs, targets, firmware command; True asks the master for a step.
 
         CiA 301 §7.2.5: a SYNC has no data, or one byte (the SYNC counter) when the
@@ -915,7 +950,7 @@ class VirtualServoDrive:
         1 byte on a drive without 0x1019 or with 0x1019 <= 1) is not a SYNC of this network:
         it is counted in ``counters.sync_bad_length`` and ignored (no plant step).
         """
-        n = len(msg.data)
+        n = len(data)
         if n and not (n == 1 and self._sync_counter_enabled()):
             self.counters.sync_bad_length += 1
             return False

@@ -27,10 +27,11 @@ from collections.abc import Callable, Sequence
 
 import can
 
-from cosim.cnc.cyclic import AxisActuals, CyclicAxis, sync_frame
+from cosim.cnc.cyclic import SYNC_COB_ID, AxisActuals, CyclicAxis, sync_frame
 from cosim.errors import CommissioningError
 from drivers.cia402 import State
 from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
+from drivers.virtual_bus import FastVirtualBus
 
 #: Below this speed an axis is at standstill (the stop after a fault or quick stop), m/s.
 STANDSTILL_M_S = 1e-4
@@ -98,6 +99,8 @@ class CncAxisNode:
         self._heartbeat = heartbeat_frame(node_id, NmtState.OPERATIONAL)
         self._next_heartbeat_ns = 0
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
+        # On the in-process bus the cyclic frames go as records (drivers.frame_records).
+        self._fast_bus = bus if isinstance(bus, FastVirtualBus) else None
         self._last_heartbeat_ns: dict[int, int] = {}
         self._now_ns = 0
         self.heartbeats_lost: list[int] = []
@@ -155,6 +158,9 @@ class CncAxisNode:
         else:
             targets = None  # each drive holds where it is
         send = self.bus.send
+        fast = self._fast_bus
+        if fast is not None and fast is not self.bus:
+            fast = None
         for i, ax in enumerate(self.axes):
             if targets is None:
                 target = ax.hold_target() if self.per_drive_hold else axis.hold_target()
@@ -167,14 +173,16 @@ class CncAxisNode:
                 continue
             cw = 0x0000 if self.fault_latched else ax.next_controlword(self.goal)
             try:
-                frame = ax.rpdo_frame(cw, target, timestamp_s=ts)
+                if fast is not None:
+                    fast.send_record(ax.rpdo_cob_id, ax.rpdo_data(cw, target), ts)
+                else:
+                    send(ax.rpdo_frame(cw, target, timestamp_s=ts))
                 self.targets[i] = target
                 if i == 0:
                     self.target = target
             except CommissioningError as err:
                 self.error = self.error or err
-                frame = ax.quick_stop_frame(timestamp_s=ts)
-            send(frame)
+                send(ax.quick_stop_frame(timestamp_s=ts))
         if self._queued:
             for msg in self._queued:
                 msg.timestamp = ts
@@ -187,25 +195,39 @@ class CncAxisNode:
         if self.stamp_tpdos_with_sync:
             for ax in self.axes:
                 ax.sync_time_s = ts
-        self._sync.timestamp = ts
-        send(self._sync)
+        if fast is not None:
+            fast.send_record(SYNC_COB_ID, b"", ts)
+        else:
+            self._sync.timestamp = ts
+            send(self._sync)
 
     def on_frame(self, msg: can.Message) -> bool:
         """Hand one received frame to the drive it belongs to; True when one took it."""
-        if msg.arbitration_id in self._heartbeat_cob_ids:
-            self._last_heartbeat_ns[msg.arbitration_id - HEARTBEAT_BASE] = self._now_ns
+        return self.on_data(msg.arbitration_id, msg.data, msg.timestamp)
+
+    def on_data(self, can_id: int, data: bytes | bytearray, timestamp_s: float) -> bool:
+        """:meth:`on_frame` of a frame given by its CAN-ID, payload and time (s)."""
+        if can_id in self._heartbeat_cob_ids:
+            self._last_heartbeat_ns[can_id - HEARTBEAT_BASE] = self._now_ns
         for ax in self.axes:
-            if ax.on_frame(msg):
+            if ax.on_data(can_id, data, timestamp_s):
                 return True
         return False
 
     def receive_cycle(self, time_ns: int) -> None:
         """Collect everything the drives sent; watch their heartbeats."""
-        recv = self.bus.recv
         self._now_ns = time_ns
-        on_frame = self.on_frame
-        while (msg := recv(0.0)) is not None:
-            on_frame(msg)
+        fast = self._fast_bus
+        if fast is not None and fast is self.bus:
+            recv_record = fast.recv_record
+            on_data = self.on_data
+            while (record := recv_record(0.0)) is not None:
+                on_data(record[0], record[1], record[2])
+        else:
+            recv = self.bus.recv
+            on_frame = self.on_frame
+            while (msg := recv(0.0)) is not None:
+                on_frame(msg)
         still = all(self._still(i, ax.actual) for i, ax in enumerate(self.axes))
         self._still_cycles = self._still_cycles + 1 if still else 0
         if self.heartbeat_timeout_ms:

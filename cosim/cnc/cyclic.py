@@ -48,7 +48,7 @@ from drivers.cia402 import (
     controlword_towards,
     decode_statusword,
 )
-from drivers.emcy import EMCY_BASE, EmcyMessage, parse_emcy
+from drivers.emcy import EMCY_BASE, EmcyMessage, parse_emcy_data
 from drivers.errors import ProtocolError
 from drivers.frames import data_frame
 from drivers.nmt import HEARTBEAT_BASE, NmtState
@@ -303,6 +303,17 @@ class CyclicAxis:
         cosim.errors.CommissioningError
             If ``target`` is NaN/Inf or out of range; the axis then latches a quick stop.
         """
+        return data_frame(self._rpdo_cob_id, self.rpdo_data(controlword, target), timestamp_s)
+
+    @property
+    def rpdo_cob_id(self) -> int:
+        """The CAN-ID of the RPDO :meth:`rpdo_frame` builds."""
+        return self._rpdo_cob_id
+
+    def rpdo_data(self, controlword: int, target: float) -> bytes:
+        """The payload of :meth:`rpdo_frame` (same checks, same quick-stop latch), for a
+        bus that takes frames as records (:meth:`~drivers.virtual_bus.FastVirtualBus.send_record`
+        at :attr:`rpdo_cob_id`)."""
         if self._quick_stop_reason is not None:
             controlword, target = CW_QUICK_STOP, self._last_target
         try:
@@ -317,7 +328,7 @@ class CyclicAxis:
         values = self._rpdo_values
         values[self._cw_slot] = controlword
         values[self._target_slot] = value
-        return data_frame(self._rpdo_cob_id, self._rpdo_codec.pack(*values), timestamp_s)
+        return self._rpdo_codec.pack(*values)
 
     def set_rpdo_object(self, index: int, subindex: int, value: int) -> None:
         """Set another object mapped in the RPDO (e.g. 0x60B1 velocity offset), in drive
@@ -418,39 +429,43 @@ class CyclicAxis:
         bool
             True when the frame belonged to this axis.
         """
-        cob_id = msg.arbitration_id
+        return self.on_data(msg.arbitration_id, msg.data, msg.timestamp)
+
+    def on_data(self, cob_id: int, data: bytes | bytearray, timestamp_s: float) -> bool:
+        """:meth:`on_frame` of a frame given by its CAN-ID, payload and time (s)."""
         decoder = self._tpdo.get(cob_id)
         if decoder is not None:
-            return self._on_tpdo(decoder, msg)
+            return self._on_tpdo(decoder, data, timestamp_s)
         if cob_id == self._emcy_cob_id:
             try:
-                self.emcy.append(parse_emcy(msg, self.node_id))
+                self.emcy.append(parse_emcy_data(cob_id, data, timestamp_s, self.node_id))
             except ProtocolError:
                 self.unknown_frames += 1
             return True
-        if cob_id == self._heartbeat_cob_id and len(msg.data) == 1:
+        if cob_id == self._heartbeat_cob_id and len(data) == 1:
             try:
-                self.nmt_state = NmtState(msg.data[0])
+                self.nmt_state = NmtState(data[0])
             except ValueError:
                 self.unknown_frames += 1
             return True
         if cob_id == self._sdo_tx_cob_id:
             try:
-                self.sdo_responses.append(parse_response(msg.data))
+                self.sdo_responses.append(parse_response(data))
             except ProtocolError:
                 self.unknown_frames += 1
             return True
         return False
 
-    def _on_tpdo(self, decoder: _TpdoDecoder, msg: can.Message) -> bool:
-        if len(msg.data) < decoder.codec.size:
+    def _on_tpdo(self, decoder: _TpdoDecoder, data: bytes | bytearray,
+                 timestamp_s: float) -> bool:
+        if len(data) < decoder.codec.size:
             self.unknown_frames += 1  # a short TPDO is ignored, as the drive does (CiA 301)
             return True
         actual = self.actual
-        for name, value in zip(decoder.fields, decoder.codec.unpack(msg.data), strict=True):
+        for name, value in zip(decoder.fields, decoder.codec.unpack(data), strict=True):
             if name is not None:
                 setattr(actual, name, value)
-        actual.time_s = msg.timestamp if self.sync_time_s is None else self.sync_time_s
+        actual.time_s = timestamp_s if self.sync_time_s is None else self.sync_time_s
         actual.tpdos_received += 1
         if actual.statusword is not None:
             try:
