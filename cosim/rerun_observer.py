@@ -42,6 +42,7 @@ from drivers.errors import ProtocolError
 if TYPE_CHECKING:
     from cosim.master import LockstepMaster
     from cosim.rerun_layouts import RecordingLayout
+    from drivers.frame_log import FrameLog
 
 #: Highest node id of an EMCY COB-ID (0x80 + node, CiA 301).
 _MAX_NODE = 0x7F
@@ -234,24 +235,46 @@ class RerunObserver:
         """Send the bus frames collected since the last call, then flush the file."""
         kept = self.bus.kept if self.bus is not None else None
         if kept is not None and len(kept):
-            payloads = kept.payloads()  # trims a frame an interruption cut short
-            new = list(zip(kept.timestamps, kept.ids, payloads, strict=True))
-            kept.clear()  # taken: the trace keeps no frame twice, however long the run
-            if new:
-                t = np.array([round(ts * 1e9) for ts, _, _ in new], dtype=np.int64)
-                # SDO frames sent by canopen between cycles carry no simulation time
-                # (timestamp 0); place them at the last cycle's time.
-                t = np.maximum.accumulate(np.maximum(t, self._last_frame_ns))
-                self._last_frame_ns = int(t[-1])
-                emcy = [emcy_text(i, d) for _, i, d in new]
-                levels = ["INFO" if e is None else e[1] for e in emcy]
-                self.recorder.text_log(
-                    BUS_FRAMES_ENTITY, t, [frame_text(i, d) for _, i, d in new], level=levels
-                )
-                hits = [k for k, e in enumerate(emcy) if e is not None]
-                if hits:
-                    self.recorder.text_log(
-                        EMCY_ENTITY, t[hits], [emcy[k][0] for k in hits],  # type: ignore[index]
-                        level=[levels[k] for k in hits],
-                    )
+            self._log_frames(kept)
         self.recorder.flush(blocking=blocking)
+
+    def _log_frames(self, kept: FrameLog) -> None:
+        """Log the frames of ``kept`` to the bus log (and its EMCY telegrams), then empty it.
+
+        The texts are :func:`frame_text`'s and the levels :func:`emcy_text`'s, formatted from
+        the log's arrays in one pass (a block holds some 16 000 frames).
+        """
+        kept.trim()  # a frame an interruption cut short is not logged
+        n = len(kept.ids)
+        if n == 0:
+            kept.clear()
+            return
+        # round(ts * 1e9) per frame, as NumPy does it (both round half to even)
+        t = np.rint(np.asarray(kept.timestamps, dtype=np.float64) * 1e9).astype(np.int64)
+        # SDO frames sent by canopen between cycles carry no simulation time (timestamp 0);
+        # place them at the last cycle's time.
+        t = np.maximum.accumulate(np.maximum(t, self._last_frame_ns))
+        self._last_frame_ns = int(t[-1])
+        ids = kept.ids
+        hex_all = kept.data.hex().upper()
+        heads = {i: f"{i:03X}#" for i in set(ids)}
+        texts: list[str] = []
+        start = 0
+        for k, end in enumerate(kept.ends):
+            texts.append(heads[ids[k]] + hex_all[2 * start:2 * end])
+            start = end
+        levels = ["INFO"] * n
+        hits: list[int] = []
+        emcy: list[str] = []
+        id_array = np.asarray(ids)
+        candidates = np.flatnonzero((id_array > EMCY_BASE) & (id_array <= EMCY_BASE + _MAX_NODE))
+        for k in candidates.tolist():
+            e = emcy_text(ids[k], kept.payload(k))
+            if e is not None:
+                hits.append(k)
+                emcy.append(e[0])
+                levels[k] = e[1]
+        kept.clear()  # taken: the trace keeps no frame twice, however long the run
+        self.recorder.text_log(BUS_FRAMES_ENTITY, t, texts, level=levels)
+        if hits:
+            self.recorder.text_log(EMCY_ENTITY, t[hits], emcy, level=[levels[k] for k in hits])
