@@ -101,3 +101,90 @@ def print_rows(title: str, sim_s: float, rows: list[tuple[str, float]]) -> None:
     for name, wall in rows:
         print(f"  {name:<62} {1e6 * wall / (sim_s * 1000):9.1f} {sim_s / wall:7.1f} "
               f"{wall / floor:8.2f}")
+
+
+def plant_fmu_calls(session: Any) -> list[tuple[str, str, list[int], list[Any]]]:
+    """The FMU calls one bus cycle of the session's plant makes, as it makes them: a list of
+    ``("set" | "get", fmi_type, value references, values)`` and ``("step", "", [], [h_ns])``,
+    recorded by wrapping the plant's :class:`cosim.fmu.FmuSlave` for one
+    :meth:`~cosim.plant.PlantStepper.step_cycle` (the values of a set are those of that
+    cycle)."""
+    plant = session.machine.plant
+    slave = plant.slave
+    calls: list[tuple[str, str, list[int], list[Any]]] = []
+    set_port, get_port, do_step = slave.set_port, slave.get_port, slave.do_step
+
+    def rec_set(port: Any) -> None:
+        calls.append(("set", port.fmi_type, list(port._vr), list(port.values)))
+        set_port(port)
+
+    def rec_get(port: Any) -> Any:
+        calls.append(("get", port.fmi_type, list(port._vr), []))
+        return get_port(port)
+
+    def rec_step(step_ns: int) -> None:
+        calls.append(("step", "", [], [step_ns]))
+        do_step(step_ns)
+
+    slave.set_port, slave.get_port, slave.do_step = rec_set, rec_get, rec_step
+    try:
+        plant.step_cycle()
+    finally:
+        del slave.set_port, slave.get_port, slave.do_step
+    return calls
+
+
+def bare_fmpy_s(session: Any, cycles: int) -> float:
+    """Wall seconds of ``cycles`` bus cycles of a bare fmpy loop making the same FMU calls
+    as the session's plant (:func:`plant_fmu_calls`), through fmpy's own
+    :class:`~fmpy.fmi2.FMU2Slave` wrappers, on a second instance of the same FMU with the
+    same parameter values (read from the running one before its initialization is
+    repeated)."""
+    from fmpy import extract
+    from fmpy.fmi2 import FMU2Slave
+
+    slave = session.machine.plant.slave
+    md = slave.model_description
+    calls = plant_fmu_calls(session)
+    params = [v for v in md.modelVariables if v.causality == "parameter"]
+    values = {v.name: slave.get(v.name) for v in params}
+    unzip = extract(str(slave.path))
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
+                    modelIdentifier=md.coSimulation.modelIdentifier)
+    setters = {"Real": fmu.setReal, "Integer": fmu.setInteger, "Boolean": fmu.setBoolean}
+    getters = {"Real": fmu.getReal, "Integer": fmu.getInteger, "Boolean": fmu.getBoolean}
+    try:
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        for v in params:
+            setters[v.type]([v.valueReference], [values[v.name]])
+        fmu.enterInitializationMode()
+        fmu.exitInitializationMode()
+        # the calls in their order; a step is (None, h_s)
+        plan: list[tuple[Any, Any]] = []
+        for kind, fmi_type, vrs, vals in calls:
+            if kind == "set":
+                plan.append((setters[fmi_type], (vrs, vals)))
+            elif kind == "get":
+                plan.append((getters[fmi_type], (vrs,)))
+            else:
+                plan.append((None, vals[0] * 1e-9))
+        walls = []
+        t = 0.0
+        for _ in range(REPEAT):
+            t0 = time.perf_counter()
+            for _ in range(cycles):
+                for fn, args in plan:
+                    if fn is None:
+                        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=args)
+                        t += args
+                    else:
+                        fn(*args)
+            walls.append(time.perf_counter() - t0)
+        return min(walls)
+    finally:
+        fmu.terminate()
+        fmu.freeInstance()
+        import shutil
+
+        shutil.rmtree(unzip, ignore_errors=True)

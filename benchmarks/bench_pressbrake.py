@@ -4,8 +4,9 @@ Printed, measured in one run:
 
 * the two hydraulic axis drives in CSP holding the ram (1 kHz SYNC, the axis controllers at
   8 kHz in C inside the plant FMU): the plant alone (the same FMU stepped with the commands
-  held), then the stack without observers (nothing on the bus), with every observer but
-  Rerun, and with every observer of ``cosim run``;
+  held), a bare fmpy loop making the same FMU calls, then the stack without observers
+  (nothing on the bus), with every observer but Rerun, and with every observer of ``cosim
+  run``;
 * ``cosim run pressbrake`` (the bending cycle and the plant-level FRF) with and without the
   Rerun recording.
 
@@ -22,7 +23,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_common import STACK_ROWS, plant_alone_s, print_rows, stack_s
+from bench_common import STACK_ROWS, bare_fmpy_s, plant_alone_s, print_rows, stack_s
 
 from cosim.commissioning.pressbrake import bring_up, drive_scenario
 from cosim.commissioning.session import CommissioningSession
@@ -42,7 +43,8 @@ def bench_hold(seconds: float, out: Path) -> list[tuple[str, float]]:
         hold = [ax.actual.position_m for ax in s.cnc.axes]
         s.cnc.program = lambda t_ns, actual: hold
         n = round(seconds * 1000)
-        rows = [("plant alone: FMU with both hydraulic axis controllers", plant_alone_s(s, n))]
+        rows = [("plant alone: FMU with both hydraulic axis controllers", plant_alone_s(s, n)),
+                ("bare fmpy loop, same FMU calls (no bus, no controller)", bare_fmpy_s(s, n))]
         rows += [(label, stack_s(s, n, key)) for key, label in STACK_ROWS]
         s.stop()
     return rows

@@ -4,9 +4,10 @@ Printed, measured in one run:
 
 * the two-drive axis in lockstep (two CiA 402 drives on the virtual bus, 1 kHz SYNC, both
   firmwares and the torque equalisation at 8 kHz in C inside the plant FMU, the CNC's
-  position loop on the scale): the plant alone (the same FMU stepped with the commands held),
-  then the stack without observers (nothing on the bus), with every observer but Rerun, and
-  with every observer of ``cosim run``;
+  position loop on the scale): the plant alone (the same FMU stepped with the commands
+  held), a bare fmpy loop making the same FMU calls, then the stack without observers
+  (nothing on the bus), with every observer but Rerun, and with every observer of ``cosim
+  run``;
 * the wall time of the paper's four-point Kp sweep (``cosim sweep rackpinion --param
   Kp=0.5,1,2.5,5``), serial and on the local cores.
 
@@ -27,7 +28,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_common import STACK_ROWS, plant_alone_s, print_rows, stack_s
+from bench_common import STACK_ROWS, bare_fmpy_s, plant_alone_s, print_rows, stack_s
 
 from cosim.commissioning.rackpinion import KV_UNIT_1_S, PositionHold, drive_scenario
 from cosim.commissioning.session import CommissioningSession
@@ -48,7 +49,8 @@ def bench_axis(seconds: float, out: Path) -> list[tuple[str, float]]:
         s.cnc.program = PositionHold(s.cnc.axis.actual.scale_position_m, KV_UNIT_1_S, s)
         n = round(seconds * 1000)
         rows = [("plant alone: FMU with both firmwares and the equalisation",
-                 plant_alone_s(s, n))]
+                 plant_alone_s(s, n)),
+                ("bare fmpy loop, same FMU calls (no bus, no controller)", bare_fmpy_s(s, n))]
         rows += [(label, stack_s(s, n, key)) for key, label in STACK_ROWS]
         s.stop()
     return rows
