@@ -450,6 +450,12 @@ def _plot(name: str, entities: Sequence[str], corner: Corner = "LeftTop",
     )
 
 
+def _states_share(axes: Sequence[str]) -> float:
+    """The row share of the drive-state timeline beside plots of share 3: room for one
+    lane (its label and bar) per drive."""
+    return max(1.0, 0.8 * len(axes))
+
+
 def _states_view(axes: Sequence[str]) -> rrb.StateTimelineView:
     return rrb.StateTimelineView(
         origin="/",
@@ -552,7 +558,8 @@ def _servo_overview(machine: str, axes: Sequence[str], position: str = "mm"
                    f"{machine}/limits/following_error_window_um"], "RightTop"),
         ))
     rows.append(_states_view(axes))
-    return rrb.Vertical(contents=rows, row_shares=[3] * len(axes) + [1], name="overview")
+    return rrb.Vertical(contents=rows, row_shares=[3] * len(axes) + [_states_share(axes)],
+                        name="overview")
 
 
 def _servo_axis_tab(machine: str, a: str, position: str = "mm") -> rrb.Grid:
@@ -902,7 +909,7 @@ def pressbrake_layout(
                       + [f"{lim}/following_error_window_um"], "RightTop"),
             ),
             _states_view(axes),
-            row_shares=[3, 3, 1],
+            row_shares=[3, 3, _states_share(axes)],
             name="overview",
         ),
         hydraulics,

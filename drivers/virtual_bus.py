@@ -237,23 +237,25 @@ class FastVirtualBus(VirtualBus):
         """Deliver ``msg`` to every other bus on the channel (and to this one when
         ``receive_own_messages``).
 
-        A fast bus gets a record of a classic data frame (an 11-bit data frame whose DLC is
-        its length), every other receiver its own copy of ``msg``; the sender may reuse
-        ``msg`` afterwards.
+        A classic data frame (an 11-bit data frame whose DLC is its length) goes as
+        :meth:`send_record` sends it: fast buses share a record of it. Any other frame
+        reaches every receiver as its own copy of ``msg``. The sender may reuse ``msg``
+        afterwards.
 
         Raises
         ------
         can.CanOperationError
             If the bus is closed or a bounded receive queue is full.
         """
+        if not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
+                or msg.is_fd) and msg.dlc == len(msg.data):
+            self.send_record(msg.arbitration_id, bytes(msg.data), msg.timestamp, timeout)
+            return
         if not self._open:
             self._check_if_open()
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         own = self.queue
         all_sent = True
-        record: FrameRecord | None = None
-        plain = not (msg.is_extended_id or msg.is_remote_frame or msg.is_error_frame
-                     or msg.is_fd) and msg.dlc == len(msg.data)
         for bus_queue in self.channel:
             if bus_queue is own and not self.receive_own_messages:
                 continue
@@ -261,30 +263,22 @@ class FastVirtualBus(VirtualBus):
             if isinstance(bus_queue, FrameTap):  # a recorder: the fields, not a copy
                 bus_queue.add(msg, timestamp, self.channel_id, is_rx)
                 continue
-            item: Any
-            if plain and isinstance(bus_queue, RecordQueue):
-                if not is_rx:
-                    item = (msg.arbitration_id, bytes(msg.data), timestamp, 0)
-                else:
-                    if record is None:
-                        record = (msg.arbitration_id, bytes(msg.data), timestamp, FLAG_RX)
-                    item = record
-            else:
-                item = copy_frame(msg, timestamp, self.channel_id, is_rx)
             try:
-                bus_queue.put(item, True, timeout)
+                bus_queue.put(copy_frame(msg, timestamp, self.channel_id, is_rx), True, timeout)
             except queue.Full:
                 all_sent = False
         if not all_sent:
             raise can.CanOperationError("Could not send message to one or more recipients")
 
-    def send_record(self, can_id: int, data: bytes, timestamp_s: float) -> None:
+    def send_record(self, can_id: int, data: bytes, timestamp_s: float,
+                    timeout: float | None = None) -> None:
         """Send a classic data frame: 11-bit ``can_id`` and ``data`` (up to 8 bytes), stamped
         ``timestamp_s`` (s) when the bus preserves timestamps.
 
         The same frame on the channel as :meth:`send` of the :class:`can.Message` with these
         fields: fast buses share one record of it, python-can's virtual buses each get a
-        :class:`can.Message`, a recorder its fields.
+        :class:`can.Message`, a recorder its fields. ``timeout`` (s) bounds the wait for
+        room in a bounded receive queue, as in :meth:`send`.
 
         Raises
         ------
@@ -311,7 +305,7 @@ class FastVirtualBus(VirtualBus):
             else:
                 item = data_frame(can_id, data, timestamp, channel_id, is_rx)
             try:
-                bus_queue.put(item, True, None)
+                bus_queue.put(item, True, timeout)
             except queue.Full:
                 all_sent = False
         if not all_sent:
