@@ -13,9 +13,10 @@ Printed, measured in one run:
   :func:`bench_common.nothing_listening`), with the per-cycle signal recorder alone (nothing
   on the bus either), with every observer but the Rerun recording (recorder, bus trace to
   bus.log, bus load meter), and with every observer of ``cosim run``;
-* a bare fmpy loop that makes the same FMU calls per cycle (set the firmware inputs, one
-  doStep of 1 ms, get the outputs and the traces) with fmpy's wrappers, and the overhead
-  ratio of the full stack over it.
+* a bare fmpy loop that makes the same FMU calls per cycle (those one plant cycle makes: set
+  the firmware inputs, one doStep of 1 ms, get the outputs and the traces) with fmpy's
+  wrappers (:func:`bench_common.bare_fmpy_s`), and the overhead ratio of the full stack over
+  it.
 
 The hot path runs compiled when ``cosim build-compiled`` built it (:mod:`drivers.compiled`);
 ``FEEDDRIVE_COMPILED=0`` measures the Python source. ``benchmarks/bench_all.py`` runs every
@@ -39,10 +40,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench_common import nothing_listening
+from bench_common import bare_fmpy_s, nothing_listening
 from bench_plant import bench_stepper
-from fmpy import extract, read_model_description
-from fmpy.fmi2 import FMU2Slave
 
 from cosim.commissioning.session import CommissioningSession
 from cosim.scenario import load_scenario
@@ -86,46 +85,20 @@ def bench_stack(path: str, seconds: float, observers: str, out: Path) -> float:
     return wall
 
 
-def bench_bare_fmpy(seconds: float) -> float:
-    """The same FMU calls per cycle through fmpy's wrappers; wall seconds."""
-    fmu_path = ensure_fmu("ballscrew")
-    md = read_model_description(str(fmu_path))
-    unzip = tempfile.mkdtemp(prefix="bench-fmpy-")
-    try:
-        extract(str(fmu_path), unzip)
-        fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip,
-                        modelIdentifier=md.coSimulation.modelIdentifier)
-        vr = {v.name: v.valueReference for v in md.modelVariables}
-        real_in = [vr[n] for n in ("fw_position_target", "fw_velocity_target",
-                                   "fw_torque_target", "fw_velocity_offset",
-                                   "fw_torque_offset")] + [vr[f"fw_exc_{k}"] for k in range(1, 9)]
-        int_in = [vr["fw_mode"], vr["fw_exc_point"]]
-        real_out = [vr[n] for n in ("theta_m", "omega_m", "x_table", "v_table", "a_table",
-                                    "x_scale", "torque")]
-        real_out += [vr[f"tr_{s}_{k}"] for s in ("torque", "omega_m", "v_table", "a_table")
-                     for k in range(1, 9)]
-        bool_out = [vr["fw_torque_limited"]]
-        fmu.instantiate()
-        fmu.setupExperiment(startTime=0.0)
-        fmu.setBoolean([vr["fw_enable"]], [True])
-        fmu.enterInitializationMode()
-        fmu.exitInitializationMode()
-        n = round(seconds * 1000)
-        zeros = [0.0] * len(real_in)
-        t0 = time.perf_counter()
-        for k in range(n):
-            zeros[1] = program(k * 1_000_000, None)
-            fmu.setReal(real_in, zeros)
-            fmu.setInteger(int_in, [9, 0])
-            fmu.doStep(currentCommunicationPoint=k * 1e-3, communicationStepSize=1e-3)
-            fmu.getReal(real_out)
-            fmu.getBoolean(bool_out)
-        wall = time.perf_counter() - t0
-        fmu.terminate()
-        fmu.freeInstance()
-        return wall
-    finally:
-        shutil.rmtree(unzip, ignore_errors=True)
+def bench_bare_fmpy(seconds: float, out: Path) -> float:
+    """Wall seconds of a bare fmpy loop making the FMU calls of one bus cycle of the CSV
+    closed loop (:func:`bench_common.bare_fmpy_s`, best of its runs)."""
+    sc = load_scenario("ballscrew", ['machine.firmware_path="fast"'])
+    s = CommissioningSession(sc, out, entity="/ballscrew/x", blueprint_images=[],
+                             total_sim_s=1.0, progress=False)
+    with s:
+        s.configure(OperationMode.CSV)
+        s.enable()
+        s.cnc.program = program
+        s.master.run_cycles(10)  # the firmware inputs of a running loop
+        wall = bare_fmpy_s(s, round(seconds * 1000))
+        s.stop()
+    return wall
 
 
 def main() -> None:
@@ -140,7 +113,7 @@ def main() -> None:
     out = Path(tempfile.mkdtemp(prefix="bench-ballscrew-"))
     try:
         best = args.repeat
-        bare = min(bench_bare_fmpy(sim) for _ in range(best))
+        bare = bench_bare_fmpy(sim, out / "bare")
         rows = [("plant alone: FMU + C firmware, PlantStepper (fast path)",
                  min(bench_stepper(ensure_fmu("ballscrew"), sim, python_path=False)
                      for _ in range(best))),

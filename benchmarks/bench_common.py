@@ -12,6 +12,7 @@ benchmark does not keep).
 from __future__ import annotations
 
 import contextlib
+import shutil
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -185,6 +186,4 @@ def bare_fmpy_s(session: Any, cycles: int) -> float:
     finally:
         fmu.terminate()
         fmu.freeInstance()
-        import shutil
-
         shutil.rmtree(unzip, ignore_errors=True)

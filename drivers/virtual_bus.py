@@ -199,14 +199,20 @@ class FastVirtualBus(VirtualBus):
         BusABC's timing loop, filter check and debug log: about 1 µs less per call.
         """
         if timeout == 0 and self._filters is None and self._open:
-            rx = self.queue
-            if rx.empty():  # the usual end of a poll: no exception raised and caught
-                return None
-            try:
-                return self._message(rx.get_nowait())
-            except queue.Empty:
-                return None
+            item = self._poll()
+            return None if item is None else self._message(item)
         return super().recv(timeout)
+
+    def _poll(self) -> Any:
+        """The next item of the receive queue without waiting, or None (queue items are
+        never None)."""
+        rx = self.queue
+        if rx.empty():  # the usual end of a poll: no exception raised and caught
+            return None
+        try:
+            return rx.get_nowait()
+        except queue.Empty:
+            return None
 
     def recv_record(self, timeout: float | None = None) -> FrameRecord | None:
         """Receive a frame as a :data:`~drivers.frame_records.FrameRecord`; ``timeout=0``
@@ -215,18 +221,13 @@ class FastVirtualBus(VirtualBus):
         The same frames in the same order as :meth:`recv` (filters and timeout alike); a
         frame from python-can's own virtual bus is turned into a record.
         """
+        item: Any
         if timeout == 0 and self._filters is None and self._open:
-            rx = self.queue
-            if rx.empty():
-                return None
-            try:
-                item: Any = rx.get_nowait()
-            except queue.Empty:
-                return None
+            item = self._poll()
         else:
             item = self.recv(timeout)
-            if item is None:
-                return None
+        if item is None:
+            return None
         if isinstance(item, tuple):
             record: FrameRecord = item
             return record
