@@ -10,7 +10,7 @@ import math
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import can
 import can.io.generic
@@ -22,7 +22,15 @@ from drivers.frame_pump import FramePump
 from drivers.virtual_bus import FrameTap
 
 if TYPE_CHECKING:
-    from cosim.master import LockstepMaster
+    from cosim.clock import TickClock
+
+
+class Clocked(Protocol):
+    """What an observer reads of its master: the simulation clock (any
+    :class:`cosim.master.CycleLoop`, or a test's stand-in; a protocol, so the compiled
+    module checks no class)."""
+
+    clock: TickClock
 
 _CHUNK = 4096
 
@@ -117,10 +125,10 @@ class SignalRecorder:
         """
         self._listeners.append(listener)
 
-    def on_start(self, master: LockstepMaster) -> None:
+    def on_start(self, master: Clocked) -> None:
         """Nothing to prepare."""
 
-    def on_cycle(self, master: LockstepMaster) -> None:
+    def on_cycle(self, master: Clocked) -> None:
         """Sample every getter."""
         self.record(master.clock.time_ns)
 
@@ -157,7 +165,7 @@ class SignalRecorder:
         for listener in self._listeners:
             listener(t, v)
 
-    def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
+    def on_stop(self, master: Clocked, error: BaseException | None) -> None:
         """Hand what the current block holds to the listeners (also after an error); the
         kept data stay available."""
         self.flush()
@@ -301,7 +309,7 @@ class BusTrace:
         self.drain_every = drain_every if self._tap is not None else 1
         self._cycles = 0
 
-    def on_start(self, master: LockstepMaster | None) -> None:
+    def on_start(self, master: Clocked | None) -> None:
         """Open the trace file."""
         if self.log_path is not None and self._logger is None:
             self.log_path.parent.mkdir(parents=True, exist_ok=True)
@@ -349,14 +357,14 @@ class BusTrace:
         tap = self._tap
         return self._pump.count + (tap.pending() if tap is not None else 0)
 
-    def on_cycle(self, master: LockstepMaster) -> None:
+    def on_cycle(self, master: Clocked) -> None:
         """Drain the sniffer every :attr:`drain_every` cycles."""
         self._cycles += 1
         if self._cycles >= self.drain_every:
             self._cycles = 0
             self.drain()
 
-    def on_stop(self, master: LockstepMaster | None, error: BaseException | None) -> None:
+    def on_stop(self, master: Clocked | None, error: BaseException | None) -> None:
         """Drain once more and close the trace file (also after an error).
 
         Raises
@@ -445,7 +453,7 @@ class Progress:
         self._count = 0
         self._shown_s = 0.0
 
-    def on_start(self, master: LockstepMaster) -> None:
+    def on_start(self, master: Clocked) -> None:
         """Open the bar."""
         if self.enabled and self._bar is None:
             from tqdm import tqdm
@@ -456,7 +464,7 @@ class Progress:
                 "[{elapsed}<{remaining}]",
             )
 
-    def on_cycle(self, master: LockstepMaster) -> None:
+    def on_cycle(self, master: Clocked) -> None:
         """Advance the bar now and then."""
         self._count += 1
         if self._bar is not None and self._count % self.every == 0:
@@ -464,7 +472,7 @@ class Progress:
             self._bar.update(now - self._shown_s)
             self._shown_s = now
 
-    def on_stop(self, master: LockstepMaster, error: BaseException | None) -> None:
+    def on_stop(self, master: Clocked, error: BaseException | None) -> None:
         """Close the bar."""
         if self._bar is not None:
             self._bar.close()

@@ -45,6 +45,7 @@ from cosim.clock import BUS_CYCLE_NS, DRIVE_TICK_NS, TickClock
 from cosim.errors import ScenarioError
 from cosim.firmware_channels import FmuFirmwareChannel
 from cosim.fmu import FmuSlave, RealPort
+from drivers.actuals import Actuals
 from drivers.errors import FirmwareError
 from drivers.firmware import PlantSignalNames, PythonFirmwareChannel
 from drivers.firmware_api import FirmwareChannel, FirmwareGains
@@ -194,6 +195,7 @@ class PlantStepper:
         if unknown:
             raise FirmwareError(f"gains given for unknown drive prefixes {sorted(unknown)}")
         self.slave = fmu if isinstance(fmu, FmuSlave) else FmuSlave(fmu)
+        self._drive_ports = drives
         try:
             self._initialize(drives, parameters or {}, start_ns)
             self._setup_ports(drives, disturbances, outputs)
@@ -349,6 +351,25 @@ class PlantStepper:
             self.slave.get_port(self._out_port)
             self._out_stale = False
         return self._out_port.values
+
+    def actual_source(self, name: str) -> tuple[Actuals, str] | None:
+        """Where a drive's firmware channel holds FMU output ``name`` after every cycle: its
+        :class:`~drivers.actuals.Actuals` and the attribute (``x_load_m``, ``v_load_m_s`` or
+        ``omega_m_rad_s``), or None.
+
+        Only the project's own channel (:class:`~cosim.firmware_channels.FmuFirmwareChannel`)
+        is asked: it reads exactly these outputs of its drive's ports right after the step, so
+        the value equals :attr:`outputs`'s without another FMU call.
+        """
+        for prefix, ports in self._drive_ports.items():
+            channel = self._channels.get(prefix)
+            if not isinstance(channel, FmuFirmwareChannel):
+                continue
+            for attribute, output in (("x_load_m", ports.x_load), ("v_load_m_s", ports.v_load),
+                                      ("omega_m_rad_s", ports.omega_m)):
+                if output == name:
+                    return channel.actual, attribute
+        return None
 
     def output_index(self, name: str) -> int:
         """Index of output ``name`` in :attr:`outputs`."""

@@ -60,6 +60,8 @@ MODULES = (
     "cosim.cnc.cyclic",
     "cosim.firmware_channels",
     "cosim.master",
+    "cosim.observers",
+    "cosim.session_sample",
 )
 #: Environment variable: ``auto`` (default), ``0`` (Python source) or ``1`` (compiled).
 ENV = "FEEDDRIVE_COMPILED"

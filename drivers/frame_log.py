@@ -127,6 +127,18 @@ class FrameLog:
         self.data += data
         self.ends.append(len(self.data))
 
+    def add_fields(self, can_id: int, data: bytes, timestamp_s: float, flags: int,
+                   channel: Any, dlc: int) -> None:
+        """Append a frame given by its fields: ``flags`` as :attr:`flags` (with
+        :data:`FLAG_RX` for a received frame), ``dlc`` as :attr:`dlcs`."""
+        self.timestamps.append(timestamp_s)
+        self.ids.append(can_id)
+        self.flags.append(flags)
+        self.dlcs.append(dlc)
+        self.channels.append(channel)
+        self.data += data
+        self.ends.append(len(self.data))
+
     def add_received(self, msg: can.Message) -> None:
         """Append a frame as :meth:`can.BusABC.recv` returned it."""
         self.add(msg, msg.timestamp, msg.channel, msg.is_rx)

@@ -14,7 +14,6 @@ cycle, so it is one of the modules :mod:`drivers.compiled` compiles.
 from __future__ import annotations
 
 import queue
-import threading
 import time
 from typing import Any
 
@@ -29,52 +28,77 @@ from drivers.frames import copy_frame, data_frame
 DEFAULT_VIRTUAL_CHANNEL = "cosim"
 
 class FrameTap:
-    """A receive queue on a virtual channel that records frames into a :class:`FrameLog`.
+    """A receive queue on a virtual channel that records frames for a trace.
 
     It stands in the channel's list of receive queues like any peer's queue, so every sender
-    on the channel delivers to it: :class:`FastVirtualBus` writes the frame's fields into
-    the log directly (no copy, no queue, :meth:`add`), python-can's own
-    :class:`~can.interfaces.virtual.VirtualBus` puts its copy (:meth:`put`). Nothing is ever
-    received from it: the reader :meth:`take` s the log, which a lock keeps whole when the
-    senders run in other threads (a machine served in real time).
+    on the channel delivers to it: :class:`FastVirtualBus` appends the frame record it
+    shares with the other receivers (:meth:`add_record`: one list append, no copy, no
+    queue), python-can's own :class:`~can.interfaces.virtual.VirtualBus` puts its copy
+    (:meth:`put`), whose fields are captured at once. Nothing is ever received from it: the
+    reader :meth:`take` s the frames as a :class:`FrameLog`, in arrival order.
+
+    Every frame is one list append of a whole tuple, so a frame is recorded whole or not at
+    all, and senders in other threads (a machine served in real time) need no lock: the
+    reader takes the frames recorded so far by slicing them off the front of the list, and a
+    frame appended meanwhile stays for the next :meth:`take` (list operations are atomic
+    under the GIL).
+
+    Parameters
+    ----------
+    channel : Hashable, optional
+        The channel the tap sits on: the channel of the records :meth:`add_record` takes.
     """
 
-    def __init__(self) -> None:
-        self._log = FrameLog()
+    def __init__(self, channel: Any = None) -> None:
+        self.channel = channel
+        # FrameRecord tuples (can_id, data, timestamp_s, flags) of this channel, and
+        # (can_id, data, timestamp_s, flags, channel, dlc) tuples of any other frame.
+        self._items: list[tuple[Any, ...]] = []
         self._spare: FrameLog | None = FrameLog()
-        self._lock = threading.Lock()
+
+    def add_record(self, record: FrameRecord) -> None:
+        """Record a classic data frame of a sender on :attr:`channel`, as a receiver gets
+        it (the record is shared, not copied: it cannot change)."""
+        self._items.append(record)
 
     def add(self, msg: can.Message, timestamp_s: float, channel: Any, is_rx: bool) -> None:
-        """Record ``msg`` as a receiver on ``channel`` gets it at ``timestamp_s`` (s)."""
-        with self._lock:
-            self._log.add(msg, timestamp_s, channel, is_rx)
+        """Record ``msg`` as a receiver on ``channel`` gets it at ``timestamp_s`` (s); its
+        fields are read now (the sender may reuse ``msg``)."""
+        self._items.append((msg.arbitration_id, bytes(msg.data), timestamp_s,
+                            frame_flags(msg, is_rx), channel, msg.dlc))
 
     def add_data(self, can_id: int, data: bytes, timestamp_s: float, channel: Any,
                  is_rx: bool) -> None:
         """Record a classic data frame as a receiver on ``channel`` gets it at
         ``timestamp_s`` (s)."""
-        with self._lock:
-            self._log.add_data(can_id, data, timestamp_s, channel, is_rx)
+        self._items.append((can_id, bytes(data), timestamp_s, FLAG_RX if is_rx else 0,
+                            channel, len(data)))
 
     def put(self, msg: can.Message, block: bool = True, timeout: float | None = None) -> None:
         """Record a peer's copy of a frame (its timestamp and channel as the peer set them)."""
         self.add(msg, msg.timestamp, msg.channel, True)
 
     def take(self) -> FrameLog:
-        """The frames recorded since the last call; hand the log back with :meth:`recycle`
-        once it is read (the tap records into another one meanwhile)."""
-        spare = self._spare if self._spare is not None else FrameLog()
-        with self._lock:
-            log = self._log
-            self._log = spare
+        """The frames recorded since the last call, in order; hand the log back with
+        :meth:`recycle` once it is read."""
+        items = self._items
+        n = len(items)
+        batch = items[:n]
+        del items[:n]  # a frame a sender appended after the slice stays for the next take
+        log = self._spare if self._spare is not None else FrameLog()
         self._spare = None
+        channel = self.channel
+        for item in batch:
+            if len(item) == 4:
+                data = item[1]
+                log.add_fields(item[0], data, item[2], item[3], channel, len(data))
+            else:
+                log.add_fields(item[0], item[1], item[2], item[3], item[4], item[5])
         return log
 
     def pending(self) -> int:
-        """Frames recorded and not yet taken (whole ones: each frame's end offset is its
-        last field written)."""
-        with self._lock:
-            return len(self._log.ends)
+        """Frames recorded and not yet taken."""
+        return len(self._items)
 
     def recycle(self, log: FrameLog) -> None:
         """Give a log :meth:`take` returned back, to be reused (it is emptied)."""
@@ -155,7 +179,7 @@ class FastVirtualBus(VirtualBus):
         already queued first. :meth:`recv` then returns None."""
         with channels_lock:
             old = self.queue
-            tap = FrameTap()
+            tap = FrameTap(self.channel_id)
             try:
                 self.channel[self.channel.index(old)] = tap  # type: ignore[call-overload]
             except ValueError:
@@ -298,7 +322,10 @@ class FastVirtualBus(VirtualBus):
                 continue
             is_rx = bus_queue is not own
             if isinstance(bus_queue, FrameTap):
-                bus_queue.add_data(can_id, data, timestamp, channel_id, is_rx)
+                if is_rx:
+                    bus_queue.add_record(record)
+                else:
+                    bus_queue.add_data(can_id, data, timestamp, channel_id, False)
                 continue
             item: Any
             if isinstance(bus_queue, RecordQueue):

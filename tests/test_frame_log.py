@@ -108,14 +108,18 @@ def test_the_in_process_bus_records_into_a_tap_what_a_queue_would_receive() -> N
             assert log.message(i).equals(want, timestamp_delta=0.0, check_channel=True,
                                          check_direction=True)
         assert plain.recv(0.0) is not None  # plain saw the sender's frames as ever
-        tap.recycle(log)  # handed back empty: the tap records into it after the next take
+        tap.recycle(log)  # handed back: emptied, and filled again by the next take
+        assert len(log) == 0
         sender.send(early)
         again = tap.take()
-        assert len(again) == 1 and len(log) == 0
+        assert again is log and len(again) == 1  # the new frame only
+        assert again.message(0).timestamp == 0.25 and again.ids == [0x080]
         tap.recycle(again)
-        sender.send(early)
+        assert tap.pending() == 0
         third = tap.take()
-        assert third is log and len(third) == 1  # two logs, taken in turn
+        assert third is log and len(third) == 0  # nothing sent since
+        not_recycled = tap.take()
+        assert not_recycled is not log and len(not_recycled) == 0
     finally:
         for b in (sender, queued, recorder, plain):
             b.shutdown()

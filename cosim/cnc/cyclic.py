@@ -245,6 +245,11 @@ class CyclicAxis:
         return self.config.node_id
 
     @property
+    def mode(self) -> OperationMode:
+        """The cyclic mode of the axis (its configuration's)."""
+        return self._mode
+
+    @property
     def quick_stop_latched(self) -> str | None:
         """Why the axis latched a quick stop (the refused target), or None."""
         return self._quick_stop_reason

@@ -36,7 +36,6 @@ from cosim.cnc.bringup import BringUpReport
 from cosim.cnc.bringup_outputs import BringUpOutputs
 from cosim.cnc.controller import CncController
 from cosim.cnc.drive_config import DriveConfig
-from cosim.cnc.position_loop import following_error
 from cosim.cnc.scenario_drives import cnc_node_for, drive_config_of
 from cosim.errors import CommissioningError, ScenarioError
 from cosim.machine import VirtualMachine
@@ -46,6 +45,13 @@ from cosim.rerun_conventions import EMCY_ENTITY
 from cosim.rerun_log import BUS_FRAMES_ENTITY, RerunRecorder
 from cosim.rerun_observer import RerunObserver
 from cosim.scenario import Scenario
+from cosim.session_sample import (
+    ACTUALS_ATTRIBUTE,
+    FROM_OUTPUTS,
+    AxisSignals,
+    PlantSignal,
+    SessionSample,
+)
 from drivers.bus import open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode, State
@@ -282,50 +288,28 @@ class CommissioningSession:
             p = axes[i].ports
             picks.append((i, *(plant.output_index(n) if n else -1
                                for n in (p.x_load, p.v_load, p.omega_m))))
-        csv = OperationMode.CSV
-        nan = math.nan
-        demand_at = self.demand_at
         names = list(self._signal_units())
         derived = [(d.fn, [names.index(n) for n in d.inputs]) for d in self.derived]
-        if len(picks) == 1 and not derived:  # one axis: the tight path, no loop per cycle
+        if len(picks) == 1 and not derived:
             _, i_x, i_v, i_w = picks[0]
             if min(i_x, i_v, i_w) < 0:
                 raise ScenarioError(f"axes[0] ({axes[0].name}): the recorded plant signals "
                                     "need the x_load, v_load and omega_m ports")
-            i0 = picks[0][0]
 
-            def sample_one() -> tuple[float, ...]:
-                a = cnc.axes[0].actual  # the axis object is replaced at each bring-up
-                outputs = plant.outputs  # read from the FMU once per cycle
-                f = demand_at.get(i0)
-                d = f(a.time_s) if f is not None else nan
-                x = a.feedback_position_m
-                v_cmd = cnc.target if cnc.axes[0].config.mode is csv else 0.0
-                return (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
-                        a.torque_Nm, float(a.statusword or 0), outputs[i_x], outputs[i_v],
-                        outputs[i_w])
+        def where(name: str | None, index: int) -> PlantSignal:
+            source = plant.actual_source(name) if name else None
+            if source is None:
+                return PlantSignal(FROM_OUTPUTS, index=index)
+            actual, attribute = source
+            kind = next(k for k, a in ACTUALS_ATTRIBUTE.items() if a == attribute)
+            return PlantSignal(kind, actual)
 
-            return SignalRecorder(names, sample_one)
-
-        def sample() -> tuple[float, ...]:
-            outputs = plant.outputs  # read from the FMU once per cycle
-            out: list[float] = []
-            for i, i_x, i_v, i_w in picks:
-                ax = cnc.axes[i]  # the axis objects are replaced at each bring-up
-                a = ax.actual
-                f = demand_at.get(i)
-                d = f(a.time_s) if f is not None else nan
-                x = a.feedback_position_m
-                v_cmd = cnc.targets[i] if ax.config.mode is csv else 0.0
-                out += (d, x, a.position_m, following_error(d, x), v_cmd, a.velocity_m_s,
-                        a.torque_Nm, float(a.statusword or 0),
-                        outputs[i_x] if i_x >= 0 else nan,
-                        outputs[i_v] if i_v >= 0 else nan, outputs[i_w] if i_w >= 0 else nan)
-            for fn, idx in derived:
-                out.append(fn(*(out[j] for j in idx)))
-            return tuple(out)
-
-        return SignalRecorder(list(self._signal_units()), sample)
+        signals = []
+        for i, i_x, i_v, i_w in picks:
+            p = axes[i].ports
+            signals.append(AxisSignals(i, where(p.x_load, i_x), where(p.v_load, i_v),
+                                       where(p.omega_m, i_w)))
+        return SignalRecorder(names, SessionSample(cnc, plant, signals, self.demand_at, derived))
 
     def step_done(self, what: str) -> None:
         """Note a completed step of the job (an experiment, the analysis): kept in
