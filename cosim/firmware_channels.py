@@ -22,7 +22,6 @@ from drivers.errors import FirmwareError
 from drivers.firmware import (
     ExcitationLatch,
     PlantSignalNames,
-    check_command,
     check_excitation,
     check_gains,
 )
@@ -34,6 +33,7 @@ from drivers.firmware_api import (
     FirmwareGains,
     FirmwareMode,
 )
+from drivers.firmware_command import check_command
 
 #: Trace slots the C firmware provides per doStep (fw_exc_1..16, tr_*_1..16); also the
 #: most drive ticks per bus cycle a fast-path channel takes.

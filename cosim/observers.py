@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+from array import array
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
@@ -67,6 +68,7 @@ class SignalRecorder:
         if decimate < 1:
             raise ValueError(f"decimate = {decimate} must be >= 1")
         self.names = list(names)
+        self._width = len(self.names)
         self._sample = sample
         self.decimate = decimate
         self.keep = keep
@@ -90,30 +92,24 @@ class SignalRecorder:
         self._blocks_v.append(self._bv)
         self._k = 0  # samples in the current block
         self._k_settled = 0  # of which written into its arrays
-        # The latest samples as they came, (t_ns, values) each, written into the block's
-        # arrays together (:meth:`_settle`): one NumPy call per hand-out, not one per cycle.
-        self._rows: list[tuple[int, tuple[float, ...]]] = []
+        # The latest samples as they came, their times and their values one after the
+        # other, written into the block's arrays together (:meth:`_settle`): one copy per
+        # hand-out, not a NumPy call per cycle.
+        self._pend_t = array("q")
+        self._pend_v = array("d")
 
     def _settle(self) -> None:
         """Write the samples held as rows into the current block's arrays (only those
         counted: a sample an interruption appended but did not count yet is dropped)."""
-        rows = self._rows
-        if not rows:
-            return
         k0, k = self._k_settled, self._k
-        taken = rows[:k - k0]
-        rows.clear()
+        m = k - k0
         self._k_settled = k
-        if not taken:
-            return
-        try:
-            self._bv[k0:k] = [v for _, v in taken]
-        except (TypeError, ValueError) as err:
-            bad = next((v for _, v in taken if len(v) != len(self.names)), None)
-            what = (f"{len(bad)} values for {len(self.names)} signals" if bad is not None
-                    else str(err))
-            raise CosimError(f"a signal sample does not fit the recorder: {what}") from err
-        self._bt[k0:k] = [t for t, _ in taken]
+        if m > 0:
+            w = self._width
+            self._bt[k0:k] = np.array(self._pend_t[:m], dtype=np.int64)
+            self._bv[k0:k] = np.array(self._pend_v[:m * w], dtype=np.float64).reshape(m, w)
+        del self._pend_t[:]
+        del self._pend_v[:]
 
     def add_listener(self, listener: Callable[[np.ndarray, np.ndarray], None]) -> None:
         """Call ``listener(t_ns, values)`` with every run of new samples, in order, once.
@@ -137,7 +133,22 @@ class SignalRecorder:
         self._count += 1
         if self._count % self.decimate:
             return
-        self._rows.append((time_ns, self._sample()))
+        values = self._sample()
+        w = self._width
+        if len(values) != w:
+            raise CosimError(f"a signal sample does not fit the recorder: {len(values)} values "
+                             f"for {w} signals")
+        m = self._k - self._k_settled
+        pend_t, pend_v = self._pend_t, self._pend_v
+        if len(pend_t) != m or len(pend_v) != m * w:  # an interrupted record: not counted
+            del pend_t[m:]
+            del pend_v[m * w:]
+        try:
+            pend_v.extend(values)
+        except (TypeError, OverflowError) as err:
+            del pend_v[m * w:]  # a value that is no number: the sample is not recorded
+            raise CosimError(f"a signal sample does not fit the recorder: {err}") from err
+        pend_t.append(time_ns)
         self._k = k = self._k + 1
         self._n += 1
         if k == _CHUNK:
@@ -148,7 +159,8 @@ class SignalRecorder:
                     self._new_block()
                 else:
                     self._k = self._k_settled = 0  # the one block is reused
-                    self._rows.clear()
+                    del self._pend_t[:]
+                    del self._pend_v[:]
                 self._k_out = 0
 
     def flush(self) -> None:
@@ -180,9 +192,7 @@ class SignalRecorder:
         j = self.names.index(name)
         if self._n == 0:
             return math.nan
-        pending = self._k - self._k_settled
-        if pending > 0:
-            return float(self._rows[pending - 1][1][j])
+        self._settle()
         if self._k:
             return float(self._bv[self._k - 1, j])
         full = self._blocks_v[-2] if self.keep else self._bv  # the block just completed

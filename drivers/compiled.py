@@ -41,6 +41,7 @@ MODULES = (
     "drivers.actuals",
     "drivers.bus_load_meter",
     "drivers.cia402",
+    "drivers.firmware_command",
     "drivers.frame_log",
     "drivers.frame_pump",
     "drivers.frames",

@@ -43,6 +43,7 @@ from drivers.firmware_api import (
     FirmwareGains,
     FirmwareMode,
 )
+from drivers.firmware_command import check_command
 from drivers.timebase import DRIVE_TICK_NS
 from fmus.firmware_templates import template_limits
 
@@ -54,7 +55,6 @@ _MODE_CSP = int(FirmwareMode.CSP)
 _MODE_CST = int(FirmwareMode.CST)
 _EXC_TORQUE = int(ExcitationPoint.TORQUE)
 _EXC_VELOCITY = int(ExcitationPoint.VELOCITY)
-_VALID_MODES = {int(m) for m in FirmwareMode}
 _VALID_POINTS = {int(p) for p in ExcitationPoint}
 
 #: FirmwareGains field -> member of the firmware template (``fmus/firmware_blocks.toml``).
@@ -95,48 +95,6 @@ def check_gains(gains: FirmwareGains) -> None:
     if (isinstance(counts, bool) or not isinstance(counts, int) or counts >= 2**31
             or not _LIMITS["encoder_counts"].admits(counts)):
         raise FirmwareError(f"encoder_counts = {counts!r} must be an integer in 1..2**31-1")
-
-
-def check_command(
-    mode: FirmwareMode | int,
-    position_target: float,
-    velocity_target: float,
-    torque_target_Nm: float,
-    velocity_offset: float,
-    torque_offset_Nm: float,
-) -> int:
-    """Validate one cycle's command (the arguments of
-    :meth:`drivers.firmware_api.FirmwareChannel.set_command`).
-
-    Returns
-    -------
-    int
-        The mode as its integer value.
-
-    Raises
-    ------
-    drivers.errors.FirmwareError
-        If the mode is not a :class:`~drivers.firmware_api.FirmwareMode` or a target is not
-        finite (the message names it; a finite overflow of their sum is accepted).
-    """
-    # int() of an IntEnum member is its value (cheaper than hashing the member itself)
-    value = int(mode) if isinstance(mode, int) and not isinstance(mode, bool) else None
-    if value not in _VALID_MODES:
-        raise FirmwareError(f"mode = {mode!r} is not a FirmwareMode (0, 8, 9, 10)")
-    values = (position_target, velocity_target, torque_target_Nm, velocity_offset,
-              torque_offset_Nm)  # fmt: skip
-    # one isfinite on the sum catches any NaN/inf (a NaN or inf term makes the sum
-    # non-finite); only then look for the culprit
-    if not math.isfinite(sum(values)):
-        for name, target in zip(_TARGET_NAMES, values):
-            if not math.isfinite(target):
-                raise FirmwareError(f"{name} = {target!r} must be finite")
-    assert value is not None
-    return value
-
-
-_TARGET_NAMES = ("position_target", "velocity_target", "torque_target_Nm", "velocity_offset",
-                 "torque_offset_Nm")  # fmt: skip
 
 
 def check_excitation(

@@ -128,6 +128,7 @@ import threading
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Final
 
 import can
 
@@ -186,6 +187,15 @@ from drivers.virtual_bus import FastVirtualBus
 #: Flags of a frame that is not a classic data frame with an 11-bit ID (the drive counts it
 #: malformed).
 _NOT_A_DATA_FRAME = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR
+#: 0x6060 values of the cyclic modes, as integer constants for the per-SYNC checks.
+_MODE_IP: Final = 7
+_MODE_CSP: Final = 8
+_MODE_CSV: Final = 9
+_MODE_CST: Final = 10
+if (_MODE_IP, _MODE_CSP, _MODE_CSV, _MODE_CST) != (  # pragma: no cover - a guard
+        OperationMode.INTERPOLATED_POSITION, OperationMode.CSP, OperationMode.CSV,
+        OperationMode.CST):
+    raise DriversError("the integer mode constants do not match drivers.cia402.OperationMode")
 
 _NS_PER_MS = 1_000_000
 #: Our manufacturer objects (drivers/eds/servo_drive.eds): 0x2000 firmware gains, 0x2001
@@ -1133,9 +1143,8 @@ class VirtualServoDrive:
         unit = units.position_unit
         velocity_offset = int(self._e_velocity_offset.value)
         torque_offset = int(self._e_torque_offset.value)
-        if mode == OperationMode.CSP or (mode == OperationMode.INTERPOLATED_POSITION
-                                         and self._has_ip):
-            ip = mode == OperationMode.INTERPOLATED_POSITION
+        if mode == _MODE_CSP or (mode == _MODE_IP and self._has_ip):
+            ip = mode == _MODE_IP
             previous = self._prev_position_target
             if ip and not int(self._e_controlword.value) & CW_ENABLE_IP_BIT:
                 # ip mode inactive: hold where the axis is (or where the records left it)
@@ -1161,15 +1170,14 @@ class VirtualServoDrive:
                     f"{speed:.0f} {unit}/s, above {self._max_speed_text()}",
                 )
             self._prev_position_target = target
+            # The firmware's reference at tick k is the interpolated target of tick k+1;
+            # with feed-forward that would run the axis one tick ahead of the demand.
+            # (set_command's arguments by position: mode, position, velocity, torque,
+            # velocity offset, torque offset; one call per cycle, no keyword parsing.)
             self.firmware.set_command(
-                FirmwareMode.CSP,
-                # The firmware's reference at tick k is the interpolated target of tick k+1;
-                # with feed-forward that would run the axis one tick ahead of the demand.
-                position_target=m_of_pu(target - feedforward * self._tick_s),
-                velocity_offset=m_of_pu(velocity_offset + feedforward),
-                torque_offset_Nm=torque_of(torque_offset),
-            )
-        elif mode == OperationMode.CSV:
+                FirmwareMode.CSP, m_of_pu(target - feedforward * self._tick_s), 0.0, 0.0,
+                m_of_pu(velocity_offset + feedforward), torque_of(torque_offset))
+        elif mode == _MODE_CSV:
             target = int(self._e_target_velocity.value)
             if abs(target + velocity_offset) > max_speed:
                 return self._target_fault(
@@ -1178,13 +1186,9 @@ class VirtualServoDrive:
                     f"{self._max_speed_text()}",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(
-                FirmwareMode.CSV,
-                velocity_target=m_of_pu(target),
-                velocity_offset=m_of_pu(velocity_offset),
-                torque_offset_Nm=torque_of(torque_offset),
-            )
-        elif mode == OperationMode.CST:
+            self.firmware.set_command(FirmwareMode.CSV, 0.0, m_of_pu(target), 0.0,
+                                      m_of_pu(velocity_offset), torque_of(torque_offset))
+        elif mode == _MODE_CST:
             target = int(self._e_target_torque.value)
             limit = int(self._e_max_torque.value)
             if self._has_max_torque and abs(target + torque_offset) > limit:
@@ -1193,11 +1197,8 @@ class VirtualServoDrive:
                     f"target torque {target} + offset {torque_offset} ‰ above 0x6072 = {limit} ‰",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(
-                FirmwareMode.CST,
-                torque_target_Nm=torque_of(target),
-                torque_offset_Nm=torque_of(torque_offset),
-            )
+            self.firmware.set_command(FirmwareMode.CST, 0.0, 0.0, torque_of(target), 0.0,
+                                      torque_of(torque_offset))
         else:
             # An SDO write of 0x6060 is range-checked; an RPDO that maps 0x6060 is not.
             if mode in [int(m) for m in self._supported_modes]:

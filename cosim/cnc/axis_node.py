@@ -228,7 +228,12 @@ class CncAxisNode:
             on_frame = self.on_frame
             while (msg := recv(0.0)) is not None:
                 on_frame(msg)
-        still = all(self._still(i, ax.actual) for i, ax in enumerate(self.axes))
+        still = True
+        axes = self.axes
+        for i in range(len(axes)):
+            if not self._still(i, axes[i].actual):
+                still = False
+                break
         self._still_cycles = self._still_cycles + 1 if still else 0
         if self.heartbeat_timeout_ms:
             self._watch_heartbeats(time_ns)

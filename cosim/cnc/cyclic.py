@@ -110,7 +110,8 @@ class AxisActuals:
 @dataclass
 class _TpdoDecoder:
     codec: PdoCodec
-    fields: tuple[str | None, ...]
+    fields: tuple[int, ...]  # the _FIELD_OF code of each mapped object (0: not decoded)
+    size: int = 0
 
 
 #: AxisActuals field of each TPDO-mappable object the CNC understands.
@@ -124,6 +125,10 @@ _FIELD_OF = {
     (0x603F, 0): "error_code",
     (0x6061, 0): "mode_display",
 }
+#: The code of each field in a decoder's ``fields`` (1..8; 0 is an object not decoded).
+_FIELD_CODE = {name: k + 1 for k, name in enumerate(_FIELD_OF.values())}
+_STATUSWORD, _POSITION, _VELOCITY, _TORQUE, _SCALE, _FOLLOWING_ERROR, _ERROR_CODE, _MODE = (
+    range(1, 9))
 
 
 class CyclicAxis:
@@ -200,8 +205,9 @@ class CyclicAxis:
         self._tpdo: dict[int, _TpdoDecoder] = {}
         for cob_id, mapping in zip(config.tpdo_cob_ids, config.tpdos, strict=True):
             codec = build_codec(mapping, type_of)
-            fields = tuple(_FIELD_OF.get((e[0], e[1])) for e in mapping)
-            self._tpdo[cob_id] = _TpdoDecoder(codec, fields)
+            fields = tuple(_FIELD_CODE.get(_FIELD_OF.get((e[0], e[1]), ""), 0)
+                           for e in mapping)
+            self._tpdo[cob_id] = _TpdoDecoder(codec, fields, codec.size)
         self._emcy_cob_id = EMCY_BASE + node
         self._heartbeat_cob_id = HEARTBEAT_BASE + node
         self._sdo_tx_cob_id = SDO_TX_BASE + node
@@ -211,6 +217,9 @@ class CyclicAxis:
         self._scale_m = units.scale_resolution_m
         self._permille_per_Nm = 1000.0 / units.rated_torque_Nm
         self._mode = config.mode
+        self._torque_target = config.mode is OperationMode.CST  # else a position/velocity
+        self._target_range = _INT16 if self._torque_target else _INT32
+        self._produces_heartbeat = self._has_heartbeat_producer()
         self.actual = AxisActuals()
         self.emcy: list[EmcyMessage] = []
         self.nmt_state: NmtState | None = None
@@ -227,6 +236,9 @@ class CyclicAxis:
     def produces_heartbeat(self) -> bool:
         """The drive can produce a heartbeat: its EDS has 0x1017, writable (the bring-up sets
         it) or with a producer time. A drive without one is not watched by the CNC."""
+        return self._produces_heartbeat
+
+    def _has_heartbeat_producer(self) -> bool:
         if (0x1017, 0) not in self._types:
             return False
         entry = self._types.entry(0x1017, 0)
@@ -272,10 +284,11 @@ class CyclicAxis:
                 f"axis node {self.node_id}: {self._mode.name} target {target!r} is not a finite "
                 "number; quick stop commanded"
             )
-        if self._mode is OperationMode.CST:
-            value, (low, high) = round(target * self._permille_per_Nm), _INT16
+        if self._torque_target:
+            value = round(target * self._permille_per_Nm)
         else:
-            value, (low, high) = round(target / self._m_per_pu), _INT32
+            value = round(target / self._m_per_pu)
+        low, high = self._target_range
         if not low <= value <= high:
             raise CommissioningError(
                 f"axis node {self.node_id}: {self._mode.name} target {target!r} is {value} in "
@@ -463,28 +476,47 @@ class CyclicAxis:
 
     def _on_tpdo(self, decoder: _TpdoDecoder, data: bytes | bytearray,
                  timestamp_s: float) -> bool:
-        if len(data) < decoder.codec.size:
+        if len(data) < decoder.size:
             self.unknown_frames += 1  # a short TPDO is ignored, as the drive does (CiA 301)
             return True
         actual = self.actual
-        for name, value in zip(decoder.fields, decoder.codec.unpack(data), strict=True):
-            if name is not None:
-                setattr(actual, name, value)
+        values = decoder.codec.unpack(data)
+        fields = decoder.fields
+        # Each mapped object into its field, and the SI value derived from it: the same
+        # values as deriving every field after each TPDO, as the fields not in this TPDO
+        # and their SI values are unchanged.
+        for k in range(len(fields)):
+            code = fields[k]
+            if code == 0:
+                continue
+            value = int(values[k])
+            if code == _STATUSWORD:
+                if value != actual.statusword:  # else the state decoded from it stands
+                    try:
+                        actual.state = decode_statusword(value)
+                    except ProtocolError:
+                        actual.state = None
+                actual.statusword = value
+            elif code == _POSITION:
+                actual.position_inc = value
+                actual.position_m = value * self._m_per_pu
+            elif code == _VELOCITY:
+                actual.velocity_inc_s = value
+                actual.velocity_m_s = value * self._m_per_pu
+            elif code == _TORQUE:
+                actual.torque_permille = value
+                actual.torque_Nm = value / self._permille_per_Nm
+            elif code == _SCALE:
+                actual.scale_inc = value
+                actual.scale_position_m = value * self._scale_m
+            elif code == _FOLLOWING_ERROR:
+                actual.following_error_inc = value
+            elif code == _ERROR_CODE:
+                actual.error_code = value
+            else:
+                actual.mode_display = value
         actual.time_s = timestamp_s if self.sync_time_s is None else self.sync_time_s
         actual.tpdos_received += 1
-        if actual.statusword is not None:
-            try:
-                actual.state = decode_statusword(actual.statusword)
-            except ProtocolError:
-                actual.state = None
-        if actual.position_inc is not None:
-            actual.position_m = actual.position_inc * self._m_per_pu
-        if actual.velocity_inc_s is not None:
-            actual.velocity_m_s = actual.velocity_inc_s * self._m_per_pu
-        if actual.torque_permille is not None:
-            actual.torque_Nm = actual.torque_permille / self._permille_per_Nm
-        if actual.scale_inc is not None:
-            actual.scale_position_m = actual.scale_inc * self._scale_m
         return True
 
     @property
