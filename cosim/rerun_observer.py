@@ -242,27 +242,29 @@ class RerunObserver:
         """Log the frames of ``kept`` to the bus log (and its EMCY telegrams), then empty it.
 
         The texts are :func:`frame_text`'s and the levels :func:`emcy_text`'s, formatted from
-        the log's arrays in one pass (a block holds some 16 000 frames).
+        the log's records in one pass (a block holds some 16 000 frames).
         """
-        kept.trim()  # a frame an interruption cut short is not logged
-        n = len(kept.ids)
+        items = kept.items
+        n = len(items)
         if n == 0:
-            kept.clear()
             return
         # round(ts * 1e9) per frame, as NumPy does it (both round half to even)
-        t = np.rint(np.asarray(kept.timestamps, dtype=np.float64) * 1e9).astype(np.int64)
+        t = np.rint(np.fromiter((item[2] for item in items), dtype=np.float64, count=n)
+                    * 1e9).astype(np.int64)
         # SDO frames sent by canopen between cycles carry no simulation time (timestamp 0);
         # place them at the last cycle's time.
         t = np.maximum.accumulate(np.maximum(t, self._last_frame_ns))
         self._last_frame_ns = int(t[-1])
-        ids = kept.ids
-        hex_all = kept.data.hex().upper()
-        heads = {i: f"{i:03X}#" for i in set(ids)}
+        heads: dict[int, str] = {}
         texts: list[str] = []
-        start = 0
-        for k, end in enumerate(kept.ends):
-            texts.append(heads[ids[k]] + hex_all[2 * start:2 * end])
-            start = end
+        ids: list[int] = []
+        for item in items:
+            can_id = item[0]
+            head = heads.get(can_id)
+            if head is None:
+                head = heads[can_id] = f"{can_id:03X}#"
+            texts.append(head + item[1].hex().upper())
+            ids.append(can_id)
         levels = ["INFO"] * n
         hits: list[int] = []
         emcy: list[str] = []

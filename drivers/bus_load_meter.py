@@ -131,16 +131,10 @@ class BusLoadMeter(can.Listener):
     def count_log(self, log: FrameLog) -> None:
         """Count every frame of ``log``, in order (the same as one
         :meth:`on_message_received` per frame)."""
-        log.trim()
-        start = 0
-        ends = log.ends
-        ids = log.ids
-        flags = log.flags
-        timestamps = log.timestamps
-        for i in range(len(ids)):
-            end = ends[i]
-            self._count(timestamps[i], ids[i], flags[i], end - start, None, log, i)
-            start = end
+        items = log.items
+        for i in range(len(items)):
+            item = items[i]
+            self._count(item[2], item[0], item[3], len(item[1]), None, log, i)
 
     def _count(self, t: float, can_id: int, flags: int, n_data: int,
                msg: can.Message | None, log: FrameLog | None = None, i: int = 0) -> None:

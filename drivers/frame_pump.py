@@ -54,8 +54,7 @@ class FramePump:
         OSError
             From the trace file; everything else has had the frames, and the log is empty.
         """
-        log.trim()  # a frame cut short by an interruption is not handed on
-        n = len(log.ids)
+        n = len(log)
         if n == 0:
             return 0
         self.count += n

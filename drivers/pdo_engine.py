@@ -306,8 +306,13 @@ class PdoEngine:
     @staticmethod
     def _apply(pdo: RxPdo, data: bytes) -> None:
         assert pdo.codec is not None
-        for entry, value in zip(pdo.entries, pdo.codec.unpack(data), strict=True):
-            entry.value = value
+        entries = pdo.entries
+        values = pdo.codec.unpack(data)
+        if len(values) != len(entries):  # pragma: no cover - the codec is the mapping's
+            raise PdoMappingError(f"RPDO {pdo.number}: {len(values)} values for "
+                                  f"{len(entries)} mapped objects")
+        for k in range(len(entries)):
+            entries[k].value = values[k]
 
     # ------------------------------------------------------------------ OD hooks
 

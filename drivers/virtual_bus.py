@@ -51,10 +51,9 @@ class FrameTap:
 
     def __init__(self, channel: Any = None) -> None:
         self.channel = channel
-        # FrameRecord tuples (can_id, data, timestamp_s, flags) of this channel, and
-        # (can_id, data, timestamp_s, flags, channel, dlc) tuples of any other frame.
+        # The frames as FrameLog.items holds them.
         self._items: list[tuple[Any, ...]] = []
-        self._spare: FrameLog | None = FrameLog()
+        self._spare: FrameLog | None = FrameLog(channel)
 
     def add_record(self, record: FrameRecord) -> None:
         """Record a classic data frame of a sender on :attr:`channel`, as a receiver gets
@@ -83,17 +82,11 @@ class FrameTap:
         :meth:`recycle` once it is read."""
         items = self._items
         n = len(items)
-        batch = items[:n]
-        del items[:n]  # a frame a sender appended after the slice stays for the next take
-        log = self._spare if self._spare is not None else FrameLog()
+        log = self._spare if self._spare is not None else FrameLog(self.channel)
         self._spare = None
-        channel = self.channel
-        for item in batch:
-            if len(item) == 4:
-                data = item[1]
-                log.add_fields(item[0], data, item[2], item[3], channel, len(data))
-            else:
-                log.add_fields(item[0], item[1], item[2], item[3], item[4], item[5])
+        log.channel = self.channel
+        log.items = items[:n]
+        del items[:n]  # a frame a sender appended after the slice stays for the next take
         return log
 
     def pending(self) -> int:
@@ -120,6 +113,94 @@ class FrameTap:
     def empty(self) -> bool:
         """True: the frames are taken with :meth:`take`."""
         return True
+
+
+class RecordPort:
+    """The frame-record side of one :class:`FastVirtualBus`: what its senders and receivers
+    touch every cycle, in one compiled object.
+
+    A node on the in-process bus sends and receives through its bus's port
+    (:attr:`FastVirtualBus.record_port`): a compiled object whose fields are read directly,
+    where each attribute of the bus itself (a python-can class) is a dictionary lookup. The
+    bus keeps the port's fields current (its receive queue, open state, filters and
+    options are properties that live here).
+
+    Parameters
+    ----------
+    bus : FastVirtualBus
+        The bus whose port this is (for the receives it cannot do alone: with a timeout or
+        with filters).
+    """
+
+    def __init__(self, bus: Any) -> None:
+        self.bus = bus
+        self.open = False
+        self.queue: Any = None
+        self.channel: list[Any] = []
+        self.channel_id: Any = None
+        self.filters: Any = None
+        self.preserve_timestamps = False
+        self.receive_own_messages = False
+
+    def send(self, can_id: int, data: bytes, timestamp_s: float,
+             timeout: float | None = None) -> None:
+        """:meth:`FastVirtualBus.send_record` (see there)."""
+        if not self.open:
+            self.bus._check_if_open()
+        timestamp = timestamp_s if self.preserve_timestamps else time.time()
+        own = self.queue
+        all_sent = True
+        record: FrameRecord = (can_id, data, timestamp, FLAG_RX)
+        for bus_queue in self.channel:
+            if bus_queue is own:
+                if not self.receive_own_messages:
+                    continue
+                is_rx = False
+            else:
+                is_rx = True
+            item: Any
+            if isinstance(bus_queue, RecordQueue):
+                item = record if is_rx else (can_id, data, timestamp, 0)
+            elif isinstance(bus_queue, FrameTap):
+                if is_rx:
+                    bus_queue.add_record(record)
+                else:
+                    bus_queue.add_data(can_id, data, timestamp, self.channel_id, False)
+                continue
+            else:
+                item = data_frame(can_id, data, timestamp, self.channel_id, is_rx)
+            try:
+                bus_queue.put(item, True, timeout)
+            except queue.Full:
+                all_sent = False
+        if not all_sent:
+            raise can.CanOperationError("Could not send message to one or more recipients")
+
+    def poll(self) -> Any:
+        """The next item of the receive queue without waiting, or None (queue items are
+        never None)."""
+        rx = self.queue
+        if rx.empty():  # the usual end of a poll: no exception raised and caught
+            return None
+        try:
+            return rx.get_nowait()
+        except queue.Empty:
+            return None
+
+    def recv(self, timeout: float | None = None) -> FrameRecord | None:
+        """:meth:`FastVirtualBus.recv_record` (see there)."""
+        item: Any
+        if timeout == 0 and self.filters is None and self.open:
+            item = self.poll()
+        else:
+            item = self.bus.recv(timeout)
+        if item is None:
+            return None
+        if isinstance(item, tuple):
+            record: FrameRecord = item
+            return record
+        msg: can.Message = item
+        return (msg.arbitration_id, bytes(msg.data), msg.timestamp, frame_flags(msg, msg.is_rx))
 
 
 class FastVirtualBus(VirtualBus):
@@ -156,7 +237,10 @@ class FastVirtualBus(VirtualBus):
     ) -> None:
         # VirtualBus.__init__ is not called: it would register a queue.Queue, and swapping it
         # afterwards could lose a frame a peer sends in between. The attributes set here are
-        # exactly those of VirtualBus (python-can 4.6.1), so its shutdown() works unchanged.
+        # exactly those of VirtualBus (python-can 4.6.1), so its shutdown() works unchanged;
+        # those a cycle reads live in the record port (properties below), made first since
+        # BusABC.__init__ sets the filters.
+        self.record_port = RecordPort(self)
         can.BusABC.__init__(
             self, channel=channel, receive_own_messages=receive_own_messages, **kwargs
         )
@@ -170,8 +254,57 @@ class FastVirtualBus(VirtualBus):
         rx = RecordQueue() if rx_queue_size == 0 else queue.Queue(rx_queue_size)
         with channels_lock:
             self.channel = channels.setdefault(self.channel_id, [])
-            self.queue = rx  # type: ignore[assignment]
+            self.record_port.channel = self.channel
+            self.record_port.channel_id = self.channel_id
+            self.queue = rx
             self.channel.append(self.queue)
+
+    # The attributes a cycle reads, kept in the record port (python-can's code sets and reads
+    # them as attributes of the bus: BusABC the filters, VirtualBus.shutdown the open state).
+
+    @property
+    def queue(self) -> Any:  # type: ignore[override]
+        """The receive queue (a :class:`~drivers.frame_records.RecordQueue`, a bounded
+        :class:`queue.Queue`, or the :class:`FrameTap` of a recording bus)."""
+        return self.record_port.queue
+
+    @queue.setter
+    def queue(self, value: Any) -> None:
+        self.record_port.queue = value
+
+    @property
+    def _open(self) -> bool:  # type: ignore[override]
+        return self.record_port.open
+
+    @_open.setter
+    def _open(self, value: bool) -> None:
+        self.record_port.open = value
+
+    @property
+    def _filters(self) -> Any:  # type: ignore[override]
+        return self.record_port.filters
+
+    @_filters.setter
+    def _filters(self, value: Any) -> None:
+        self.record_port.filters = value
+
+    @property
+    def preserve_timestamps(self) -> bool:  # type: ignore[override]
+        """Keep the sender's timestamps (simulation time in lockstep)."""
+        return self.record_port.preserve_timestamps
+
+    @preserve_timestamps.setter
+    def preserve_timestamps(self, value: bool) -> None:
+        self.record_port.preserve_timestamps = value
+
+    @property
+    def receive_own_messages(self) -> bool:  # type: ignore[override]
+        """Also deliver sent frames to this bus's own queue."""
+        return self.record_port.receive_own_messages
+
+    @receive_own_messages.setter
+    def receive_own_messages(self, value: bool) -> None:
+        self.record_port.receive_own_messages = value
 
     def record(self) -> FrameTap:
         """Make this bus a listen-only recorder: every frame on the channel from now on goes
@@ -228,35 +361,18 @@ class FastVirtualBus(VirtualBus):
         return super().recv(timeout)
 
     def _poll(self) -> Any:
-        """The next item of the receive queue without waiting, or None (queue items are
-        never None)."""
-        rx = self.queue
-        if rx.empty():  # the usual end of a poll: no exception raised and caught
-            return None
-        try:
-            return rx.get_nowait()
-        except queue.Empty:
-            return None
+        """The next item of the receive queue without waiting, or None."""
+        return self.record_port.poll()
 
     def recv_record(self, timeout: float | None = None) -> FrameRecord | None:
         """Receive a frame as a :data:`~drivers.frame_records.FrameRecord`; ``timeout=0``
         is the lockstep poll.
 
         The same frames in the same order as :meth:`recv` (filters and timeout alike); a
-        frame from python-can's own virtual bus is turned into a record.
+        frame from python-can's own virtual bus is turned into a record. A node that polls
+        every cycle calls :meth:`RecordPort.recv` of :attr:`record_port` directly.
         """
-        item: Any
-        if timeout == 0 and self._filters is None and self._open:
-            item = self._poll()
-        else:
-            item = self.recv(timeout)
-        if item is None:
-            return None
-        if isinstance(item, tuple):
-            record: FrameRecord = item
-            return record
-        msg: can.Message = item
-        return (msg.arbitration_id, bytes(msg.data), msg.timestamp, frame_flags(msg, msg.is_rx))
+        return self.record_port.recv(timeout)
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         """Deliver ``msg`` to every other bus on the channel (and to this one when
@@ -305,36 +421,12 @@ class FastVirtualBus(VirtualBus):
         :class:`can.Message`, a recorder its fields. ``timeout`` (s) bounds the wait for
         room in a bounded receive queue, as in :meth:`send`.
 
+        A node that sends every cycle calls :meth:`RecordPort.send` of :attr:`record_port`
+        directly.
+
         Raises
         ------
         can.CanOperationError
             If the bus is closed or a bounded receive queue is full.
         """
-        if not self._open:
-            self._check_if_open()
-        timestamp = timestamp_s if self.preserve_timestamps else time.time()
-        own = self.queue
-        all_sent = True
-        record: FrameRecord = (can_id, data, timestamp, FLAG_RX)
-        channel_id = self.channel_id
-        for bus_queue in self.channel:
-            if bus_queue is own and not self.receive_own_messages:
-                continue
-            is_rx = bus_queue is not own
-            if isinstance(bus_queue, FrameTap):
-                if is_rx:
-                    bus_queue.add_record(record)
-                else:
-                    bus_queue.add_data(can_id, data, timestamp, channel_id, False)
-                continue
-            item: Any
-            if isinstance(bus_queue, RecordQueue):
-                item = record if is_rx else (can_id, data, timestamp, 0)
-            else:
-                item = data_frame(can_id, data, timestamp, channel_id, is_rx)
-            try:
-                bus_queue.put(item, True, timeout)
-            except queue.Full:
-                all_sent = False
-        if not all_sent:
-            raise can.CanOperationError("Could not send message to one or more recipients")
+        self.record_port.send(can_id, data, timestamp_s, timeout)

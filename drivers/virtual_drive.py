@@ -182,7 +182,7 @@ from drivers.pdo_engine import PdoEngine, RxPdo
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoServer
 from drivers.timebase import BUS_CYCLE_NS, DRIVE_TICK_NS
 from drivers.unit_scaling import GAIN_SUBINDEX, DriveTwin, UnitScaling, UnitsError, wrap_int32
-from drivers.virtual_bus import FastVirtualBus
+from drivers.virtual_bus import FastVirtualBus, RecordPort
 
 #: Flags of a frame that is not a classic data frame with an 11-bit ID (the drive counts it
 #: malformed).
@@ -422,9 +422,13 @@ class VirtualServoDrive:
         self._prev_position_target: int | None = None
         self._mf = MeasuringFunction(tick_ns, firmware.ticks_per_cycle)
         self._dispatch: dict[int, Callable[[bytes | bytearray], bool]] = {}
+        self._sync_id = -1  # the SYNC's CAN-ID, handled before the table (-1: by the table)
+        self._rpdo_of: dict[int, RxPdo] = {}  # the RPDOs' CAN-IDs, handled before the table
         self._tx = can.Message(arbitration_id=0, is_extended_id=False, data=b"")
         # On the in-process bus the frames go as records (drivers.frame_records).
         self._fast_bus = bus if isinstance(bus, FastVirtualBus) else None
+        self._port: RecordPort | None = (bus.record_port if isinstance(bus, FastVirtualBus)
+                                         else None)
         self._cache_entries()
         self._install_hooks()
         self._apply_configuration()
@@ -619,11 +623,10 @@ class VirtualServoDrive:
         self._now_ns = time_ns
         self._produce_heartbeat(time_ns)
         timeout = wait_s
-        fast = self._fast_bus
-        if fast is not None and fast is self.bus:
-            recv_record = fast.recv_record
+        port = self._port
+        if port is not None and self._fast_bus is self.bus:
             while True:
-                record = recv_record(timeout)
+                record = port.recv(timeout)
                 timeout = 0.0
                 if record is None:
                     return False
@@ -781,9 +784,9 @@ class VirtualServoDrive:
         self.counters.emcy_sent += 1
 
     def _send(self, can_id: int, data: bytes) -> None:
-        fast = self._fast_bus
-        if fast is not None and fast is self.bus:
-            fast.send_record(can_id, bytes(data), self._now_ns * 1e-9)
+        port = self._port
+        if port is not None and self._fast_bus is self.bus:
+            port.send(can_id, bytes(data), self._now_ns * 1e-9)
             return
         # One reusable frame: every python-can backend copies or serialises the frame inside
         # send(), so refilling it saves building a Message (validation included) per TPDO.
@@ -812,6 +815,12 @@ class VirtualServoDrive:
         return self._dispatch_data(can_id, data)
 
     def _dispatch_data(self, can_id: int, data: bytes | bytearray) -> bool:
+        # The frames of every cycle first, called directly; the others by the table.
+        if can_id == self._sync_id:
+            return self._on_sync(data)
+        pdo = self._rpdo_of.get(can_id)
+        if pdo is not None:
+            return self._on_rpdo(pdo, data)
         handler = self._dispatch.get(can_id)
         if handler is None:
             self.counters.unknown_cob_id += 1
@@ -819,18 +828,26 @@ class VirtualServoDrive:
         return handler(data)
 
     def _rebuild_dispatch(self) -> None:
+        sync_id = can_id_of(int(self.od.get(0x1005)) if (0x1005, 0) in self.od else 0x80)
         table: dict[int, Callable[[bytes | bytearray], bool]] = {
             NMT_COB_ID: self._on_nmt,
             SDO_RX_BASE + self.node_id: self._on_sdo,
-            can_id_of(int(self.od.get(0x1005)) if (0x1005, 0) in self.od else 0x80):
-                self._on_sync,
+            sync_id: self._on_sync,
         }
+        rpdo_of: dict[int, RxPdo] = {}
         for pdo in self.pdos.rpdos:
             if pdo.valid:
                 table[pdo.can_id] = functools.partial(self._on_rpdo, pdo)
-        for node in self.monitor.consumer.monitored:
-            table[HEARTBEAT_BASE + node] = functools.partial(self._on_heartbeat, node)
+                rpdo_of[pdo.can_id] = pdo
+        heartbeats = {HEARTBEAT_BASE + node for node in self.monitor.consumer.monitored}
+        for cob_id in heartbeats:
+            table[cob_id] = functools.partial(self._on_heartbeat, cob_id - HEARTBEAT_BASE)
+            rpdo_of.pop(cob_id, None)
         self._dispatch = table
+        # The frames of every cycle skip the table, each with the handler the table has for
+        # it (a later entry of the table wins: heartbeats over RPDOs over the SYNC).
+        self._rpdo_of = rpdo_of
+        self._sync_id = -1 if sync_id in rpdo_of or sync_id in heartbeats else sync_id
 
     def _on_nmt(self, data: bytes | bytearray) -> bool:
         self.counters.nmt_commands += 1

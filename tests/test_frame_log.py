@@ -193,23 +193,34 @@ def test_a_tap_keeps_every_frame_whole_with_senders_in_other_threads() -> None:
     assert seen == n_threads * n_frames
 
 
-def test_a_frame_cut_short_by_an_interruption_is_dropped_whole() -> None:
-    """Ctrl-C between two fields of a frame (the Python source) leaves it in some lists
-    only: every consumer sees the whole frames before it, the same in every list."""
-    log = FrameLog()
-    for k in range(3):
-        log.add(can.Message(arbitration_id=0x181 + k, data=bytes([k] * 4),
-                            is_extended_id=False), 0.001 * k, "cosim", True)
-    log.timestamps.append(0.5)  # the fourth frame got its time and id, nothing else
-    log.ids.append(0x7FF)
-    log.data += b"\x01\x02"
-    assert len(log) == 3
-    kept = FrameLog()
-    kept.extend(log)
-    assert len(kept.ids) == len(kept.timestamps) == len(kept.payloads()) == 3
-    assert kept.payloads() == [bytes([k] * 4) for k in range(3)]
-    assert len(log.ids) == 3 and len(log.data) == 12  # trimmed in place
-    meter = BusLoadMeter(1_000_000)
-    log.timestamps.append(0.6)
-    meter.count_log(log)
-    assert meter.setup_frames == 3  # no SYNC yet: all three are bring-up frames
+def test_records_and_full_entries_read_back_alike_across_channels() -> None:
+    """A tap's log holds the senders' bare records (its channel implied) beside full entries
+    of other frames; merged into a log of another channel, every frame keeps its own
+    channel, and every reader sees the same frames in the same order."""
+    bus = FastVirtualBus("records-test", preserve_timestamps=True)
+    sender = FastVirtualBus("records-test", preserve_timestamps=True)
+    try:
+        tap = bus.record()
+        sender.send_record(0x181, b"\x01\x02", 0.001)  # a bare record
+        sender.send(can.Message(timestamp=0.002, arbitration_id=0x18FF50E5, data=b"\x03",
+                                is_extended_id=True))  # a full entry
+        sender.send_record(0x080, b"", 0.003)
+        log = tap.take()
+        assert [len(item) for item in log.items] == [4, 6, 4]
+        assert log.channels == ["records-test"] * 3
+        assert log.ids == [0x181, 0x18FF50E5, 0x080]
+        assert log.dlcs == [2, 1, 0] and log.payloads() == [b"\x01\x02", b"\x03", b""]
+        assert log.data == b"\x01\x02\x03" and log.ends == [2, 3, 3]
+        assert log.message(1).is_extended_id and log.message(0).channel == "records-test"
+        kept = FrameLog("elsewhere")
+        kept.add_data(0x701, b"\x05", 0.0, "elsewhere", True)
+        kept.extend(log)
+        assert kept.channels == ["elsewhere", *(["records-test"] * 3)]
+        assert kept.timestamps == [0.0, 0.001, 0.002, 0.003]
+        meter = BusLoadMeter(1_000_000)
+        meter.count_log(kept)
+        assert meter.setup_frames == 3 and meter.total_frames == 1  # the SYNC starts it
+        tap.recycle(log)
+    finally:
+        bus.shutdown()
+        sender.shutdown()

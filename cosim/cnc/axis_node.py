@@ -31,7 +31,7 @@ from cosim.cnc.cyclic import SYNC_COB_ID, AxisActuals, CyclicAxis, sync_frame
 from cosim.errors import CommissioningError
 from drivers.cia402 import State
 from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
-from drivers.virtual_bus import FastVirtualBus
+from drivers.virtual_bus import FastVirtualBus, RecordPort
 
 #: Below this speed an axis is at standstill (the stop after a fault or quick stop), m/s.
 STANDSTILL_M_S = 1e-4
@@ -101,6 +101,8 @@ class CncAxisNode:
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
         # On the in-process bus the cyclic frames go as records (drivers.frame_records).
         self._fast_bus = bus if isinstance(bus, FastVirtualBus) else None
+        self._port: RecordPort | None = (bus.record_port if isinstance(bus, FastVirtualBus)
+                                         else None)
         self._last_heartbeat_ns: dict[int, int] = {}
         self._now_ns = 0
         self.heartbeats_lost: list[int] = []
@@ -158,9 +160,7 @@ class CncAxisNode:
         else:
             targets = None  # each drive holds where it is
         send = self.bus.send
-        fast = self._fast_bus
-        if fast is not None and fast is not self.bus:
-            fast = None
+        fast = self._port if self._fast_bus is self.bus else None
         for i, ax in enumerate(self.axes):
             if targets is None:
                 target = ax.hold_target() if self.per_drive_hold else axis.hold_target()
@@ -174,7 +174,7 @@ class CncAxisNode:
             cw = 0x0000 if self.fault_latched else ax.next_controlword(self.goal)
             try:
                 if fast is not None:
-                    fast.send_record(ax.rpdo_cob_id, ax.rpdo_data(cw, target), ts)
+                    fast.send(ax.rpdo_cob_id, ax.rpdo_data(cw, target), ts)
                 else:
                     send(ax.rpdo_frame(cw, target, timestamp_s=ts))
                 self.targets[i] = target
@@ -196,7 +196,7 @@ class CncAxisNode:
             for ax in self.axes:
                 ax.sync_time_s = ts
         if fast is not None:
-            fast.send_record(SYNC_COB_ID, b"", ts)
+            fast.send(SYNC_COB_ID, b"", ts)
         else:
             self._sync.timestamp = ts
             send(self._sync)
@@ -217,12 +217,10 @@ class CncAxisNode:
     def receive_cycle(self, time_ns: int) -> None:
         """Collect everything the drives sent; watch their heartbeats."""
         self._now_ns = time_ns
-        fast = self._fast_bus
-        if fast is not None and fast is self.bus:
-            recv_record = fast.recv_record
-            on_data = self.on_data
-            while (record := recv_record(0.0)) is not None:
-                on_data(record[0], record[1], record[2])
+        port = self._port
+        if port is not None and self._fast_bus is self.bus:
+            while (record := port.recv(0.0)) is not None:
+                self.on_data(record[0], record[1], record[2])
         else:
             recv = self.bus.recv
             on_frame = self.on_frame
