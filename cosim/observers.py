@@ -9,7 +9,7 @@ from __future__ import annotations
 import math
 import os
 from array import array
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Protocol
 
@@ -62,7 +62,7 @@ class SignalRecorder:
     """
 
     def __init__(
-        self, names: list[str], sample: Callable[[], tuple[float, ...]], decimate: int = 1,
+        self, names: list[str], sample: Callable[[], Sequence[float]], decimate: int = 1,
         *, keep: bool = True,
     ) -> None:
         if decimate < 1:

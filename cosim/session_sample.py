@@ -141,9 +141,10 @@ class SessionSample:
         self._needs_outputs = any(s.needs_outputs for a in self.axes
                                   for s in (a.x_load, a.v_load, a.omega_m))
         self.width = 11 * len(self.axes) + len(self.derived)
+        self._csv = OperationMode.CSV
 
-    def __call__(self) -> tuple[float, ...]:
-        """The values of this cycle, one per signal name."""
+    def __call__(self) -> list[float]:
+        """The values of this cycle, one per signal name (a new list)."""
         cnc = self.cnc
         outputs: Any = self.plant.outputs if self._needs_outputs else None
         demand_at = self.demand_at
@@ -155,7 +156,7 @@ class SessionSample:
             f = demand_at.get(i)
             d = f(a.time_s) if f is not None else math.nan
             x = a.feedback_position_m
-            v_cmd = cnc.targets[i] if ax.mode is OperationMode.CSV else 0.0
+            v_cmd = cnc.targets[i] if ax.mode is self._csv else 0.0
             sw = a.statusword
             out.append(d)
             out.append(x)
@@ -170,7 +171,7 @@ class SessionSample:
             out.append(sig.omega_m.value(outputs))
         for fn, idx in self.derived:
             out.append(fn(*[out[j] for j in idx]))
-        return tuple(out)
+        return out
 
 
 __all__ = ["ACTUALS_ATTRIBUTE", "FROM_OUTPUTS", "OMEGA_M", "V_LOAD", "X_LOAD", "AxisSignals",

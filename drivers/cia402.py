@@ -336,6 +336,10 @@ class Cia402StateMachine:
         self.quick_stop_option_code = quick_stop_option_code
         self.last_controlword = 0
         self.history: list[int] = []  # numbers of all transitions taken
+        # The last controlword that took no transition, with the state and the quick stop
+        # option code it met: the same again takes none either (a drive gets the same
+        # controlword every SYNC), so it is not decoded again.
+        self._idle: tuple[int, State, int] | None = None
 
     def _take(self, trigger: Command | Event) -> tuple[int, ...]:
         row = _TABLE.get((self.state, trigger))
@@ -362,14 +366,22 @@ class Cia402StateMachine:
 
     def on_controlword(self, controlword: int) -> tuple[int, ...]:
         """Process a controlword; returns the transitions taken."""
+        idle = self._idle
+        if (idle is not None and idle[0] == controlword and controlword == self.last_controlword
+                and idle[1] is self.state and idle[2] == self.quick_stop_option_code):
+            return ()  # as before: no edge of bit 7, the same command in the same state
         rising_reset = bool(controlword & CW_FAULT_RESET_BIT) and not (
             self.last_controlword & CW_FAULT_RESET_BIT
         )
         self.last_controlword = controlword
+        taken: tuple[int, ...]
         if self.state is State.FAULT:
-            return self._take(Command.FAULT_RESET) if rising_reset else ()
-        command = decode_controlword(controlword)
-        return () if command is None else self._take(command)
+            taken = self._take(Command.FAULT_RESET) if rising_reset else ()
+        else:
+            command = decode_controlword(controlword)
+            taken = () if command is None else self._take(command)
+        self._idle = None if taken else (controlword, self.state, self.quick_stop_option_code)
+        return taken
 
     def on_event(self, event: Event) -> tuple[int, ...]:
         """Take the transition of a drive event (13 fault, 14 reaction done, 12 stop done)."""

@@ -666,9 +666,8 @@ class VirtualServoDrive:
         faults = self.monitor.supervise(
             actual, time_ns,
             operation_enabled=self.state_machine.state is State.OPERATION_ENABLED,
-            csp=mode in (OperationMode.CSP, OperationMode.INTERPOLATED_POSITION),
-            position_target=(self._prev_position_target
-                             if mode == OperationMode.INTERPOLATED_POSITION else None),
+            csp=mode == _MODE_CSP or mode == _MODE_IP,
+            position_target=self._prev_position_target if mode == _MODE_IP else None,
         )  # fmt: skip
         for fault in faults:
             self._fault(fault.code, fault.message, fault.manufacturer)
@@ -1026,12 +1025,12 @@ class VirtualServoDrive:
         if state is State.OPERATION_ENABLED and self._halted:
             extra |= SW_TARGET_REACHED  # halted at standstill (bit 8 of the controlword)
         elif state is State.OPERATION_ENABLED:
-            if int(self._e_mode.value) != OperationMode.INTERPOLATED_POSITION:
+            if int(self._e_mode.value) != _MODE_IP:
                 extra |= SW_DRIVE_FOLLOWS_COMMAND
             elif int(self._e_controlword.value) & CW_ENABLE_IP_BIT:
                 extra |= SW_IP_MODE_ACTIVE
             exceeded = self.monitor.following_error_exceeded
-            if exceeded and int(self._e_mode.value) == OperationMode.CSP:
+            if exceeded and int(self._e_mode.value) == _MODE_CSP:
                 extra |= SW_FOLLOWING_ERROR
         if actual.torque_limited and self.state_machine.power_enabled:
             extra |= SW_INTERNAL_LIMIT_ACTIVE
@@ -1154,8 +1153,6 @@ class VirtualServoDrive:
         mode = int(self._e_mode.value)
         self._e_mode_display.value = mode
         units = self.units
-        m_of_pu = units.m_of_pu
-        torque_of = units.torque_of_per_mille
         max_speed = units.max_speed_pu_s
         unit = units.position_unit
         velocity_offset = int(self._e_velocity_offset.value)
@@ -1192,8 +1189,9 @@ class VirtualServoDrive:
             # (set_command's arguments by position: mode, position, velocity, torque,
             # velocity offset, torque offset; one call per cycle, no keyword parsing.)
             self.firmware.set_command(
-                FirmwareMode.CSP, m_of_pu(target - feedforward * self._tick_s), 0.0, 0.0,
-                m_of_pu(velocity_offset + feedforward), torque_of(torque_offset))
+                FirmwareMode.CSP, units.m_of_pu(target - feedforward * self._tick_s), 0.0, 0.0,
+                units.m_of_pu(velocity_offset + feedforward),
+                units.torque_of_per_mille(torque_offset))
         elif mode == _MODE_CSV:
             target = int(self._e_target_velocity.value)
             if abs(target + velocity_offset) > max_speed:
@@ -1203,8 +1201,9 @@ class VirtualServoDrive:
                     f"{self._max_speed_text()}",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(FirmwareMode.CSV, 0.0, m_of_pu(target), 0.0,
-                                      m_of_pu(velocity_offset), torque_of(torque_offset))
+            self.firmware.set_command(FirmwareMode.CSV, 0.0, units.m_of_pu(target), 0.0,
+                                      units.m_of_pu(velocity_offset),
+                                      units.torque_of_per_mille(torque_offset))
         elif mode == _MODE_CST:
             target = int(self._e_target_torque.value)
             limit = int(self._e_max_torque.value)
@@ -1214,8 +1213,9 @@ class VirtualServoDrive:
                     f"target torque {target} + offset {torque_offset} ‰ above 0x6072 = {limit} ‰",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(FirmwareMode.CST, 0.0, 0.0, torque_of(target), 0.0,
-                                      torque_of(torque_offset))
+            self.firmware.set_command(FirmwareMode.CST, 0.0, 0.0,
+                                      units.torque_of_per_mille(target), 0.0,
+                                      units.torque_of_per_mille(torque_offset))
         else:
             # An SDO write of 0x6060 is range-checked; an RPDO that maps 0x6060 is not.
             if mode in [int(m) for m in self._supported_modes]:

@@ -4,8 +4,10 @@ chunks exactly as recorded."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from cosim.clock import TickClock
+from cosim.errors import CosimError
 from cosim.observers import _CHUNK, SignalRecorder
 
 
@@ -50,3 +52,29 @@ def test_decimation_records_every_nth_cycle() -> None:
         master.clock.advance_cycle()
         rec.on_cycle(master)  # type: ignore[arg-type]
     assert np.array_equal(rec.t_ns, np.array([3, 6, 9]) * 1_000_000)
+
+
+def test_a_sample_that_does_not_fit_is_refused_and_the_samples_before_it_stay() -> None:
+    """A sample with the wrong number of values, or a value that is no number, raises a
+    CosimError naming it; the recorder keeps every sample before it, aligned, and goes on
+    recording."""
+    master = _Master()
+    bad: list[tuple[object, ...]] = []
+
+    def sample() -> tuple[object, ...]:
+        return bad.pop() if bad else (1.0, 2.0)
+
+    rec = SignalRecorder(["/a", "/b"], sample)  # type: ignore[arg-type]
+    for _ in range(3):
+        master.clock.advance_cycle()
+        rec.on_cycle(master)  # type: ignore[arg-type]
+    for wrong, words in (((1.0,), "1 values for 2 signals"), ((5.0, "x"), "must be real")):
+        bad.append(wrong)
+        with pytest.raises(CosimError, match=f"does not fit the recorder: .*{words}"):
+            rec.record(master.clock.time_ns + 1)
+    assert rec.count == 3 and rec.last("/b") == 2.0
+    master.clock.advance_cycle()
+    rec.on_cycle(master)  # type: ignore[arg-type]
+    assert np.array_equal(rec.values("/a"), [1.0] * 4)
+    assert np.array_equal(rec.values("/b"), [2.0] * 4)
+    assert np.array_equal(rec.t_ns, np.arange(1, 5) * 1_000_000)
