@@ -63,6 +63,8 @@ from drivers.firmware_api import (
 )
 from drivers.hydraulic_firmware import MODE_OFF, MODE_PRESS
 
+_OFF, _CSP, _CSV, _CST = (int(m) for m in (FirmwareMode.OFF, FirmwareMode.CSP,
+                                             FirmwareMode.CSV, FirmwareMode.CST))
 #: Controller prefix -> the FMU's outputs of that side: encoder, position, velocity and the
 #: cylinder force pA·A_A − pB·A_B (also valid before the first step, unlike hy<i>_force).
 SIDE_OUTPUTS: dict[str, tuple[str, str, str, str]] = {
@@ -133,7 +135,13 @@ class HydraulicChannel(FirmwareChannel):
         self._actual = Actuals(theta_m_rad=math.nan, omega_m_rad_s=math.nan)
         self._trace = np.zeros((len(TRACE_SIGNALS), ticks_per_cycle))
         self._trace[1, :] = math.nan  # no motor velocity
-        self.valve_trace = np.zeros(ticks_per_cycle)
+        # The valve commands as the FMU's outputs hold them: read by each cycle's get.
+        self.valve_trace = self._out.values[4:]
+        self._out_buf = self._out.buffer  # ctypes indexing yields Python floats
+        self._flag_buf = self._flag.buffer
+        self._in_buf = self._in.buffer
+        self._mode_buf = self._mode_port.buffer
+        self._mode_written: int | None = None  # the controller mode the FMU holds
         self.force_limit_N = 1e9
         self.mode = FirmwareMode.OFF
         self.position_target_m = 0.0
@@ -173,26 +181,28 @@ class HydraulicChannel(FirmwareChannel):
         drivers.errors.FirmwareError
             For CST or an unknown mode, or a non-finite target (named).
         """
-        for name, value in (("position_target", position_target),
-                            ("velocity_target", velocity_target)):  # fmt: skip
-            if not math.isfinite(value):
-                raise FirmwareError(f"{self.prefix}{name} = {value!r} must be finite")
-        if mode == FirmwareMode.CSP:
+        if not (math.isfinite(position_target) and math.isfinite(velocity_target)):
+            for name, value in (("position_target", position_target),
+                                ("velocity_target", velocity_target)):  # fmt: skip
+                if not math.isfinite(value):
+                    raise FirmwareError(f"{self.prefix}{name} = {value!r} must be finite")
+        if mode == _CSP:
             self.position_target_m = float(position_target)
-        elif mode == FirmwareMode.CSV:
-            if self.mode not in (FirmwareMode.CSP, FirmwareMode.CSV):
+        elif mode == _CSV:
+            if self.mode != _CSP and self.mode != _CSV:
                 # entering the hold/ramp from OFF: start from where the ram is
                 self.position_target_m = self._actual.x_scale_m
             self.position_target_m += float(velocity_target) * self.cycle_s
-        elif mode == FirmwareMode.OFF:
+        elif mode == _OFF:
             pass
-        elif mode == FirmwareMode.CST:
+        elif mode == _CST:
             raise FirmwareError(
                 f"{self.prefix}: mode CST (0x6060 = 10) is not supported by a hydraulic axis"
             )
         else:
             raise FirmwareError(f"{self.prefix}: mode = {mode!r} is not a FirmwareMode")
-        self.mode = FirmwareMode(mode)
+        if mode is not self.mode:
+            self.mode = FirmwareMode(mode)
 
     def set_excitation(self, point: ExcitationPoint, samples: np.ndarray) -> None:
         """Only :data:`ExcitationPoint.NONE`: the hydraulic controller has no injection point.
@@ -215,37 +225,39 @@ class HydraulicChannel(FirmwareChannel):
     @property
     def trace(self) -> np.ndarray:
         """``(len(TRACE_SIGNALS), ticks_per_cycle)``: end-of-cycle force (N), NaN (no motor
-        velocity), v (m/s), 0."""
-        return self._trace
+        velocity), v (m/s), 0 (filled from the last cycle's actual values when read)."""
+        tr = self._trace
+        tr[0, :] = self._actual.torque_Nm
+        tr[2, :] = self._actual.v_load_m_s
+        return tr
 
     # ------------------------------------------------------------------ FastChannel
 
     def write_inputs(self) -> None:
-        """Write mode, target and force limit before the plant's ``doStep``."""
-        off = self.mode == FirmwareMode.OFF
-        self._mode_port.values[0] = MODE_OFF if off else MODE_PRESS
-        self._in.values[0] = self.position_target_m
-        self._in.values[1] = self.force_limit_N
-        self.slave.set_port(self._mode_port)
+        """Write mode (when it changed), target and force limit before the plant's
+        ``doStep``."""
+        controller_mode = MODE_OFF if self.mode == _OFF else MODE_PRESS
+        if controller_mode != self._mode_written:  # an FMU input keeps its value
+            self._mode_buf[0] = controller_mode
+            self.slave.set_port(self._mode_port)
+            self._mode_written = controller_mode
+        buf = self._in_buf
+        buf[0] = self.position_target_m
+        buf[1] = self.force_limit_N
         self.slave.set_port(self._in)
 
     def read_outputs(self) -> None:
         """Read the sensors, force, limit flag and valve trace after the ``doStep``."""
         self.slave.get_port(self._out)
         self.slave.get_port(self._flag)
-        o = self._out.values
-        self.valve_trace[:] = o[4:]
-        y_enc, y, v, force = float(o[0]), float(o[1]), float(o[2]), float(o[3])
+        o = self._out_buf
         a = self._actual
-        a.x_load_m = y
-        a.v_load_m_s = v
+        a.x_load_m = o[1]
+        a.v_load_m_s = o[2]
         a.a_load_m_s2 = 0.0
-        a.x_scale_m = y_enc
-        a.torque_Nm = force
-        a.torque_limited = bool(self._flag.values[0])
-        tr = self._trace
-        tr[0, :] = force
-        tr[2, :] = v
+        a.x_scale_m = o[0]
+        a.torque_Nm = o[3]
+        a.torque_limited = self._flag_buf[0] != 0
 
 
 def hydraulic_channel(
