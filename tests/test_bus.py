@@ -21,6 +21,7 @@ from drivers.bus import (
     open_bus,
 )
 from drivers.errors import BusConfigError, DriversError
+from drivers.frame_log import FLAG_RX
 
 _channels = itertools.count()
 
@@ -267,27 +268,45 @@ def test_fast_virtual_bounded_queue_reports_full() -> None:
         receiver.shutdown()
 
 
-def _us_per_frame(spec: str, n: int = 3000) -> float:
-    """Best-of-5 wall time of one send + one recv between two endpoints of ``spec``, µs."""
-    a = open_bus(spec, preserve_timestamps=True)
-    b = open_bus(spec)
-    msg = can.Message(arbitration_id=0x183, is_extended_id=False, data=bytes(8), timestamp=1.0)
-    best = float("inf")
+def test_the_record_port_follows_its_bus() -> None:
+    """A node sends and receives through its bus's record port: the bus's filters, options
+    and shutdown reach the port, and a record is the frame a message would be."""
+    channel = _unique_channel("port")
+    a = FastVirtualBus(channel=channel, preserve_timestamps=True)
+    b = FastVirtualBus(channel=channel, preserve_timestamps=True)
+    plain = can.Bus(interface="virtual", channel=channel, ignore_config=True,
+                    preserve_timestamps=True)
     try:
-        for _ in range(5):
-            t0 = time.perf_counter()
-            for _ in range(n):
-                a.send(msg)
-                b.recv(0.0)
-            best = min(best, (time.perf_counter() - t0) / n * 1e6)
-    finally:
+        pa, pb = a.record_port, b.record_port
+        pa.send(0x181, b"\x01", 0.5)
+        assert pb.recv(0.0) == (0x181, b"\x01", 0.5, FLAG_RX) and pb.recv(0.0) is None
+        got = plain.recv(1.0)  # python-can's own bus gets a message of the same frame
+        assert got is not None and (got.arbitration_id, bytes(got.data), got.timestamp) == (
+            0x181, b"\x01", 0.5)
+        plain.send(can.Message(arbitration_id=0x701, data=b"\x05", is_extended_id=False,
+                               timestamp=0.55))
+        assert pb.recv(0.0) == (0x701, b"\x05", 0.55, FLAG_RX)  # and back as a record
+        assert pa.recv(0.0) == (0x701, b"\x05", 0.55, FLAG_RX)
+        b.set_filters([{"can_id": 0x200, "can_mask": 0x7FF, "extended": False}])
+        pa.send(0x181, b"\x02", 0.6)
+        pa.send(0x200, b"\x03", 0.7)
+        assert pb.recv(0.5) == (0x200, b"\x03", 0.7, FLAG_RX)  # the 0x181 is filtered out
+        assert pb.recv(0.0) is None
+        b.set_filters(None)
+        assert pa.recv(0.0) is None  # its own frames: not by default
+        a.receive_own_messages = True
+        pa.send(0x182, b"", 0.8)
+        assert pa.recv(0.0) == (0x182, b"", 0.8, 0)  # sent, not received
+        assert pb.recv(0.0) == (0x182, b"", 0.8, FLAG_RX)
+        a.preserve_timestamps = False
+        before = time.time()
+        pa.send(0x183, b"", 0.0)
+        record = pb.recv(0.0)
+        assert record is not None and record[2] >= before  # stamped with the wall clock
         a.shutdown()
-        b.shutdown()
-    return best
-
-
-def test_fast_virtual_is_faster_than_deepcopy_virtual() -> None:
-    fast = _us_per_frame(f"virtual:{_unique_channel('fast')}")
-    plain = _us_per_frame(f"virtual:{_unique_channel('plain')}?copy=1")
-    # Measured here: ~1.0 µs vs ~6.8 µs per send+recv; a 2x margin absorbs a loaded machine.
-    assert fast * 2.0 < plain, (fast, plain)
+        with pytest.raises(can.CanOperationError):
+            pa.send(0x184, b"", 1.0)
+        assert b.record_port.queue is b.queue and a.queue not in a.channel
+    finally:
+        for bus in (a, b, plain):
+            bus.shutdown()

@@ -154,6 +154,26 @@ def test_fault_reset_needs_a_rising_edge_of_bit_7() -> None:
     assert sm.state is S.SWITCH_ON_DISABLED
 
 
+def test_a_repeated_controlword_is_processed_again_when_its_outcome_may_differ() -> None:
+    """A drive gets the same controlword every SYNC; one that took no transition is not
+    decoded again, unless the state or the quick stop option code changed since (then it
+    may take one), and never across a fault reset's edge."""
+    sm = machine_in(S.QUICK_STOP_ACTIVE, quick_stop_option_code=2)
+    for _ in range(3):
+        assert sm.on_controlword(ENABLE) == ()  # 16 refused with 0x605A = 2
+    sm.quick_stop_option_code = 6  # an SDO write of 0x605A
+    assert sm.on_controlword(ENABLE) == (16,)
+    assert sm.state is S.OPERATION_ENABLED
+    assert sm.on_controlword(ENABLE) == ()  # already there
+    sm.on_event(Event.FAULT)
+    assert sm.on_controlword(ENABLE) == ()  # in Fault reaction active: ignored
+    sm.on_event(Event.FAULT_REACTION_DONE)
+    assert sm.on_controlword(ENABLE) == ()  # in Fault: no reset edge
+    assert sm.on_controlword(FAULT_RESET) == (15,)
+    assert sm.on_controlword(SHUTDOWN) == (2,)
+    assert sm.history[-3:] == [14, 15, 2]
+
+
 @pytest.mark.parametrize(
     ("start", "controlword"),
     [
