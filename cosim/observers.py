@@ -11,7 +11,7 @@ import os
 from array import array
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING, Protocol
+from typing import TYPE_CHECKING, Final, Protocol
 
 import can
 import can.io.generic
@@ -33,7 +33,7 @@ class Clocked(Protocol):
 
     clock: TickClock
 
-_CHUNK = 4096
+_CHUNK: Final = 4096
 
 
 class SignalRecorder:

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, Final
 
 from cosim.cnc.axis_node import CncAxisNode
 from cosim.cnc.position_loop import following_error
@@ -43,9 +43,12 @@ from drivers.cia402 import OperationMode
 
 #: :class:`PlantSignal` kinds: an :class:`~drivers.actuals.Actuals` attribute, or the
 #: plant's outputs by index.
-X_LOAD, V_LOAD, OMEGA_M, FROM_OUTPUTS = 0, 1, 2, 3
+X_LOAD: Final = 0
+V_LOAD: Final = 1
+OMEGA_M: Final = 2
+FROM_OUTPUTS: Final = 3
 #: The :class:`~drivers.actuals.Actuals` attribute of each kind.
-ACTUALS_ATTRIBUTE = {X_LOAD: "x_load_m", V_LOAD: "v_load_m_s", OMEGA_M: "omega_m_rad_s"}
+ACTUALS_ATTRIBUTE: Final = {X_LOAD: "x_load_m", V_LOAD: "v_load_m_s", OMEGA_M: "omega_m_rad_s"}
 
 
 class PlantSignal:

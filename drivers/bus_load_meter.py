@@ -20,6 +20,7 @@ import math
 import warnings
 from collections import deque
 from dataclasses import dataclass
+from typing import Final
 
 import can
 
@@ -36,7 +37,7 @@ from drivers.frame_log import (
 from drivers.periodic_load import LOAD_WARNING_PERCENT, BusLoadWarning
 
 #: The flags that set a frame's wire time (with its data length).
-_FORMAT_FLAGS = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR | FLAG_FD | FLAG_BRS
+_FORMAT_FLAGS: Final = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR | FLAG_FD | FLAG_BRS
 
 
 @dataclass

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Final
 
 from drivers.errors import ProtocolError
 
@@ -47,14 +48,14 @@ STATUSWORD_CODING: dict[State, tuple[int, int]] = {
 }
 
 # Statusword bits besides the state coding (CiA 402-2 §8.4.2, 0x6041).
-SW_VOLTAGE_ENABLED = 1 << 4  # high voltage applied to the power stage
-SW_WARNING = 1 << 7
-SW_REMOTE = 1 << 9  # the controlword is processed (the drive is under bus control)
-SW_TARGET_REACHED = 1 << 10
-SW_INTERNAL_LIMIT_ACTIVE = 1 << 11
-SW_DRIVE_FOLLOWS_COMMAND = 1 << 12  # CSP/CSV/CST: target value is followed (bit 12)
-SW_IP_MODE_ACTIVE = 1 << 12  # interpolated position: the data records are followed (bit 12)
-SW_FOLLOWING_ERROR = 1 << 13  # CSP: following error (bit 13)
+SW_VOLTAGE_ENABLED: Final = 1 << 4  # high voltage applied to the power stage
+SW_WARNING: Final = 1 << 7
+SW_REMOTE: Final = 1 << 9  # the controlword is processed (the drive is under bus control)
+SW_TARGET_REACHED: Final = 1 << 10
+SW_INTERNAL_LIMIT_ACTIVE: Final = 1 << 11
+SW_DRIVE_FOLLOWS_COMMAND: Final = 1 << 12  # CSP/CSV/CST: target value is followed (bit 12)
+SW_IP_MODE_ACTIVE: Final = 1 << 12  # interpolated position: the data records are followed (bit 12)
+SW_FOLLOWING_ERROR: Final = 1 << 13  # CSP: following error (bit 13)
 
 
 class Command(enum.Enum):
@@ -93,19 +94,19 @@ CONTROLWORD_CODING: tuple[tuple[Command, int, int], ...] = (
 )
 
 #: Controlwords a master sends for each command.
-CW_SHUTDOWN = 0x0006
-CW_SWITCH_ON = 0x0007
-CW_DISABLE_OPERATION = 0x0007
-CW_ENABLE_OPERATION = 0x000F
-CW_DISABLE_VOLTAGE = 0x0000
-CW_QUICK_STOP = 0x0002
-CW_FAULT_RESET = 0x0080
+CW_SHUTDOWN: Final = 0x0006
+CW_SWITCH_ON: Final = 0x0007
+CW_DISABLE_OPERATION: Final = 0x0007
+CW_ENABLE_OPERATION: Final = 0x000F
+CW_DISABLE_VOLTAGE: Final = 0x0000
+CW_QUICK_STOP: Final = 0x0002
+CW_FAULT_RESET: Final = 0x0080
 #: Bit 7 of the controlword: fault reset on its rising edge.
-CW_FAULT_RESET_BIT = 0x0080
-CW_HALT_BIT = 0x0100  # halt: stop on the 0x605D ramp, hold while set (CiA 402 bit 8)
+CW_FAULT_RESET_BIT: Final = 0x0080
+CW_HALT_BIT: Final = 0x0100  # halt: stop on the 0x605D ramp, hold while set (CiA 402 bit 8)
 #: Interpolated position mode: enable ip mode (CiA 402 controlword bit 4, operation-mode
 #: specific): while set in Operation enabled the drive follows the data records 0x60C1.
-CW_ENABLE_IP_BIT = 0x0010
+CW_ENABLE_IP_BIT: Final = 0x0010
 
 
 @dataclass(frozen=True)
@@ -159,7 +160,7 @@ _TABLE: dict[tuple[State, Command | Event], Transition] = {
     (t.source, t.trigger): t for t in TRANSITIONS
 }
 #: Quick stop option codes (0x605A) that stay in Quick stop active (CiA 402-2 table 41).
-QUICK_STOP_STAY_CODES = frozenset({5, 6, 7, 8})
+QUICK_STOP_STAY_CODES: Final = frozenset({5, 6, 7, 8})
 #: States in which the power stage drives the motor.
 POWER_ENABLED_STATES = frozenset(
     {State.OPERATION_ENABLED, State.QUICK_STOP_ACTIVE, State.FAULT_REACTION_ACTIVE}
@@ -189,7 +190,7 @@ MODE_TARGET: dict[OperationMode, tuple[int, int]] = {
     OperationMode.INTERPOLATED_POSITION: (0x60C1, 1),  # interpolation data record, position
 }
 #: The modes of :data:`MODE_TARGET` whose target is a position.
-POSITION_MODES = frozenset({OperationMode.CSP, OperationMode.INTERPOLATED_POSITION})
+POSITION_MODES: Final = frozenset({OperationMode.CSP, OperationMode.INTERPOLATED_POSITION})
 #: Short names of the modes of :data:`MODE_TARGET` (``[cnc] mode``, ``--mode``).
 MODE_NAMES: dict[str, OperationMode] = {
     "CSV": OperationMode.CSV,

@@ -11,14 +11,15 @@ from __future__ import annotations
 import enum
 import struct
 from dataclasses import dataclass
+from typing import Final
 
 import can
 
 from drivers.errors import ProtocolError
 
 #: Function code of EMCY, COB-ID = 0x80 + node (predefined connection set).
-EMCY_BASE = 0x080
-_EMCY = struct.Struct("<HB5s")
+EMCY_BASE: Final = 0x080
+_EMCY: Final = struct.Struct("<HB5s")
 
 
 class EmcyCode(enum.IntEnum):

@@ -9,12 +9,15 @@ It runs once per drive and bus cycle, so :mod:`drivers.compiled` compiles it;
 from __future__ import annotations
 
 import math
+from typing import Final
 
 from drivers.errors import FirmwareError
 from drivers.firmware_api import FirmwareMode
 
+#: Bound once (the compiled module looks a name up per call).
+_isfinite: Final = math.isfinite
 #: The integer values of :class:`~drivers.firmware_api.FirmwareMode`.
-VALID_MODES = frozenset(int(m) for m in FirmwareMode)
+VALID_MODES: Final = frozenset(int(m) for m in FirmwareMode)
 #: The names of the targets, in the order of ``set_command``.
 TARGET_NAMES = ("position_target", "velocity_target", "torque_target_Nm", "velocity_offset",
                 "torque_offset_Nm")  # fmt: skip
@@ -50,7 +53,7 @@ def check_command(
     # one isfinite on the sum catches any NaN/inf (a NaN or inf term makes the sum
     # non-finite); only then look for the culprit
     total = position_target + velocity_target + torque_target_Nm + velocity_offset
-    if not math.isfinite(total + torque_offset_Nm):
+    if not _isfinite(total + torque_offset_Nm):
         values = (position_target, velocity_target, torque_target_Nm, velocity_offset,
                   torque_offset_Nm)  # fmt: skip
         for name, target in zip(TARGET_NAMES, values, strict=True):

@@ -24,27 +24,27 @@ from __future__ import annotations
 
 import locale
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import can
 from can.io.canutils import CAN_ERR_BUSERROR, CAN_ERR_FLAG, CANFD_BRS, CANFD_ESI
 
 #: :attr:`FrameLog.flags` bits.
-FLAG_EXTENDED = 1
-FLAG_REMOTE = 2
-FLAG_ERROR = 4
-FLAG_FD = 8
-FLAG_BRS = 16
-FLAG_ESI = 32
-FLAG_RX = 64
+FLAG_EXTENDED: Final = 1
+FLAG_REMOTE: Final = 2
+FLAG_ERROR: Final = 4
+FLAG_FD: Final = 8
+FLAG_BRS: Final = 16
+FLAG_ESI: Final = 32
+FLAG_RX: Final = 64
 
 _new_message = can.Message.__new__
 #: The ID column of an error frame (python-can's).
-_ERROR_ID = f"{CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}#"
+_ERROR_ID: Final = f"{CAN_ERR_FLAG | CAN_ERR_BUSERROR:08X}#"
 #: The flags whose frames :meth:`CandumpWriter._special` formats.
-_SPECIAL = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR | FLAG_FD
+_SPECIAL: Final = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR | FLAG_FD
 #: Stands for "no frame yet" where None is a frame's channel.
-_NO_CHANNEL = object()
+_NO_CHANNEL: Final = object()
 
 
 def frame_flags(msg: can.Message, is_rx: bool) -> int:

@@ -34,6 +34,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Final
 
 import can
 
@@ -44,9 +45,9 @@ from drivers.od import DataType, ObjectDictionary, OdEntry
 from drivers.pdo import can_id_of, cob_id_valid
 from drivers.unit_scaling import UnitScaling, clip_int16, wrap_int32
 
-_NS_PER_MS = 1_000_000
+_NS_PER_MS: Final = 1_000_000
 #: CiA 402 0x6065 value that switches following-error monitoring off.
-FOLLOWING_ERROR_OFF = 0xFFFFFFFF
+FOLLOWING_ERROR_OFF: Final = 0xFFFFFFFF
 
 
 @dataclass(frozen=True)

@@ -9,16 +9,17 @@ from __future__ import annotations
 
 import enum
 from dataclasses import dataclass
+from typing import Final
 
 import can
 
 from drivers.errors import ProtocolError
 
 #: COB-ID of NMT node control (CiA 301 §7.2.8.3.1).
-NMT_COB_ID = 0x000
+NMT_COB_ID: Final = 0x000
 #: Function code of NMT error control (boot-up and heartbeat), COB-ID = 0x700 + node.
-HEARTBEAT_BASE = 0x700
-_NS_PER_MS = 1_000_000
+HEARTBEAT_BASE: Final = 0x700
+_NS_PER_MS: Final = 1_000_000
 
 
 class NmtState(enum.IntEnum):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import struct
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import Final
 
 from drivers.od import (
     STRUCT_CHAR,
@@ -22,35 +23,35 @@ from drivers.od import (
 )
 
 #: Communication / mapping parameter base indices (CiA 301 §7.4.8).
-RPDO_COMM_BASE = 0x1400
-RPDO_MAP_BASE = 0x1600
-TPDO_COMM_BASE = 0x1800
-TPDO_MAP_BASE = 0x1A00
+RPDO_COMM_BASE: Final = 0x1400
+RPDO_MAP_BASE: Final = 0x1600
+TPDO_COMM_BASE: Final = 0x1800
+TPDO_MAP_BASE: Final = 0x1A00
 #: PDOs per direction this stack handles (the CiA 301 predefined connection set).
-PDO_COUNT = 4
+PDO_COUNT: Final = 4
 #: Mapping entries per PDO (sub-indices 1..8 of the mapping parameter).
-MAX_ENTRIES = 8
+MAX_ENTRIES: Final = 8
 #: Payload of a classic CAN frame, bits.
-MAX_PDO_BITS = 64
+MAX_PDO_BITS: Final = 64
 
 #: COB-ID bit 31: 1 = the PDO does not exist / is not valid (CiA 301 table 70).
-COB_ID_INVALID = 1 << 31
+COB_ID_INVALID: Final = 1 << 31
 #: COB-ID bit 30: 1 = no RTR allowed on this PDO.
-COB_ID_NO_RTR = 1 << 30
+COB_ID_NO_RTR: Final = 1 << 30
 #: COB-ID bit 29: 1 = 29-bit CAN-ID (CAN extended frame).
-COB_ID_EXTENDED = 1 << 29
+COB_ID_EXTENDED: Final = 1 << 29
 #: CAN-ID part of an 11-bit COB-ID.
-COB_ID_MASK_11 = 0x7FF
+COB_ID_MASK_11: Final = 0x7FF
 
 #: Transmission types (CiA 301 table 71).
-TRANSMISSION_SYNC_ACYCLIC = 0
-TRANSMISSION_SYNC_MAX = 240  # 1..240: every n-th SYNC
-TRANSMISSION_EVENT_MANUFACTURER = 254
-TRANSMISSION_EVENT_PROFILE = 255
+TRANSMISSION_SYNC_ACYCLIC: Final = 0
+TRANSMISSION_SYNC_MAX: Final = 240  # 1..240: every n-th SYNC
+TRANSMISSION_EVENT_MANUFACTURER: Final = 254
+TRANSMISSION_EVENT_PROFILE: Final = 255
 
 #: Predefined connection set (CiA 301 §7.3.5): function codes of RPDO1..4 / TPDO1..4.
-RPDO_FUNCTION_CODES = (0x200, 0x300, 0x400, 0x500)
-TPDO_FUNCTION_CODES = (0x180, 0x280, 0x380, 0x480)
+RPDO_FUNCTION_CODES: Final = (0x200, 0x300, 0x400, 0x500)
+TPDO_FUNCTION_CODES: Final = (0x180, 0x280, 0x380, 0x480)
 
 
 def default_rpdo_cob_id(number: int, node_id: int) -> int:

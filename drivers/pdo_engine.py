@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Final
 
 from drivers.nmt import NmtState
 from drivers.od import (
@@ -62,7 +63,7 @@ from drivers.pdo import (
 )
 
 #: PDOs per direction CiA 301 allows (0x1400..0x15FF, 0x1800..0x19FF).
-MAX_PDOS = 512
+MAX_PDOS: Final = 512
 
 
 @dataclass
@@ -400,7 +401,7 @@ class PdoEngine:
 
 #: TPDO transmission types sent when their data change (CiA 301 table 71: 0 synchronous
 #: acyclic, 254/255 event-driven).
-_ON_CHANGE = frozenset({TRANSMISSION_SYNC_ACYCLIC, TRANSMISSION_EVENT_MANUFACTURER,
+_ON_CHANGE: Final = frozenset({TRANSMISSION_SYNC_ACYCLIC, TRANSMISSION_EVENT_MANUFACTURER,
                         TRANSMISSION_EVENT_PROFILE})
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 import enum
 import struct
 from dataclasses import dataclass
+from typing import Final
 
 from drivers.errors import ProtocolError
 from drivers.od import (
@@ -39,26 +40,26 @@ __all__ = [
 ]
 
 #: Client -> server COB-ID base (0x600 + node) and server -> client (0x580 + node).
-SDO_RX_BASE = 0x600
-SDO_TX_BASE = 0x580
+SDO_RX_BASE: Final = 0x600
+SDO_TX_BASE: Final = 0x580
 
-_MUX = struct.Struct("<BHB")
-_MUX_U32 = struct.Struct("<BHBI")
+_MUX: Final = struct.Struct("<BHB")
+_MUX_U32: Final = struct.Struct("<BHBI")
 
 # Command specifiers in bits 7..5 of byte 0 (CiA 301 §7.2.4.3.3..).
-_CCS_DOWNLOAD_SEGMENT = 0
-_CCS_INITIATE_DOWNLOAD = 1
-_CCS_INITIATE_UPLOAD = 2
-_CCS_UPLOAD_SEGMENT = 3
-_CS_ABORT = 4
-_SCS_UPLOAD_SEGMENT = 0
-_SCS_DOWNLOAD_SEGMENT = 1
-_SCS_INITIATE_UPLOAD = 2
-_SCS_INITIATE_DOWNLOAD = 3
-_EXPEDITED = 0x02
-_SIZE_SET = 0x01
-_TOGGLE = 0x10
-_LAST_SEGMENT = 0x01
+_CCS_DOWNLOAD_SEGMENT: Final = 0
+_CCS_INITIATE_DOWNLOAD: Final = 1
+_CCS_INITIATE_UPLOAD: Final = 2
+_CCS_UPLOAD_SEGMENT: Final = 3
+_CS_ABORT: Final = 4
+_SCS_UPLOAD_SEGMENT: Final = 0
+_SCS_DOWNLOAD_SEGMENT: Final = 1
+_SCS_INITIATE_UPLOAD: Final = 2
+_SCS_INITIATE_DOWNLOAD: Final = 3
+_EXPEDITED: Final = 0x02
+_SIZE_SET: Final = 0x01
+_TOGGLE: Final = 0x10
+_LAST_SEGMENT: Final = 0x01
 
 
 def abort_frame(index: int, subindex: int, code: int) -> bytes:
@@ -178,7 +179,7 @@ def parse_response(frame: bytes | bytearray) -> SdoResponse:
 
 
 #: Longest segmented download buffered for an object without a fixed size, bytes.
-MAX_DOWNLOAD_BYTES = 64 * 1024
+MAX_DOWNLOAD_BYTES: Final = 64 * 1024
 
 
 @dataclass

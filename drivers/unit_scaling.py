@@ -54,14 +54,17 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from fractions import Fraction
+from typing import Final
 
 from drivers.errors import DriversError
 from drivers.firmware_api import Actuals, FirmwareGains
 from drivers.od import ObjectDictionary, Value, ValueRangeError
 
-TWO_PI = 2.0 * math.pi
-_INT32_WRAP = 1 << 32
-_INT32_HALF = 1 << 31
+#: Bound once (the compiled module looks a builtin up per call).
+_round: Final = round
+TWO_PI: Final = 2.0 * math.pi
+_INT32_WRAP: Final = 1 << 32
+_INT32_HALF: Final = 1 << 31
 
 #: CiA 402 objects the unit rules read, (index, sub-index): encoder resolution 0x608F, gear
 #: ratio 0x6091, feed constant 0x6092, motor rated torque 0x6076.
@@ -497,16 +500,16 @@ class UnitScaling:
     def velocity_pu_s(self, actual: Actuals) -> int:
         """Velocity feedback, position units/s (not wrapped)."""
         if self.linear_axis:
-            return round(actual.v_load_m_s / self.m_per_pu)
-        return round(actual.omega_m_rad_s * self._pu_per_rad)
+            return _round(actual.v_load_m_s / self.m_per_pu)
+        return _round(actual.omega_m_rad_s * self._pu_per_rad)
 
     def torque_per_mille(self, torque_Nm: float) -> int:
         """Torque in ‰ of the rated torque, saturated to INTEGER16 (0x6077)."""
-        return clip_int16(round(torque_Nm / self.rated_Nm * 1000.0))
+        return clip_int16(_round(torque_Nm / self.rated_Nm * 1000.0))
 
     def scale_inc(self, actual: Actuals) -> int:
         """Linear-scale reading in scale increments (not wrapped; 0x60E4.1)."""
-        return round(actual.x_scale_m / self.scale_res_m)
+        return _round(actual.x_scale_m / self.scale_res_m)
 
     def speed(self, actual: Actuals) -> float:
         """Actual speed in the firmware's velocity unit (m/s of the linear axis)."""

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import Any
+from typing import Any, Final
 
 import can
 from can.interfaces.virtual import VirtualBus, channels, channels_lock
@@ -24,8 +24,10 @@ from drivers.frame_log import FLAG_RX, FrameLog, frame_flags
 from drivers.frame_records import FrameRecord, RecordQueue
 from drivers.frames import copy_frame, data_frame
 
+#: The receive queue type that takes records (a module constant: no lookup per frame).
+_RECORD_QUEUE: Final = RecordQueue
 #: Channel of the embedded default bus ("virtual" without a channel name).
-DEFAULT_VIRTUAL_CHANNEL = "cosim"
+DEFAULT_VIRTUAL_CHANNEL: Final = "cosim"
 
 class FrameTap:
     """A receive queue on a virtual channel that records frames for a trace.
@@ -159,7 +161,7 @@ class RecordPort:
             else:
                 is_rx = True
             item: Any
-            if isinstance(bus_queue, RecordQueue):
+            if isinstance(bus_queue, _RECORD_QUEUE):
                 item = record if is_rx else (can_id, data, timestamp, 0)
             elif isinstance(bus_queue, FrameTap):
                 if is_rx:

@@ -186,7 +186,14 @@ from drivers.virtual_bus import FastVirtualBus, RecordPort
 
 #: Flags of a frame that is not a classic data frame with an 11-bit ID (the drive counts it
 #: malformed).
-_NOT_A_DATA_FRAME = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR
+_NOT_A_DATA_FRAME: Final = FLAG_EXTENDED | FLAG_REMOTE | FLAG_ERROR
+#: The EMCY an RPDO of the wrong length raises (checked at every RPDO).
+_EMCY_PDO_LENGTH: Final = EmcyCode.PDO_LENGTH
+#: The firmware modes the per-SYNC path commands (module constants: no lookup per cycle).
+_FW_OFF: Final = FirmwareMode.OFF
+_FW_CSP: Final = FirmwareMode.CSP
+_FW_CSV: Final = FirmwareMode.CSV
+_FW_CST: Final = FirmwareMode.CST
 #: 0x6060 values of the cyclic modes, as integer constants for the per-SYNC checks.
 _MODE_IP: Final = 7
 _MODE_CSP: Final = 8
@@ -197,7 +204,7 @@ if (_MODE_IP, _MODE_CSP, _MODE_CSV, _MODE_CST) != (  # pragma: no cover - a guar
         OperationMode.CST):
     raise DriversError("the integer mode constants do not match drivers.cia402.OperationMode")
 
-_NS_PER_MS = 1_000_000
+_NS_PER_MS: Final = 1_000_000
 #: Our manufacturer objects (drivers/eds/servo_drive.eds): 0x2000 firmware gains, 0x2001
 #: torque-limit time, 0x2100 measuring function, 0x2200 scaling, 0x2300 tension torque.
 OWN_OBJECTS: tuple[int, ...] = (0x2000, 0x2001, 0x2100, 0x2200, 0x2300)
@@ -205,9 +212,9 @@ OWN_OBJECTS: tuple[int, ...] = (0x2000, 0x2001, 0x2100, 0x2200, 0x2300)
 CYCLIC_MODES: tuple[OperationMode, ...] = (OperationMode.CSP, OperationMode.CSV,
                                            OperationMode.CST)
 #: Objects without which a node is no CiA 402 drive.
-_REQUIRED = ((0x6040, 0, "controlword"), (0x6041, 0, "statusword"))
+_REQUIRED: Final = ((0x6040, 0, "controlword"), (0x6041, 0, "statusword"))
 #: Scaling objects written while the power stage is on are refused.
-_SCALING_INDICES = (0x608F, 0x6091, 0x6092, 0x2200)
+_SCALING_INDICES: Final = (0x608F, 0x6091, 0x6092, 0x2200)
 
 
 @functools.cache
@@ -956,14 +963,14 @@ class VirtualServoDrive:
         n = len(data)
         if n < size:
             self.counters.rpdo_too_short += 1
-            if not monitor.has_error(EmcyCode.PDO_LENGTH):
-                monitor.set_error(EmcyCode.PDO_LENGTH, struct.pack("<BB", pdo.number, n))
+            if not monitor.has_error(_EMCY_PDO_LENGTH):
+                monitor.set_error(_EMCY_PDO_LENGTH, struct.pack("<BB", pdo.number, n))
             return False
         if n > size:
             self.counters.rpdo_too_long += 1
         self.counters.rpdos += 1
-        if monitor.has_error(EmcyCode.PDO_LENGTH):
-            monitor.clear_error(EmcyCode.PDO_LENGTH)
+        if monitor.has_error(_EMCY_PDO_LENGTH):
+            monitor.clear_error(_EMCY_PDO_LENGTH)
         if self.pdos.receive(pdo, data) and self._e_controlword in pdo.entries:
             self._process_controlword(int(self._e_controlword.value))
         return False
@@ -1105,14 +1112,14 @@ class VirtualServoDrive:
                 else Event.QUICK_STOP_DONE
             )
             if self._reset_node_pending:  # NMT reset node waited for the standstill
-                fw.set_command(FirmwareMode.OFF)
+                fw.set_command(_FW_OFF)
                 self._reset(application=True)
                 return
             if sm.state is State.QUICK_STOP_ACTIVE:  # option codes 5..8: hold at zero speed
-                fw.set_command(FirmwareMode.CSV, velocity_target=0.0)
+                fw.set_command(_FW_CSV, velocity_target=0.0)
                 return
         self._ramp = None
-        fw.set_command(FirmwareMode.OFF)
+        fw.set_command(_FW_OFF)
 
     def _halt_step(self, actual: Actuals) -> None:
         """Controlword bit 8 (halt) in Operation enabled: ramp to standstill and hold there.
@@ -1124,7 +1131,7 @@ class VirtualServoDrive:
         the axis stands still.
         """
         if self._halted:
-            self.firmware.set_command(FirmwareMode.CSV, velocity_target=0.0)
+            self.firmware.set_command(_FW_CSV, velocity_target=0.0)
             return
         if self._halt_ramp is None:
             od = self.od
@@ -1137,7 +1144,7 @@ class VirtualServoDrive:
         if ramp.advance(self.units.at_standstill(actual, self._standstill_rpm)):
             self._halted = True
             self._statusword_update(actual)
-        self.firmware.set_command(FirmwareMode.CSV, velocity_target=ramp.velocity)
+        self.firmware.set_command(_FW_CSV, velocity_target=ramp.velocity)
 
     def _ramp_step(self, actual: Actuals) -> bool:
         """Command the next ramp velocity; True when the ramp has ended at standstill."""
@@ -1145,7 +1152,7 @@ class VirtualServoDrive:
         assert ramp is not None
         if ramp.advance(self.units.at_standstill(actual, self._standstill_rpm)):
             return True
-        self.firmware.set_command(FirmwareMode.CSV, velocity_target=ramp.velocity)
+        self.firmware.set_command(_FW_CSV, velocity_target=ramp.velocity)
         return False
 
     def _command_targets(self, actual: Actuals) -> bool:
@@ -1189,7 +1196,7 @@ class VirtualServoDrive:
             # (set_command's arguments by position: mode, position, velocity, torque,
             # velocity offset, torque offset; one call per cycle, no keyword parsing.)
             self.firmware.set_command(
-                FirmwareMode.CSP, units.m_of_pu(target - feedforward * self._tick_s), 0.0, 0.0,
+                _FW_CSP, units.m_of_pu(target - feedforward * self._tick_s), 0.0, 0.0,
                 units.m_of_pu(velocity_offset + feedforward),
                 units.torque_of_per_mille(torque_offset))
         elif mode == _MODE_CSV:
@@ -1201,7 +1208,7 @@ class VirtualServoDrive:
                     f"{self._max_speed_text()}",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(FirmwareMode.CSV, 0.0, units.m_of_pu(target), 0.0,
+            self.firmware.set_command(_FW_CSV, 0.0, units.m_of_pu(target), 0.0,
                                       units.m_of_pu(velocity_offset),
                                       units.torque_of_per_mille(torque_offset))
         elif mode == _MODE_CST:
@@ -1213,7 +1220,7 @@ class VirtualServoDrive:
                     f"target torque {target} + offset {torque_offset} ‰ above 0x6072 = {limit} ‰",
                 )
             self._prev_position_target = None
-            self.firmware.set_command(FirmwareMode.CST, 0.0, 0.0,
+            self.firmware.set_command(_FW_CST, 0.0, 0.0,
                                       units.torque_of_per_mille(target), 0.0,
                                       units.torque_of_per_mille(torque_offset))
         else:

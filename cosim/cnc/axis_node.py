@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from typing import Final
 
 import can
 
@@ -34,12 +35,28 @@ from drivers.nmt import HEARTBEAT_BASE, NmtState, heartbeat_frame
 from drivers.virtual_bus import FastVirtualBus, RecordPort
 
 #: Below this speed an axis is at standstill (the stop after a fault or quick stop), m/s.
-STANDSTILL_M_S = 1e-4
+#: Bound once (the compiled module looks a name up per call).
+_isfinite: Final = math.isfinite
+STANDSTILL_M_S: Final = 1e-4
 
 #: A setpoint program: (time_ns, actual values received last cycle) -> target in SI units,
 #: one float for every drive of the axis, or a sequence with one target per drive (a press
 #: brake's Y1 and Y2, master first).
 Program = Callable[[int, AxisActuals], float | Sequence[float]]
+
+
+def _tpdo_axes(axes: list[CyclicAxis]) -> dict[int, int]:
+    """TPDO CAN-ID -> the index of the axis that decodes it: the one that asking each axis
+    in order would find first (an ID an earlier axis takes for anything stays with that
+    axis)."""
+    out: dict[int, int] = {}
+    claimed: set[int] = set()
+    for i, ax in enumerate(axes):
+        for cob_id in ax.tpdo_cob_ids:
+            if cob_id not in claimed and cob_id not in out:
+                out[cob_id] = i
+        claimed |= ax.own_cob_ids
+    return out
 
 
 class CncAxisNode:
@@ -99,6 +116,7 @@ class CncAxisNode:
         self._heartbeat = heartbeat_frame(node_id, NmtState.OPERATIONAL)
         self._next_heartbeat_ns = 0
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
+        self._tpdo_axis = _tpdo_axes(self.axes)
         # On the in-process bus the cyclic frames go as records (drivers.frame_records).
         self._fast_bus = bus if isinstance(bus, FastVirtualBus) else None
         self._port: RecordPort | None = (bus.record_port if isinstance(bus, FastVirtualBus)
@@ -133,6 +151,7 @@ class CncAxisNode:
     @axis.setter
     def axis(self, value: CyclicAxis) -> None:
         self.axes[0] = value
+        self._tpdo_axis = _tpdo_axes(self.axes)
 
     @property
     def enabled(self) -> bool:
@@ -209,7 +228,11 @@ class CncAxisNode:
         """:meth:`on_frame` of a frame given by its CAN-ID, payload and time (s)."""
         if can_id in self._heartbeat_cob_ids:
             self._last_heartbeat_ns[can_id - HEARTBEAT_BASE] = self._now_ns
-        for ax in self.axes:
+        i = self._tpdo_axis.get(can_id)
+        axes = self.axes
+        if i is not None and i < len(axes) and axes[i].on_data(can_id, data, timestamp_s):
+            return True  # a TPDO, straight to its axis
+        for ax in axes:
             if ax.on_data(can_id, data, timestamp_s):
                 return True
         return False
@@ -257,6 +280,7 @@ class CncAxisNode:
         if len(self.targets) != len(self.axes):
             self.targets = [0.0] * len(self.axes)
         self._heartbeat_cob_ids = {HEARTBEAT_BASE + a.node_id for a in self.axes}
+        self._tpdo_axis = _tpdo_axes(self.axes)
         self._still_anchor_m.clear()
 
     def _still(self, i: int, actual: AxisActuals) -> bool:
@@ -266,10 +290,10 @@ class CncAxisNode:
         :attr:`stopped`, 5 um of the press brake's encoder in 20 ms: 0.25 mm/s, the finest a
         position-derived speed resolves there)."""
         v = actual.velocity_m_s
-        if math.isfinite(v):
+        if _isfinite(v):
             return abs(v) < STANDSTILL_M_S
         x = actual.position_m
-        if not math.isfinite(x):
+        if not _isfinite(x):
             return False
         anchor = self._still_anchor_m.get(i)
         if anchor is not None and abs(x - anchor) <= self.axes[i].position_unit_m * (1 + 1e-9):

@@ -33,6 +33,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Final
 
 import can
 
@@ -57,10 +58,13 @@ from drivers.pdo import PdoCodec, build_codec
 from drivers.sdo import SDO_RX_BASE, SDO_TX_BASE, SdoResponse, download_request, parse_response
 from drivers.unit_scaling import DriveUnits
 
+#: Builtins called every cycle, bound once (the compiled module looks a name up per call).
+_isfinite: Final = math.isfinite
+_round: Final = round
 #: COB-ID of SYNC (CiA 301 0x1005 default).
-SYNC_COB_ID = 0x080
-_INT32 = (-(1 << 31), (1 << 31) - 1)
-_INT16 = (-(1 << 15), (1 << 15) - 1)
+SYNC_COB_ID: Final = 0x080
+_INT32: Final = (-(1 << 31), (1 << 31) - 1)
+_INT16: Final = (-(1 << 15), (1 << 15) - 1)
 
 
 def sync_frame(*, timestamp_s: float = 0.0) -> can.Message:
@@ -126,9 +130,19 @@ _FIELD_OF = {
     (0x6061, 0): "mode_display",
 }
 #: The code of each field in a decoder's ``fields`` (1..8; 0 is an object not decoded).
-_FIELD_CODE = {name: k + 1 for k, name in enumerate(_FIELD_OF.values())}
-_STATUSWORD, _POSITION, _VELOCITY, _TORQUE, _SCALE, _FOLLOWING_ERROR, _ERROR_CODE, _MODE = (
-    range(1, 9))
+_FIELD_CODE: Final = {name: k + 1 for k, name in enumerate(_FIELD_OF.values())}
+_STATUSWORD: Final = 1
+_POSITION: Final = 2
+_VELOCITY: Final = 3
+_TORQUE: Final = 4
+_SCALE: Final = 5
+_FOLLOWING_ERROR: Final = 6
+_ERROR_CODE: Final = 7
+_MODE: Final = 8
+if [_FIELD_CODE[name] for name in ("statusword", "position_inc", "velocity_inc_s",
+                                    "torque_permille", "scale_inc", "following_error_inc",
+                                    "error_code", "mode_display")] != list(range(1, 9)):
+    raise CommissioningError("the TPDO field codes do not match _FIELD_OF")  # pragma: no cover
 
 
 class CyclicAxis:
@@ -279,15 +293,15 @@ class CyclicAxis:
         cosim.errors.CommissioningError
             If ``target`` is not finite or does not fit the target object's type.
         """
-        if not isinstance(target, (int, float)) or not math.isfinite(target):
+        if not isinstance(target, (int, float)) or not _isfinite(target):
             raise CommissioningError(
                 f"axis node {self.node_id}: {self._mode.name} target {target!r} is not a finite "
                 "number; quick stop commanded"
             )
         if self._torque_target:
-            value = round(target * self._permille_per_Nm)
+            value = _round(target * self._permille_per_Nm)
         else:
-            value = round(target / self._m_per_pu)
+            value = _round(target / self._m_per_pu)
         low, high = self._target_range
         if not low <= value <= high:
             raise CommissioningError(
@@ -322,6 +336,17 @@ class CyclicAxis:
             If ``target`` is NaN/Inf or out of range; the axis then latches a quick stop.
         """
         return data_frame(self._rpdo_cob_id, self.rpdo_data(controlword, target), timestamp_s)
+
+    @property
+    def tpdo_cob_ids(self) -> tuple[int, ...]:
+        """The CAN-IDs of the drive's TPDOs this axis decodes."""
+        return tuple(self._tpdo)
+
+    @property
+    def own_cob_ids(self) -> frozenset[int]:
+        """Every CAN-ID :meth:`on_data` takes: TPDOs, EMCY, heartbeat, SDO answers."""
+        return frozenset((*self._tpdo, self._emcy_cob_id, self._heartbeat_cob_id,
+                          self._sdo_tx_cob_id))
 
     @property
     def rpdo_cob_id(self) -> int:
