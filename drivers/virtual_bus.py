@@ -153,7 +153,16 @@ class RecordPort:
         own = self.queue
         all_sent = True
         record: FrameRecord = (can_id, data, timestamp, FLAG_RX)
-        for bus_queue in self.channel:
+        channel = self.channel
+        # The recorders first: a frame is in the trace before any receiver can answer it (a
+        # drive served in another thread may answer before the loop below has ended).
+        for bus_queue in channel:
+            if isinstance(bus_queue, FrameTap):
+                if bus_queue is not own:
+                    bus_queue.add_record(record)
+                elif self.receive_own_messages:
+                    bus_queue.add_data(can_id, data, timestamp, self.channel_id, False)
+        for bus_queue in channel:
             if bus_queue is own:
                 if not self.receive_own_messages:
                     continue
@@ -164,11 +173,7 @@ class RecordPort:
             if isinstance(bus_queue, _RECORD_QUEUE):
                 item = record if is_rx else (can_id, data, timestamp, 0)
             elif isinstance(bus_queue, FrameTap):
-                if is_rx:
-                    bus_queue.add_record(record)
-                else:
-                    bus_queue.add_data(can_id, data, timestamp, self.channel_id, False)
-                continue
+                continue  # recorded above
             else:
                 item = data_frame(can_id, data, timestamp, self.channel_id, is_rx)
             try:
@@ -399,12 +404,16 @@ class FastVirtualBus(VirtualBus):
         timestamp = msg.timestamp if self.preserve_timestamps else time.time()
         own = self.queue
         all_sent = True
-        for bus_queue in self.channel:
+        channel = self.channel
+        for bus_queue in channel:  # the recorders first (see RecordPort.send): the fields
+            if isinstance(bus_queue, FrameTap) and (bus_queue is not own
+                                                    or self.receive_own_messages):
+                bus_queue.add(msg, timestamp, self.channel_id, bus_queue is not own)
+        for bus_queue in channel:
             if bus_queue is own and not self.receive_own_messages:
                 continue
             is_rx = bus_queue is not own
-            if isinstance(bus_queue, FrameTap):  # a recorder: the fields, not a copy
-                bus_queue.add(msg, timestamp, self.channel_id, is_rx)
+            if isinstance(bus_queue, FrameTap):
                 continue
             try:
                 bus_queue.put(copy_frame(msg, timestamp, self.channel_id, is_rx), True, timeout)

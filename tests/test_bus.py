@@ -22,6 +22,7 @@ from drivers.bus import (
 )
 from drivers.errors import BusConfigError, DriversError
 from drivers.frame_log import FLAG_RX
+from drivers.frame_records import RecordQueue
 
 _channels = itertools.count()
 
@@ -310,3 +311,55 @@ def test_the_record_port_follows_its_bus() -> None:
     finally:
         for bus in (a, b, plain):
             bus.shutdown()
+
+
+class _YieldingQueue(RecordQueue):
+    """A receive queue that lets the receiver's thread run right after each delivery, as
+    a scheduler may at any time."""
+
+    def put(self, item: object, block: bool = True, timeout: float | None = None) -> None:
+        super().put(item, block, timeout)
+        time.sleep(0.002)
+
+
+def test_the_trace_has_a_frame_before_the_answer_it_caused() -> None:
+    """A drive served in another thread answers a request while the sender is still
+    delivering it: the recorders get every frame before any receiver does, so a trace
+    never shows an answer before its request."""
+    import threading
+
+    from can.interfaces.virtual import channels_lock
+
+    channel = _unique_channel("causal")
+    responder = FastVirtualBus(channel=channel, preserve_timestamps=True)  # first on the channel
+    yielding = _YieldingQueue()
+    with channels_lock:
+        responder.channel[responder.channel.index(responder.queue)] = yielding
+        responder.queue = yielding
+    recorder = FastVirtualBus(channel=channel, preserve_timestamps=True)
+    tap = recorder.record()
+    sender = FastVirtualBus(channel=channel, preserve_timestamps=True)
+    n = 60
+
+    def serve() -> None:
+        port = responder.record_port
+        for _ in range(n):
+            request = port.recv(2.0)
+            if request is None:
+                return
+            port.send(0x581, request[1], request[2])
+
+    thread = threading.Thread(target=serve)
+    thread.start()
+    try:
+        for k in range(n):
+            sender.record_port.send(0x601, k.to_bytes(2, "little"), k * 1e-3)
+            answer = sender.record_port.recv(2.0)
+            assert answer is not None and answer[0] == 0x581
+    finally:
+        thread.join(5.0)
+        log = tap.take()
+        for bus in (sender, recorder, responder):
+            bus.shutdown()
+    assert log.ids == [0x601, 0x581] * n
+    assert log.payloads()[::2] == log.payloads()[1::2]
