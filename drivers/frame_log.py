@@ -92,10 +92,6 @@ class FrameLog:
     def __len__(self) -> int:
         return len(self.items)
 
-    def trim(self) -> None:
-        """Nothing to drop: every frame is one tuple, recorded whole (kept for the callers
-        of the earlier layout, whose parallel lists an interruption could leave uneven)."""
-
     def add(self, msg: can.Message, timestamp_s: float, channel: Any, is_rx: bool) -> None:
         """Append ``msg`` as the receiver on ``channel`` got it at ``timestamp_s`` (s)."""
         self.items.append((msg.arbitration_id, bytes(msg.data), timestamp_s,
