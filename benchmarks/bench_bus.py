@@ -36,14 +36,20 @@ _channels = itertools.count()
 RUNS = 5
 
 
-def _best_us(step: Callable[[], object], frames: int) -> float:
-    best = float("inf")
-    for _ in range(RUNS):
-        t0 = time.perf_counter()
-        for _ in range(frames):
-            step()
-        best = min(best, (time.perf_counter() - t0) / frames * 1e6)
-    return best
+def _best_us(step: Callable[[], object], frames: int, buses: tuple[can.BusABC, ...]) -> float:
+    """The best of :data:`RUNS` runs of ``frames`` calls of ``step``, µs per call; then the
+    buses are shut down."""
+    try:
+        best = float("inf")
+        for _ in range(RUNS):
+            t0 = time.perf_counter()
+            for _ in range(frames):
+                step()
+            best = min(best, (time.perf_counter() - t0) / frames * 1e6)
+        return best
+    finally:
+        for bus in buses:
+            bus.shutdown()
 
 
 def messages_us(spec: str, frames: int) -> float:
@@ -56,11 +62,7 @@ def messages_us(spec: str, frames: int) -> float:
         a.send(msg)
         b.recv(0.0)
 
-    try:
-        return _best_us(step, frames)
-    finally:
-        a.shutdown()
-        b.shutdown()
+    return _best_us(step, frames, (a, b))
 
 
 def records_us(frames: int) -> float:
@@ -75,11 +77,7 @@ def records_us(frames: int) -> float:
         pa.send(0x183, data, 1.0)
         pb.recv(0.0)
 
-    try:
-        return _best_us(step, frames)
-    finally:
-        a.shutdown()
-        b.shutdown()
+    return _best_us(step, frames, (a, b))
 
 
 def main() -> None:
