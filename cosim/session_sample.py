@@ -47,8 +47,9 @@ X_LOAD: Final = 0
 V_LOAD: Final = 1
 OMEGA_M: Final = 2
 FROM_OUTPUTS: Final = 3
-#: The :class:`~drivers.actuals.Actuals` attribute of each kind.
-ACTUALS_ATTRIBUTE: Final = {X_LOAD: "x_load_m", V_LOAD: "v_load_m_s", OMEGA_M: "omega_m_rad_s"}
+#: The kind of each :class:`~drivers.actuals.Actuals` attribute
+#: :meth:`cosim.plant.PlantStepper.actual_source` names.
+KIND_OF_ATTRIBUTE: Final = {"x_load_m": X_LOAD, "v_load_m_s": V_LOAD, "omega_m_rad_s": OMEGA_M}
 
 
 class PlantSignal:
@@ -93,6 +94,18 @@ class PlantSignal:
         if self.index < 0:
             return math.nan
         return float(outputs[self.index])
+
+
+def plant_signal(plant: Any, name: str | None, index: int) -> PlantSignal:
+    """Where the sample reads the plant's output ``name``: a drive channel's
+    :class:`~drivers.actuals.Actuals` when one holds it
+    (:meth:`cosim.plant.PlantStepper.actual_source`), else the plant's outputs at ``index``
+    (-1 or ``name`` None: NaN)."""
+    source = plant.actual_source(name) if name else None
+    if source is None:
+        return PlantSignal(FROM_OUTPUTS, index=index)
+    actual, attribute = source
+    return PlantSignal(KIND_OF_ATTRIBUTE[attribute], actual)
 
 
 class AxisSignals:
@@ -143,7 +156,6 @@ class SessionSample:
         self.derived = list(derived)
         self._needs_outputs = any(s.needs_outputs for a in self.axes
                                   for s in (a.x_load, a.v_load, a.omega_m))
-        self.width = 11 * len(self.axes) + len(self.derived)
         self._csv = OperationMode.CSV
 
     def __call__(self) -> list[float]:
@@ -177,5 +189,5 @@ class SessionSample:
         return out
 
 
-__all__ = ["ACTUALS_ATTRIBUTE", "FROM_OUTPUTS", "OMEGA_M", "V_LOAD", "X_LOAD", "AxisSignals",
-           "PlantSignal", "SessionSample"]
+__all__ = ["FROM_OUTPUTS", "KIND_OF_ATTRIBUTE", "OMEGA_M", "V_LOAD", "X_LOAD", "AxisSignals",
+           "PlantSignal", "SessionSample", "plant_signal"]

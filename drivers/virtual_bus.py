@@ -363,13 +363,9 @@ class FastVirtualBus(VirtualBus):
         BusABC's timing loop, filter check and debug log: about 1 µs less per call.
         """
         if timeout == 0 and self._filters is None and self._open:
-            item = self._poll()
+            item = self.record_port.poll()
             return None if item is None else self._message(item)
         return super().recv(timeout)
-
-    def _poll(self) -> Any:
-        """The next item of the receive queue without waiting, or None."""
-        return self.record_port.poll()
 
     def recv_record(self, timeout: float | None = None) -> FrameRecord | None:
         """Receive a frame as a :data:`~drivers.frame_records.FrameRecord`; ``timeout=0``

@@ -115,34 +115,29 @@ class AxisActuals:
 class _TpdoDecoder:
     codec: PdoCodec
     fields: tuple[int, ...]  # the _FIELD_OF code of each mapped object (0: not decoded)
-    size: int = 0
+    size: int  # bytes the mapping needs
 
 
-#: AxisActuals field of each TPDO-mappable object the CNC understands.
-_FIELD_OF = {
-    (0x6041, 0): "statusword",
-    (0x6064, 0): "position_inc",
-    (0x606C, 0): "velocity_inc_s",
-    (0x6077, 0): "torque_permille",
-    (0x60E4, 1): "scale_inc",
-    (0x60F4, 0): "following_error_inc",
-    (0x603F, 0): "error_code",
-    (0x6061, 0): "mode_display",
+#: The :class:`AxisActuals` field a TPDO object goes to, as a code (0: not decoded).
+_STATUSWORD: Final = 1  # statusword (and the state decoded from it)
+_POSITION: Final = 2  # position_inc, position_m
+_VELOCITY: Final = 3  # velocity_inc_s, velocity_m_s
+_TORQUE: Final = 4  # torque_permille, torque_Nm
+_SCALE: Final = 5  # scale_inc, scale_position_m
+_FOLLOWING_ERROR: Final = 6  # following_error_inc
+_ERROR_CODE: Final = 7  # error_code
+_MODE: Final = 8  # mode_display
+#: The field code of each TPDO-mappable object the CNC understands.
+_FIELD_OF: Final = {
+    (0x6041, 0): _STATUSWORD,
+    (0x6064, 0): _POSITION,
+    (0x606C, 0): _VELOCITY,
+    (0x6077, 0): _TORQUE,
+    (0x60E4, 1): _SCALE,
+    (0x60F4, 0): _FOLLOWING_ERROR,
+    (0x603F, 0): _ERROR_CODE,
+    (0x6061, 0): _MODE,
 }
-#: The code of each field in a decoder's ``fields`` (1..8; 0 is an object not decoded).
-_FIELD_CODE: Final = {name: k + 1 for k, name in enumerate(_FIELD_OF.values())}
-_STATUSWORD: Final = 1
-_POSITION: Final = 2
-_VELOCITY: Final = 3
-_TORQUE: Final = 4
-_SCALE: Final = 5
-_FOLLOWING_ERROR: Final = 6
-_ERROR_CODE: Final = 7
-_MODE: Final = 8
-if [_FIELD_CODE[name] for name in ("statusword", "position_inc", "velocity_inc_s",
-                                    "torque_permille", "scale_inc", "following_error_inc",
-                                    "error_code", "mode_display")] != list(range(1, 9)):
-    raise CommissioningError("the TPDO field codes do not match _FIELD_OF")  # pragma: no cover
 
 
 class CyclicAxis:
@@ -219,8 +214,7 @@ class CyclicAxis:
         self._tpdo: dict[int, _TpdoDecoder] = {}
         for cob_id, mapping in zip(config.tpdo_cob_ids, config.tpdos, strict=True):
             codec = build_codec(mapping, type_of)
-            fields = tuple(_FIELD_CODE.get(_FIELD_OF.get((e[0], e[1]), ""), 0)
-                           for e in mapping)
+            fields = tuple(_FIELD_OF.get((e[0], e[1]), 0) for e in mapping)
             self._tpdo[cob_id] = _TpdoDecoder(codec, fields, codec.size)
         self._emcy_cob_id = EMCY_BASE + node
         self._heartbeat_cob_id = HEARTBEAT_BASE + node

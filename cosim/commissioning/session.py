@@ -45,13 +45,7 @@ from cosim.rerun_conventions import EMCY_ENTITY
 from cosim.rerun_log import BUS_FRAMES_ENTITY, RerunRecorder
 from cosim.rerun_observer import RerunObserver
 from cosim.scenario import Scenario
-from cosim.session_sample import (
-    ACTUALS_ATTRIBUTE,
-    FROM_OUTPUTS,
-    AxisSignals,
-    PlantSignal,
-    SessionSample,
-)
+from cosim.session_sample import AxisSignals, SessionSample, plant_signal
 from drivers.bus import open_bus
 from drivers.busload import BusLoadMeter
 from drivers.cia402 import OperationMode, State
@@ -295,20 +289,12 @@ class CommissioningSession:
             if min(i_x, i_v, i_w) < 0:
                 raise ScenarioError(f"axes[0] ({axes[0].name}): the recorded plant signals "
                                     "need the x_load, v_load and omega_m ports")
-
-        def where(name: str | None, index: int) -> PlantSignal:
-            source = plant.actual_source(name) if name else None
-            if source is None:
-                return PlantSignal(FROM_OUTPUTS, index=index)
-            actual, attribute = source
-            kind = next(k for k, a in ACTUALS_ATTRIBUTE.items() if a == attribute)
-            return PlantSignal(kind, actual)
-
         signals = []
         for i, i_x, i_v, i_w in picks:
             p = axes[i].ports
-            signals.append(AxisSignals(i, where(p.x_load, i_x), where(p.v_load, i_v),
-                                       where(p.omega_m, i_w)))
+            signals.append(AxisSignals(i, plant_signal(plant, p.x_load, i_x),
+                                       plant_signal(plant, p.v_load, i_v),
+                                       plant_signal(plant, p.omega_m, i_w)))
         return SignalRecorder(names, SessionSample(cnc, plant, signals, self.demand_at, derived))
 
     def step_done(self, what: str) -> None:
